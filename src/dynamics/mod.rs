@@ -1,0 +1,132 @@
+//! Dynamics models: continuous plants, the integrators that make them discrete, and the
+//! one trait the planner and the simulators use, [`Dynamics`], which steps and linearises.
+//!
+//! As in Crocoddyl, continuous dynamics ([`ContinuousDynamics`], `xdot = F(x, u)`) are kept
+//! apart from the integrator that turns them into the discrete map `x_{t+1} = f(x_t, u_t)`
+//! of paper eq. 1. A learned model (LWR, paper section 3.3) implements the same traits,
+//! so the planner never knows which model it plans with.
+
+mod point_mass;
+
+pub use point_mass::PointMass;
+
+use nalgebra::{SMatrix, SVector};
+
+/// The local linear model `x_{t+1} ≈ A x_t + B u_t + a` around a point `(x̂, û)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Linearisation<const NX: usize, const NU: usize> {
+    /// `∂f/∂x` at the point.
+    pub a_mat: SMatrix<f64, NX, NX>,
+    /// `∂f/∂u` at the point.
+    pub b_mat: SMatrix<f64, NX, NU>,
+    /// `f(x̂, û)`, the next state at the point itself.
+    pub next: SVector<f64, NX>,
+}
+
+impl<const NX: usize, const NU: usize> Linearisation<NX, NU> {
+    /// The affine offset `a = f(x̂, û) - A x̂ - B û`.
+    pub fn offset(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        self.next - self.a_mat * x - self.b_mat * u
+    }
+}
+
+/// A discrete-time plant model `x_{t+1} = f(x_t, u_t)` (paper eq. 1 without its noise).
+pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
+    /// The control step Δt in seconds.
+    fn dt(&self) -> f64;
+    /// One control step.
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
+    /// The Jacobians of [`Dynamics::step`] at `(x, u)`.
+    fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU>;
+    /// True when `f` is affine, so that one planner sweep is exact.
+    fn is_linear(&self) -> bool {
+        false
+    }
+}
+
+/// Continuous dynamics `xdot = F(x, u)` with analytic Jacobians.
+pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
+    /// The state derivative.
+    fn xdot(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
+    /// `(∂F/∂x, ∂F/∂u)` at `(x, u)`.
+    fn jacobians(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>);
+    /// True when `F` is affine in `(x, u)`.
+    fn is_linear(&self) -> bool {
+        false
+    }
+}
+
+/// Explicit Euler with the control held over the step: `x_{t+1} = x_t + Δt F(x_t, u_t)`.
+///
+/// This is the integrator that reproduces the paper's via-point figures (see
+/// `shared/spec/via-point.md`: semi-implicit Euler and exact zero-order hold do not).
+#[derive(Clone, Debug)]
+pub struct Euler<C> {
+    /// The continuous plant.
+    pub plant: C,
+    /// The step Δt in seconds.
+    pub dt: f64,
+}
+
+impl<C, const NX: usize, const NU: usize> Dynamics<NX, NU> for Euler<C>
+where
+    C: ContinuousDynamics<NX, NU>,
+{
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        x + self.plant.xdot(x, u) * self.dt
+    }
+
+    fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU> {
+        let (fx, fu) = self.plant.jacobians(x, u);
+        Linearisation {
+            a_mat: SMatrix::<f64, NX, NX>::identity() + fx * self.dt,
+            b_mat: fu * self.dt,
+            next: self.step(x, u),
+        }
+    }
+
+    fn is_linear(&self) -> bool {
+        self.plant.is_linear()
+    }
+}
+
+/// Central-difference Jacobians of any discrete model, for checking analytic ones.
+pub fn numerical_linearisation<D, const NX: usize, const NU: usize>(
+    model: &D,
+    x: &SVector<f64, NX>,
+    u: &SVector<f64, NU>,
+    eps: f64,
+) -> Linearisation<NX, NU>
+where
+    D: Dynamics<NX, NU> + ?Sized,
+{
+    let mut a_mat = SMatrix::<f64, NX, NX>::zeros();
+    let mut b_mat = SMatrix::<f64, NX, NU>::zeros();
+    for j in 0..NX {
+        let h = eps * x[j].abs().max(1.0);
+        let (mut xp, mut xm) = (*x, *x);
+        xp[j] += h;
+        xm[j] -= h;
+        a_mat.set_column(j, &((model.step(&xp, u) - model.step(&xm, u)) / (2.0 * h)));
+    }
+    for j in 0..NU {
+        let h = eps * u[j].abs().max(1.0);
+        let (mut up, mut um) = (*u, *u);
+        up[j] += h;
+        um[j] -= h;
+        b_mat.set_column(j, &((model.step(x, &up) - model.step(x, &um)) / (2.0 * h)));
+    }
+    Linearisation {
+        a_mat,
+        b_mat,
+        next: model.step(x, u),
+    }
+}

@@ -1,0 +1,167 @@
+//! Planning: a planner is a function of a dynamics model `f(x, u)` and a per-step cost
+//! `l(x, u, t)` that returns states, controls and feedback gains (as in trajax).
+//!
+//! Time indices: the paper's states are `x_1 .. x_T` and controls `u_1 .. u_{T-1}`. Arrays
+//! here are 0-based, so `xs[k]` is `x_{k+1}` and the controller's `gains[k]` acts on `xs[k]`.
+
+pub mod aico;
+pub mod linalg;
+
+pub use aico::{plan, AicoSettings};
+
+use nalgebra::{SMatrix, SVector};
+use std::fmt;
+
+/// The local quadratic model of one time step's cost,
+/// `l(x, u) ≈ x'R x - 2 r'x + u'H u - 2 h'u + const`.
+///
+/// For a via-point cost `(x - g)' R (x - g)` this is `r = R g`; for a control cost
+/// `(u - ū)' H (u - ū)` it is `h = H ū`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StageQuad<const NX: usize, const NU: usize> {
+    /// State precision `R` (positive semi-definite).
+    pub r_mat: SMatrix<f64, NX, NX>,
+    /// State linear term `r`.
+    pub r_vec: SVector<f64, NX>,
+    /// Control precision `H` (positive definite on steps with a control).
+    pub h_mat: SMatrix<f64, NU, NU>,
+    /// Control linear term `h`.
+    pub h_vec: SVector<f64, NU>,
+}
+
+impl<const NX: usize, const NU: usize> StageQuad<NX, NU> {
+    /// The zero cost.
+    pub fn zero() -> Self {
+        Self {
+            r_mat: SMatrix::zeros(),
+            r_vec: SVector::zeros(),
+            h_mat: SMatrix::zeros(),
+            h_vec: SVector::zeros(),
+        }
+    }
+}
+
+/// A cost that is a sum over time steps, as the planner needs it (paper eq. 2-3).
+pub trait StageCost<const NX: usize, const NU: usize> {
+    /// The cost of step `k` (state `x_{k+1}`); `u` is `None` on the last step, which has no control.
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64;
+    /// The quadratic model of step `k`'s cost around `(x, u)`, where `u` is the nominal
+    /// control there (`None` on the last step). Costs that are quadratic return
+    /// themselves; constraint costs (torque limits) depend on the point.
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU>;
+}
+
+/// A time-varying linear feedback controller `u_t = O_t x_t + o_t` (paper eq. 5).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinearFeedback<const NX: usize, const NU: usize> {
+    /// `O_t` for t = 1 .. T-1.
+    pub gains: Vec<SMatrix<f64, NU, NX>>,
+    /// `o_t` for t = 1 .. T-1.
+    pub offsets: Vec<SVector<f64, NU>>,
+}
+
+impl<const NX: usize, const NU: usize> LinearFeedback<NX, NU> {
+    /// The control at step `k` (0-based) for state `x`.
+    #[inline]
+    pub fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        self.gains[k] * x + self.offsets[k]
+    }
+
+    /// The number of control steps, T - 1.
+    pub fn len(&self) -> usize {
+        self.gains.len()
+    }
+
+    /// True when there is no control step.
+    pub fn is_empty(&self) -> bool {
+        self.gains.is_empty()
+    }
+}
+
+/// What a planner returns.
+#[derive(Clone, Debug)]
+pub struct Plan<const NX: usize, const NU: usize> {
+    /// The feedback controller.
+    pub controller: LinearFeedback<NX, NU>,
+    /// The belief means `x_1 .. x_T`: the planned mean trajectory.
+    pub mean: Vec<SVector<f64, NX>>,
+    /// The belief covariances `x_1 .. x_T`.
+    pub covariance: Vec<SMatrix<f64, NX, NX>>,
+    /// The nominal controls `u_t = O_t b_t + o_t` on the planned mean.
+    pub controls: Vec<SVector<f64, NU>>,
+    /// The intrinsic cost of the noise-free roll-out of the controller on the model.
+    pub cost: f64,
+    /// The number of message-passing sweeps made.
+    pub sweeps: usize,
+    /// Whether the largest change of a belief mean fell below the tolerance.
+    pub converged: bool,
+}
+
+/// Why a plan failed.
+#[derive(Clone, Debug, PartialEq)]
+pub enum PlanError {
+    /// Non-finite numbers appeared in the messages or the controller.
+    Diverged { sweep: usize },
+    /// A matrix that must be positive definite was not (named).
+    NotPositiveDefinite { what: &'static str, step: usize },
+    /// The inputs do not make a planning problem.
+    BadProblem(String),
+}
+
+impl fmt::Display for PlanError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PlanError::Diverged { sweep } => {
+                write!(f, "the planner diverged (non-finite numbers in sweep {sweep})")
+            }
+            PlanError::NotPositiveDefinite { what, step } => {
+                write!(f, "the planner failed: {what} is not positive definite at step {step}")
+            }
+            PlanError::BadProblem(s) => write!(f, "bad planning problem: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for PlanError {}
+
+/// Rolls a controller out on a model without noise; returns the states and controls.
+pub fn rollout_model<D, const NX: usize, const NU: usize>(
+    model: &D,
+    controller: &LinearFeedback<NX, NU>,
+    x1: &SVector<f64, NX>,
+) -> (Vec<SVector<f64, NX>>, Vec<SVector<f64, NU>>)
+where
+    D: crate::dynamics::Dynamics<NX, NU> + ?Sized,
+{
+    let mut xs = Vec::with_capacity(controller.len() + 1);
+    let mut us = Vec::with_capacity(controller.len());
+    let mut x = *x1;
+    xs.push(x);
+    for k in 0..controller.len() {
+        let u = controller.control(k, &x);
+        x = model.step(&x, &u);
+        us.push(u);
+        xs.push(x);
+    }
+    (xs, us)
+}
+
+/// The total of a stage cost along a trajectory.
+pub fn total_cost<C, const NX: usize, const NU: usize>(
+    cost: &C,
+    xs: &[SVector<f64, NX>],
+    us: &[SVector<f64, NU>],
+) -> f64
+where
+    C: StageCost<NX, NU> + ?Sized,
+{
+    xs.iter()
+        .enumerate()
+        .map(|(k, x)| cost.cost(k, x, us.get(k)))
+        .sum()
+}

@@ -1,0 +1,229 @@
+//! CMA-ES (Hansen and Ostermeier 2001), with the default strategy parameters of Hansen's
+//! tutorial ("The CMA Evolution Strategy: A Tutorial", 2016), ask/tell, box bounds and a
+//! local seeded random stream.
+//!
+//! Bounds are handled by projection: a sampled point outside the box is clipped onto it,
+//! and that clipped point is both evaluated and told (its step `y = (x - m) / σ` enters
+//! the update), so the algorithm never learns from a point it did not evaluate.
+//!
+//! Numerical breakdown (a non-finite or non-positive-definite covariance, or a condition
+//! number beyond 1e14) resets the covariance to the identity, the evolution paths to zero
+//! and the step size to its initial value, keeping the mean; the count of such resets
+//! is kept in [`CmaEs::breakdowns`].
+
+use super::Optimizer;
+use crate::rng::Rng;
+use nalgebra::{DMatrix, DVector, SymmetricEigen};
+use serde::{Deserialize, Serialize};
+
+/// User settings of CMA-ES; everything else is Hansen's default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CmaSettings {
+    /// Population size λ; `None` is the default `4 + floor(3 ln n)`.
+    pub population: Option<usize>,
+}
+
+impl Default for CmaSettings {
+    fn default() -> Self {
+        Self { population: None }
+    }
+}
+
+/// The state of one CMA-ES run.
+#[derive(Clone, Debug)]
+pub struct CmaEs {
+    n: usize,
+    lambda: usize,
+    weights: Vec<f64>,
+    mueff: f64,
+    cs: f64,
+    ds: f64,
+    cc: f64,
+    c1: f64,
+    cmu: f64,
+    chi_n: f64,
+    sigma0: f64,
+    mean: DVector<f64>,
+    sigma: f64,
+    cov: DMatrix<f64>,
+    basis: DMatrix<f64>,
+    scales: DVector<f64>,
+    ps: DVector<f64>,
+    pc: DVector<f64>,
+    generation: usize,
+    bounds: Option<(DVector<f64>, DVector<f64>)>,
+    rng: Rng,
+    /// How many times the covariance had to be reset after a numerical breakdown.
+    pub breakdowns: usize,
+}
+
+impl CmaEs {
+    /// A new run from mean `x0` with step size `sigma0`, optionally bounded, drawing from `rng`.
+    pub fn new(
+        x0: DVector<f64>,
+        sigma0: f64,
+        bounds: Option<(DVector<f64>, DVector<f64>)>,
+        settings: &CmaSettings,
+        rng: Rng,
+    ) -> Self {
+        let n = x0.len();
+        let nf = n as f64;
+        let lambda = settings
+            .population
+            .unwrap_or(4 + (3.0 * nf.ln()).floor() as usize)
+            .max(2);
+        let mu = lambda / 2;
+        let raw: Vec<f64> = (1..=mu)
+            .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
+            .collect();
+        let sum: f64 = raw.iter().sum();
+        let weights: Vec<f64> = raw.iter().map(|w| w / sum).collect();
+        let mueff = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
+        let cc = (4.0 + mueff / nf) / (nf + 4.0 + 2.0 * mueff / nf);
+        let cs = (mueff + 2.0) / (nf + mueff + 5.0);
+        let c1 = 2.0 / ((nf + 1.3).powi(2) + mueff);
+        let cmu = (1.0 - c1).min(2.0 * (mueff - 2.0 + 1.0 / mueff) / ((nf + 2.0).powi(2) + mueff));
+        let ds = 1.0 + 2.0 * (((mueff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + cs;
+        let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
+        let mean = match &bounds {
+            Some((lo, hi)) => x0.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h)),
+            None => x0,
+        };
+        Self {
+            n,
+            lambda,
+            weights,
+            mueff,
+            cs,
+            ds,
+            cc,
+            c1,
+            cmu,
+            chi_n,
+            sigma0,
+            mean,
+            sigma: sigma0,
+            cov: DMatrix::identity(n, n),
+            basis: DMatrix::identity(n, n),
+            scales: DVector::from_element(n, 1.0),
+            ps: DVector::zeros(n),
+            pc: DVector::zeros(n),
+            generation: 0,
+            bounds,
+            rng,
+            breakdowns: 0,
+        }
+    }
+
+    /// The population size λ.
+    pub fn population(&self) -> usize {
+        self.lambda
+    }
+
+    /// The current step size σ.
+    pub fn sigma(&self) -> f64 {
+        self.sigma
+    }
+
+    /// The number of completed generations.
+    pub fn generation(&self) -> usize {
+        self.generation
+    }
+
+    fn reset_covariance(&mut self) {
+        self.breakdowns += 1;
+        self.cov = DMatrix::identity(self.n, self.n);
+        self.basis = DMatrix::identity(self.n, self.n);
+        self.scales = DVector::from_element(self.n, 1.0);
+        self.ps.fill(0.0);
+        self.pc.fill(0.0);
+        self.sigma = self.sigma0;
+    }
+
+    /// Recomputes `B` and `D` from `C`; false when `C` has broken down.
+    fn decompose(&mut self) -> bool {
+        if !self.cov.iter().all(|c| c.is_finite()) {
+            return false;
+        }
+        let eig = SymmetricEigen::new(self.cov.clone());
+        let (min, max) = eig
+            .eigenvalues
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &e| (a.min(e), b.max(e)));
+        if !(min > 0.0 && max.is_finite() && max / min < 1e14) {
+            return false;
+        }
+        self.scales = eig.eigenvalues.map(f64::sqrt);
+        self.basis = eig.eigenvectors;
+        true
+    }
+}
+
+impl Optimizer for CmaEs {
+    fn ask(&mut self) -> Vec<DVector<f64>> {
+        (0..self.lambda)
+            .map(|_| {
+                let z = DVector::from_fn(self.n, |i, _| self.scales[i] * self.rng.normal());
+                let x = &self.mean + (&self.basis * z) * self.sigma;
+                match &self.bounds {
+                    Some((lo, hi)) => x.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h)),
+                    None => x,
+                }
+            })
+            .collect()
+    }
+
+    fn tell(&mut self, points: &[DVector<f64>], costs: &[f64]) {
+        assert_eq!(points.len(), costs.len());
+        let n = self.n as f64;
+        let mut order: Vec<usize> = (0..points.len()).collect();
+        let key = |c: f64| if c.is_nan() { f64::INFINITY } else { c };
+        order.sort_by(|&a, &b| key(costs[a]).total_cmp(&key(costs[b])));
+
+        let old = self.mean.clone();
+        let ys: Vec<DVector<f64>> = order
+            .iter()
+            .take(self.weights.len())
+            .map(|&i| (&points[i] - &old) / self.sigma)
+            .collect();
+        let mut yw = DVector::zeros(self.n);
+        for (w, y) in self.weights.iter().zip(&ys) {
+            yw += y * *w;
+        }
+        self.mean = &old + &yw * self.sigma;
+
+        // C^{-1/2} y_w = B D^{-1} B' y_w
+        let bt_yw = self.basis.transpose() * &yw;
+        let inv_sqrt_yw = &self.basis * bt_yw.component_div(&self.scales);
+        self.ps = &self.ps * (1.0 - self.cs) + inv_sqrt_yw * (self.cs * (2.0 - self.cs) * self.mueff).sqrt();
+        let g = (self.generation + 1) as f64;
+        let ps_norm = self.ps.norm();
+        let hsig = ps_norm / (1.0 - (1.0 - self.cs).powf(2.0 * g)).sqrt() / self.chi_n
+            < 1.4 + 2.0 / (n + 1.0);
+        let hs = if hsig { 1.0 } else { 0.0 };
+        self.pc = &self.pc * (1.0 - self.cc) + &yw * (hs * (self.cc * (2.0 - self.cc) * self.mueff).sqrt());
+
+        let mut rank_mu = DMatrix::zeros(self.n, self.n);
+        for (w, y) in self.weights.iter().zip(&ys) {
+            rank_mu += (y * y.transpose()) * *w;
+        }
+        let decay = 1.0 - self.c1 - self.cmu + (1.0 - hs) * self.c1 * self.cc * (2.0 - self.cc);
+        self.cov = &self.cov * decay + (&self.pc * self.pc.transpose()) * self.c1 + rank_mu * self.cmu;
+        self.cov = (&self.cov + self.cov.transpose()) * 0.5;
+        self.sigma *= ((self.cs / self.ds) * (ps_norm / self.chi_n - 1.0)).exp();
+        self.generation += 1;
+
+        let mean_ok = self.mean.iter().all(|m| m.is_finite());
+        if !mean_ok {
+            self.mean = old;
+        }
+        if !mean_ok || !(self.sigma.is_finite() && self.sigma > 0.0) || !self.decompose() {
+            self.reset_covariance();
+        }
+    }
+
+    fn mean(&self) -> DVector<f64> {
+        self.mean.clone()
+    }
+}

@@ -1,0 +1,158 @@
+//! Policy search: algorithms that learn parameters from one scalar cost per episode,
+//! behind one ask/tell interface ([`Optimizer`]), and the executor that owns the loop
+//! ([`learn`]) with observers that watch it (as in argmin).
+
+pub mod cmaes;
+
+pub use cmaes::{CmaEs, CmaSettings};
+
+use nalgebra::DVector;
+
+/// A named box of parameters in natural units (seconds, positions, log10 precisions).
+/// Search algorithms work in the box normalised to `[0, 1]^n`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamSpace {
+    /// Parameter names.
+    pub names: Vec<String>,
+    /// Lower bounds.
+    pub lower: Vec<f64>,
+    /// Upper bounds.
+    pub upper: Vec<f64>,
+}
+
+impl ParamSpace {
+    /// A box from names and bounds of equal lengths.
+    pub fn new(names: &[&str], lower: &[f64], upper: &[f64]) -> Self {
+        assert!(names.len() == lower.len() && names.len() == upper.len());
+        Self {
+            names: names.iter().map(|s| s.to_string()).collect(),
+            lower: lower.to_vec(),
+            upper: upper.to_vec(),
+        }
+    }
+
+    /// The number of parameters.
+    pub fn dim(&self) -> usize {
+        self.names.len()
+    }
+
+    /// The centre of the box.
+    pub fn centre(&self) -> Vec<f64> {
+        self.lower.iter().zip(&self.upper).map(|(l, u)| 0.5 * (l + u)).collect()
+    }
+
+    /// Checks a parameter vector: its length, finiteness and bounds, naming the first
+    /// parameter that is off.
+    pub fn check(&self, theta: &[f64]) -> Result<(), String> {
+        if theta.len() != self.dim() {
+            return Err(format!("expected {} parameters, got {}", self.dim(), theta.len()));
+        }
+        for i in 0..self.dim() {
+            let (v, l, u) = (theta[i], self.lower[i], self.upper[i]);
+            // A tiny tolerance for values written to text and read back.
+            let tol = 1e-9 * (u - l);
+            if !(v.is_finite() && v >= l - tol && v <= u + tol) {
+                return Err(format!(
+                    "parameter {} = {} is outside its range [{}, {}]",
+                    self.names[i], v, l, u
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Natural units to the unit box.
+    pub fn to_unit(&self, theta: &[f64]) -> DVector<f64> {
+        DVector::from_iterator(
+            self.dim(),
+            (0..self.dim()).map(|i| (theta[i] - self.lower[i]) / (self.upper[i] - self.lower[i])),
+        )
+    }
+
+    /// The unit box to natural units.
+    pub fn from_unit(&self, z: &DVector<f64>) -> Vec<f64> {
+        (0..self.dim())
+            .map(|i| self.lower[i] + z[i] * (self.upper[i] - self.lower[i]))
+            .collect()
+    }
+}
+
+/// An episode-based policy-search algorithm: it proposes points, is told their costs.
+///
+/// The points an algorithm returns from `ask` are the points to evaluate, and the
+/// points told are exactly those (bound handling happens before `ask` returns).
+pub trait Optimizer {
+    /// The next population to evaluate.
+    fn ask(&mut self) -> Vec<DVector<f64>>;
+    /// The costs of the points returned by the last `ask`, in the same order.
+    fn tell(&mut self, points: &[DVector<f64>], costs: &[f64]);
+    /// The current estimate of the optimum (the search distribution's mean).
+    fn mean(&self) -> DVector<f64>;
+}
+
+/// One evaluated point, as observers see it.
+#[derive(Clone, Copy, Debug)]
+pub struct Evaluation<'a> {
+    /// The 1-based episode (evaluation) count.
+    pub episode: usize,
+    /// The point, in the optimizer's coordinates.
+    pub point: &'a DVector<f64>,
+    /// Its cost.
+    pub cost: f64,
+}
+
+/// Watches a learning loop.
+pub trait Observer {
+    /// Called after every evaluation.
+    fn observe(&mut self, evaluation: &Evaluation<'_>);
+}
+
+/// Records every cost and the best point so far: the learning curve.
+#[derive(Clone, Debug, Default)]
+pub struct CurveRecorder {
+    /// The cost of every evaluation, in order.
+    pub costs: Vec<f64>,
+    /// The best point so far and its cost.
+    pub best: Option<(DVector<f64>, f64)>,
+}
+
+impl Observer for CurveRecorder {
+    fn observe(&mut self, e: &Evaluation<'_>) {
+        self.costs.push(e.cost);
+        if self.best.as_ref().is_none_or(|(_, c)| e.cost < *c) {
+            self.best = Some((e.point.clone(), e.cost));
+        }
+    }
+}
+
+/// The executor: asks, evaluates, tells, until `episodes` evaluations are made. The last
+/// population is cut to the budget (its partial generation is not told).
+pub fn learn<O, F>(
+    optimizer: &mut O,
+    mut evaluate: F,
+    episodes: usize,
+    observers: &mut [&mut dyn Observer],
+) where
+    O: Optimizer + ?Sized,
+    F: FnMut(usize, &DVector<f64>) -> f64,
+{
+    let mut episode = 0;
+    while episode < episodes {
+        let points = optimizer.ask();
+        let mut costs = Vec::with_capacity(points.len());
+        for p in &points {
+            if episode == episodes {
+                break;
+            }
+            episode += 1;
+            let c = evaluate(episode, p);
+            for o in observers.iter_mut() {
+                o.observe(&Evaluation { episode, point: p, cost: c });
+            }
+            costs.push(c);
+        }
+        if costs.len() == points.len() {
+            optimizer.tell(&points, &costs);
+        }
+    }
+}
