@@ -74,16 +74,27 @@ impl CmaEs {
             .unwrap_or(4 + (3.0 * nf.ln()).floor() as usize)
             .max(2);
         let mu = lambda / 2;
-        let raw: Vec<f64> = (1..=mu)
+        // Hansen's tutorial (2016), eq. 49-53: log-rank weights for all λ points, the
+        // worse half negative (active CMA, pycma's default), scaled as the tutorial says.
+        let raw: Vec<f64> = (1..=lambda)
             .map(|i| ((lambda as f64 + 1.0) / 2.0).ln() - (i as f64).ln())
             .collect();
-        let sum: f64 = raw.iter().sum();
-        let weights: Vec<f64> = raw.iter().map(|w| w / sum).collect();
-        let mueff = 1.0 / weights.iter().map(|w| w * w).sum::<f64>();
+        let pos_sum: f64 = raw[..mu].iter().sum();
+        let neg_sum: f64 = -raw[mu..].iter().filter(|w| **w < 0.0).sum::<f64>();
+        let mueff = pos_sum.powi(2) / raw[..mu].iter().map(|w| w * w).sum::<f64>();
+        let neg_sq: f64 = raw[mu..].iter().map(|w| w * w).sum();
+        let mueff_neg = if neg_sq > 0.0 { neg_sum.powi(2) / neg_sq } else { 0.0 };
         let cc = (4.0 + mueff / nf) / (nf + 4.0 + 2.0 * mueff / nf);
         let cs = (mueff + 2.0) / (nf + mueff + 5.0);
         let c1 = 2.0 / ((nf + 1.3).powi(2) + mueff);
         let cmu = (1.0 - c1).min(2.0 * (mueff - 2.0 + 1.0 / mueff) / ((nf + 2.0).powi(2) + mueff));
+        let alpha_neg = (1.0 + c1 / cmu)
+            .min(1.0 + 2.0 * mueff_neg / (mueff + 2.0))
+            .min((1.0 - c1 - cmu) / (nf * cmu));
+        let weights: Vec<f64> = raw
+            .iter()
+            .map(|&w| if w >= 0.0 { w / pos_sum } else { w * alpha_neg / neg_sum })
+            .collect();
         let ds = 1.0 + 2.0 * (((mueff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + cs;
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
         let mean = match &bounds {
@@ -184,11 +195,10 @@ impl Optimizer for CmaEs {
         let old = self.mean.clone();
         let ys: Vec<DVector<f64>> = order
             .iter()
-            .take(self.weights.len())
             .map(|&i| (&points[i] - &old) / self.sigma)
             .collect();
         let mut yw = DVector::zeros(self.n);
-        for (w, y) in self.weights.iter().zip(&ys) {
+        for (w, y) in self.weights.iter().zip(&ys).filter(|(w, _)| **w > 0.0) {
             yw += y * *w;
         }
         self.mean = &old + &yw * self.sigma;
@@ -204,11 +214,19 @@ impl Optimizer for CmaEs {
         let hs = if hsig { 1.0 } else { 0.0 };
         self.pc = &self.pc * (1.0 - self.cc) + &yw * (hs * (self.cc * (2.0 - self.cc) * self.mueff).sqrt());
 
+        // Rank-μ update; negative weights are rescaled by n / |C^{-1/2} y|² (tutorial eq. 46).
         let mut rank_mu = DMatrix::zeros(self.n, self.n);
-        for (w, y) in self.weights.iter().zip(&ys) {
-            rank_mu += (y * y.transpose()) * *w;
+        for (&w, y) in self.weights.iter().zip(&ys) {
+            let w = if w >= 0.0 {
+                w
+            } else {
+                let z = (self.basis.transpose() * y).component_div(&self.scales);
+                w * n / z.norm_squared().max(1e-300)
+            };
+            rank_mu += (y * y.transpose()) * w;
         }
-        let decay = 1.0 - self.c1 - self.cmu + (1.0 - hs) * self.c1 * self.cc * (2.0 - self.cc);
+        let wsum: f64 = self.weights.iter().sum();
+        let decay = 1.0 - self.c1 - self.cmu * wsum + (1.0 - hs) * self.c1 * self.cc * (2.0 - self.cc);
         self.cov = &self.cov * decay + (&self.pc * self.pc.transpose()) * self.c1 + rank_mu * self.cmu;
         self.cov = (&self.cov + self.cov.transpose()) * 0.5;
         self.sigma *= ((self.cs / self.ds) * (ps_norm / self.chi_n - 1.0)).exp();

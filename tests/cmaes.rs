@@ -1,0 +1,92 @@
+//! CMA-ES against the reference implementation's evaluation counts (pycma, default
+//! options, 10-D, x0 = 1 and sigma0 = 0.5, Rosenbrock from x0 = 0, to f < 1e-8, median of
+//! 11 seeds): sphere 1,360; ellipsoid (condition 1e6) 3,970; Rosenbrock 5,055.
+
+use nalgebra::DVector;
+use pmp::rng;
+use pmp::search::{CmaEs, CmaSettings, Optimizer};
+
+fn sphere(x: &DVector<f64>) -> f64 {
+    x.norm_squared()
+}
+
+fn ellipsoid(x: &DVector<f64>) -> f64 {
+    let n = x.len() as f64;
+    x.iter()
+        .enumerate()
+        .map(|(i, v)| 1e6f64.powf(i as f64 / (n - 1.0)) * v * v)
+        .sum()
+}
+
+fn rosenbrock(x: &DVector<f64>) -> f64 {
+    (0..x.len() - 1)
+        .map(|i| 100.0 * (x[i + 1] - x[i] * x[i]).powi(2) + (1.0 - x[i]).powi(2))
+        .sum()
+}
+
+/// Evaluations (whole generations) until the best cost is below 1e-8.
+fn evaluations(f: fn(&DVector<f64>) -> f64, x0: f64, seed: u64) -> usize {
+    let mut es = CmaEs::new(
+        DVector::from_element(10, x0),
+        0.5,
+        None,
+        &CmaSettings::default(),
+        rng::stream(seed, &[]),
+    );
+    let mut evals = 0;
+    for _ in 0..100_000 {
+        let xs = es.ask();
+        let fs: Vec<f64> = xs.iter().map(f).collect();
+        evals += xs.len();
+        if fs.iter().any(|&v| v < 1e-8) {
+            return evals;
+        }
+        es.tell(&xs, &fs);
+    }
+    panic!("no convergence");
+}
+
+fn median_evaluations(f: fn(&DVector<f64>) -> f64, x0: f64) -> usize {
+    let mut e: Vec<usize> = (0..11).map(|s| evaluations(f, x0, s)).collect();
+    e.sort();
+    e[5]
+}
+
+#[test]
+fn evaluation_counts_are_within_1_5x_of_the_reference() {
+    for (name, f, x0, reference) in [
+        ("sphere", sphere as fn(&DVector<f64>) -> f64, 1.0, 1360.0),
+        ("ellipsoid", ellipsoid, 1.0, 3970.0),
+        ("rosenbrock", rosenbrock, 0.0, 5055.0),
+    ] {
+        let m = median_evaluations(f, x0) as f64;
+        eprintln!("{name}: median {m} evaluations (reference {reference})");
+        assert!(m <= 1.5 * reference && m >= reference / 1.5, "{name}: {m} vs {reference}");
+    }
+}
+
+#[test]
+fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
+    let lo = DVector::from_element(3, 0.0);
+    let hi = DVector::from_element(3, 1.0);
+    let mut es = CmaEs::new(
+        DVector::from_element(3, 0.5),
+        0.3,
+        Some((lo, hi)),
+        &CmaSettings::default(),
+        rng::stream(3, &[]),
+    );
+    for _ in 0..50 {
+        let xs = es.ask();
+        assert!(xs.iter().all(|x| x.iter().all(|v| (0.0..=1.0).contains(v))));
+        // Non-finite costs must not break the search.
+        let fs: Vec<f64> = xs
+            .iter()
+            .enumerate()
+            .map(|(i, x)| if i % 2 == 0 { f64::NAN } else { (x - DVector::from_element(3, 0.2)).norm() })
+            .collect();
+        es.tell(&xs, &fs);
+        assert!(es.mean().iter().all(|m| m.is_finite()) && es.sigma() > 0.0);
+    }
+    assert!((es.mean() - DVector::from_element(3, 0.2)).amax() < 0.05, "mean {}", es.mean());
+}
