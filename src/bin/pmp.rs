@@ -1,1 +1,214 @@
-fn main(){}
+//! `pmp`: the command line over the engine in the `pmp` library.
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use pmp::experiments::{self, evaluate, plan, read_config, train, MethodKind, TaskKind};
+use pmp::output::OutDir;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Planning Movement Primitives: learn, evaluate and compare movement primitives whose
+/// parameters are an intrinsic cost function that a probabilistic planner (AICO) turns
+/// into a feedback controller (Rückert, Neumann, Toussaint, Maass 2013).
+#[derive(Parser, Debug)]
+#[command(name = "pmp", version, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Learn a primitive's parameters with CMA-ES in independent runs (learning curves,
+    /// policies, Table 1, summary).
+    Train(TrainArgs),
+    /// Roll a policy out many times on the noisy task (trajectories, variance, costs).
+    Evaluate(EvaluateArgs),
+    /// Run the planner once: the feedback controller (O_t, o_t) and the planned trajectory.
+    Plan(PlanArgs),
+}
+
+#[derive(Args, Debug)]
+struct Common {
+    /// Print the summary as JSON on standard output.
+    #[arg(long)]
+    json: bool,
+    /// Output folder [default: results/<command>-<task>-<method>].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+struct TrainArgs {
+    /// A TOML file of train settings (experiments/*.toml); flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The task [default: via-point].
+    #[arg(long, value_enum)]
+    task: Option<TaskKind>,
+    /// The movement primitive [default: pmp].
+    #[arg(long, value_enum)]
+    method: Option<MethodKind>,
+    /// Task noise σ (via-point: on the commanded acceleration) [default: 20].
+    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    noise: Option<f64>,
+    /// Independent learning runs [default: 15].
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    runs: Option<usize>,
+    /// Episodes (evaluated parameter vectors) per run [default: 2000].
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    episodes: Option<usize>,
+    /// Roll-outs averaged per evaluation [default: 20 with noise, 1 without].
+    #[arg(long, value_name = "K", allow_negative_numbers = true)]
+    rollouts_per_eval: Option<usize>,
+    /// Seed of every random stream [default: 1].
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    seed: Option<u64>,
+    /// Worker threads; results do not depend on it [default: all cores].
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    threads: Option<usize>,
+    /// PMP within-phase state weight κ [default: 0].
+    #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
+    kappa: Option<f64>,
+    /// CMA-ES exploration rate, relative to the parameter box [default: 0.1].
+    #[arg(long, value_name = "RATE", allow_negative_numbers = true)]
+    exploration: Option<f64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args, Debug)]
+struct EvaluateArgs {
+    /// A TOML file of evaluate settings; flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The task [default: via-point].
+    #[arg(long, value_enum)]
+    task: Option<TaskKind>,
+    /// The movement primitive [default: pmp].
+    #[arg(long, value_enum)]
+    method: Option<MethodKind>,
+    /// `optimal` (the hand-set row of the paper's Table 1) or a policy file [default: optimal].
+    #[arg(long, value_name = "optimal|FILE")]
+    policy: Option<String>,
+    /// Number of roll-outs [default: 1000].
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    rollouts: Option<usize>,
+    /// Task noise σ [default: 20].
+    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    noise: Option<f64>,
+    /// Seed of the roll-out noise [default: 1].
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
+    seed: Option<u64>,
+    /// Override the policy's within-phase state weight κ.
+    #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
+    kappa: Option<f64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args, Debug)]
+struct PlanArgs {
+    /// The task [default: via-point].
+    #[arg(long, value_enum, default_value_t = TaskKind::ViaPoint)]
+    task: TaskKind,
+    /// `optimal` (the hand-set row of the paper's Table 1) or a policy file.
+    #[arg(long, value_name = "optimal|FILE", default_value = "optimal")]
+    policy: String,
+    /// Task noise σ, for the expected cost in the summary.
+    #[arg(long, value_name = "SIGMA", default_value_t = 20.0, allow_negative_numbers = true)]
+    noise: f64,
+    /// Override the policy's within-phase state weight κ.
+    #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
+    kappa: Option<f64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+fn finish(summary: serde_json::Value, common: &Common, dir: &OutDir) -> Result<()> {
+    if common.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        eprintln!("wrote {}", dir.root().display());
+    }
+    Ok(())
+}
+
+fn train_cmd(a: TrainArgs) -> Result<()> {
+    let mut s: train::TrainSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => train::TrainSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
+    set!(task, method, noise, runs, episodes, seed, kappa, exploration);
+    if a.rollouts_per_eval.is_some() {
+        s.rollouts_per_eval = a.rollouts_per_eval;
+    }
+    if a.threads.is_some() {
+        s.threads = a.threads;
+    }
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    let result = train::run(&s, std::io::stderr().is_terminal())?;
+    let dir = OutDir::new(s.out_dir());
+    let summary = train::write(&result, &dir)?;
+    finish(summary, &a.common, &dir)
+}
+
+fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
+    let mut s: evaluate::EvaluateSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => evaluate::EvaluateSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
+    set!(task, method, policy, rollouts, noise, seed);
+    if a.kappa.is_some() {
+        s.kappa = a.kappa;
+    }
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    let result = evaluate::run(&s)?;
+    let dir = OutDir::new(s.out_dir());
+    let summary = evaluate::write(&result, &dir)?;
+    finish(summary, &a.common, &dir)
+}
+
+fn plan_cmd(a: PlanArgs) -> Result<()> {
+    experiments::require_available(a.task, MethodKind::Pmp)?;
+    let (p, task, source) = plan::run(&a.policy, a.kappa, a.noise)?;
+    let dir = OutDir::new(a.common.out.clone().unwrap_or_else(|| PathBuf::from(format!("results/plan-{}", a.task))));
+    let summary = plan::write(&p, &task, &source, &dir)?;
+    finish(summary, &a.common, &dir)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+                let _ = e.print();
+                return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand { ExitCode::from(2) } else { ExitCode::SUCCESS };
+            }
+            // One line: clap's first, which names the flag and the value.
+            let text = e.to_string();
+            eprintln!("{}", text.lines().next().unwrap_or("error: bad arguments"));
+            return ExitCode::from(2);
+        }
+    };
+    let result = match cli.command {
+        Command::Train(a) => train_cmd(a),
+        Command::Evaluate(a) => evaluate_cmd(a),
+        Command::Plan(a) => plan_cmd(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
+            ExitCode::FAILURE
+        }
+    }
+}

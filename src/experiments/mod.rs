@@ -1,1 +1,117 @@
-//! Experiments.
+//! Experiments: what the `pmp` subcommands run. Each experiment has a settings struct
+//! (from flags or an `experiments/*.toml` config), a `run` that computes, and a `write`
+//! that puts the results in a folder; nothing is written until everything is computed.
+
+pub mod evaluate;
+pub mod objective;
+pub mod plan;
+pub mod policy;
+pub mod train;
+
+use anyhow::{bail, Result};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// The tasks of the paper.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum TaskKind {
+    /// The 1-D via-point task (section 4.1).
+    ViaPoint,
+    /// The 4-link balancing robot (section 4.2).
+    Balance,
+}
+
+/// The movement primitives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum MethodKind {
+    /// Planning Movement Primitive (AICO on a learned intrinsic cost).
+    Pmp,
+    /// Dynamic Movement Primitive baseline (Pastor et al. 2009).
+    Dmp,
+}
+
+impl fmt::Display for TaskKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            TaskKind::ViaPoint => "via-point",
+            TaskKind::Balance => "balance",
+        })
+    }
+}
+
+impl fmt::Display for MethodKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            MethodKind::Pmp => "pmp",
+            MethodKind::Dmp => "dmp",
+        })
+    }
+}
+
+/// Fails with a clear message for the combinations this version cannot run yet.
+pub fn require_available(task: TaskKind, method: MethodKind) -> Result<()> {
+    match (task, method) {
+        (TaskKind::ViaPoint, MethodKind::Pmp) => Ok(()),
+        (t, m) => bail!("task '{t}' with method '{m}' is not available in this version of pmp (only via-point with pmp)"),
+    }
+}
+
+/// How a result was made: written into every summary and policy file.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct Provenance {
+    /// The `pmp` version.
+    pub pmp_version: String,
+    /// The subcommand.
+    pub command: String,
+    /// The seed.
+    pub seed: u64,
+}
+
+impl Provenance {
+    /// This build's provenance for `command` and `seed`.
+    pub fn new(command: &str, seed: u64) -> Self {
+        Self {
+            pmp_version: env!("CARGO_PKG_VERSION").to_string(),
+            command: command.to_string(),
+            seed,
+        }
+    }
+}
+
+/// Reads a TOML config file into a settings struct, naming the file in every error.
+pub fn read_config<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("cannot read config file {}: {e}", path.display()))?;
+    toml::from_str(&text).map_err(|e| {
+        let msg = e.message().to_string();
+        anyhow::anyhow!("malformed config file {}: {msg}", path.display())
+    })
+}
+
+/// The parameter box of a primitive on a task.
+pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamSpace {
+    match (task, method) {
+        (TaskKind::ViaPoint, MethodKind::Pmp) => crate::primitives::ViaPointPmp::space(),
+        // Only reached after `require_available`, which refuses these.
+        _ => crate::search::ParamSpace::new(&[], &[], &[]),
+    }
+}
+
+/// A via-point PMP from `--policy`: `optimal` (the hand-set row of Table 1) or a policy
+/// file; returns the PMP, its κ and a description of where it came from.
+pub fn load_via_point_pmp(policy: &str, kappa: Option<f64>) -> Result<(crate::primitives::ViaPointPmp, f64, String)> {
+    use crate::primitives::ViaPointPmp;
+    if let Some(k) = kappa {
+        if !(k >= 0.0 && k.is_finite()) {
+            bail!("--kappa must be a finite number >= 0, not {k}");
+        }
+    }
+    if policy == "optimal" {
+        return Ok((ViaPointPmp::handset_optimal(), kappa.unwrap_or(0.0), "optimal (hand-set, Table 1)".into()));
+    }
+    let (file, theta) = policy::PolicyFile::load(Path::new(policy), TaskKind::ViaPoint, MethodKind::Pmp, &ViaPointPmp::space())?;
+    Ok((ViaPointPmp::from_slice(&theta), kappa.unwrap_or(file.kappa), policy.to_string()))
+}

@@ -8,8 +8,9 @@ use nalgebra::{Vector1, Vector2};
 
 /// `θ = [d^[1], g^[1], r^[1] (2), h^[1], r^[2] (2), h^[2]]`, the paper's "8 = 2 + 3 + 3".
 ///
-/// `d^[1]` is in seconds; the via-point's time index is `round(d^[1] / Δt)` (so the
-/// hand-set `d = 0.3` is the via-point at `x_30`). `g^[1]` is a position (the via-point's
+/// `d^[1]` is in seconds; the via-point's time index is `d^[1] / Δt` (so the hand-set
+/// `d = 0.3` is the via-point at `x_30`); between whole indices its cost is shared by the
+/// two neighbouring steps (see [`Phase::end`]). `g^[1]` is a position (the via-point's
 /// velocity target is 0 and not learned). `r` and `h` are log10 precisions:
 /// `R^[i] = diag(10^r^[i])`, `H^[i] = diag(10^h^[i])`. The second phase ends at T at the
 /// task's target `[g_T, 0]`.
@@ -68,9 +69,10 @@ impl ViaPointPmp {
         Self { theta: t }
     }
 
-    /// The 1-based time index of the via-point for this task.
-    pub fn via_index(&self, task: &ViaPointTask) -> usize {
-        ((self.theta[0] / task.dt).round() as usize).clamp(2, task.horizon - 1)
+    /// The via-point's time as a 1-based (fractional) time index: `d^[1] / Δt`, kept
+    /// inside `[2, T - 1]`.
+    pub fn via_index(&self, task: &ViaPointTask) -> f64 {
+        (self.theta[0] / task.dt).clamp(2.0, (task.horizon - 1) as f64)
     }
 
     /// The intrinsic cost for `task`, with within-phase state weight `kappa`.
@@ -80,13 +82,13 @@ impl ViaPointPmp {
         ViaPointCost {
             phases: vec![
                 Phase {
-                    end: self.via_index(task) - 1,
+                    end: self.via_index(task) - 1.0,
                     target: Vector2::new(t[1], 0.0),
                     precision: Vector2::new(p(t[2]), p(t[3])),
                     control: Vector1::new(p(t[4])),
                 },
                 Phase {
-                    end: task.horizon - 1,
+                    end: (task.horizon - 1) as f64,
                     target: Vector2::new(task.target, 0.0),
                     precision: Vector2::new(p(t[5]), p(t[6])),
                     control: Vector1::new(p(t[7])),

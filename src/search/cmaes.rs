@@ -2,8 +2,9 @@
 //! tutorial ("The CMA Evolution Strategy: A Tutorial", 2016), ask/tell, box bounds and a
 //! local seeded random stream.
 //!
-//! Bounds are handled by projection: a sampled point outside the box is clipped onto it,
-//! and that clipped point is both evaluated and told (its step `y = (x - m) / σ` enters
+//! Bounds are handled by resampling, then projection: a sampled point outside the box is
+//! drawn again (up to [`CmaEs::RESAMPLES`] times), and if it is still outside, clipped onto
+//! the box. The point returned is both evaluated and told (its step `y = (x - m) / σ` enters
 //! the update), so the algorithm never learns from a point it did not evaluate.
 //!
 //! Numerical breakdown (a non-finite or non-positive-definite covariance, or a condition
@@ -59,6 +60,9 @@ pub struct CmaEs {
 }
 
 impl CmaEs {
+    /// How often a sample outside the bounds is drawn again before it is projected.
+    pub const RESAMPLES: usize = 20;
+
     /// A new run from mean `x0` with step size `sigma0`, optionally bounded, drawing from `rng`.
     pub fn new(
         x0: DVector<f64>,
@@ -152,6 +156,24 @@ impl CmaEs {
         self.sigma = self.sigma0;
     }
 
+    /// One sample `m + σ B D z`; outside the box it is resampled up to
+    /// [`CmaEs::RESAMPLES`] times, then projected onto the box.
+    fn sample(&mut self) -> DVector<f64> {
+        let mut tries = 0;
+        loop {
+            let z = DVector::from_fn(self.n, |i, _| self.scales[i] * self.rng.normal());
+            let x = &self.mean + (&self.basis * z) * self.sigma;
+            let Some((lo, hi)) = &self.bounds else {
+                return x;
+            };
+            let inside = x.iter().zip(lo.iter().zip(hi.iter())).all(|(v, (l, h))| v >= l && v <= h);
+            tries += 1;
+            if inside || tries > Self::RESAMPLES {
+                return x.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h));
+            }
+        }
+    }
+
     /// Recomputes `B` and `D` from `C`; false when `C` has broken down.
     fn decompose(&mut self) -> bool {
         if !self.cov.iter().all(|c| c.is_finite()) {
@@ -173,16 +195,7 @@ impl CmaEs {
 
 impl Optimizer for CmaEs {
     fn ask(&mut self) -> Vec<DVector<f64>> {
-        (0..self.lambda)
-            .map(|_| {
-                let z = DVector::from_fn(self.n, |i, _| self.scales[i] * self.rng.normal());
-                let x = &self.mean + (&self.basis * z) * self.sigma;
-                match &self.bounds {
-                    Some((lo, hi)) => x.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h)),
-                    None => x,
-                }
-            })
-            .collect()
+        (0..self.lambda).map(|_| self.sample()).collect()
     }
 
     fn tell(&mut self, points: &[DVector<f64>], costs: &[f64]) {

@@ -161,6 +161,21 @@ impl ViaPointTask {
         total
     }
 
+    /// The exact position variance of the closed loop at every state `x_1 .. x_T`.
+    pub fn closed_loop_variance(&self, controller: &LinearFeedback<2, 1>) -> Vec<f64> {
+        let lin = self.plant().linearise(&Vector2::zeros(), &Vector1::zeros());
+        let (a, b) = (lin.a_mat, lin.b_mat);
+        let mut cov = Matrix2::zeros();
+        let mut out = Vec::with_capacity(self.horizon);
+        out.push(0.0);
+        for k in 0..self.horizon - 1 {
+            let acl = a + b * controller.gains[k];
+            cov = acl * cov * acl.transpose() + b * b.transpose() * (self.noise * self.noise);
+            out.push(cov[(0, 0)]);
+        }
+        out
+    }
+
     /// The extrinsic cost written as a per-step quadratic cost (possible on this task): the
     /// via-point term on position only, the target terms, the control term.
     pub fn extrinsic_stage_cost(&self) -> ViaPointCost<2, 1> {
@@ -168,13 +183,13 @@ impl ViaPointTask {
         ViaPointCost {
             phases: vec![
                 Phase {
-                    end: self.via_index - 1,
+                    end: (self.via_index - 1) as f64,
                     target: Vector2::new(self.via_point, 0.0),
                     precision: Vector2::new(self.w_via_point, 0.0),
                     control,
                 },
                 Phase {
-                    end: self.horizon - 1,
+                    end: (self.horizon - 1) as f64,
                     target: Vector2::new(self.target, 0.0),
                     precision: Vector2::new(self.w_target_position, self.w_target_velocity),
                     control,

@@ -1,0 +1,227 @@
+//! `pmp evaluate`: roll a policy out many times on the noisy task (paper Figure 3).
+//!
+//! Roll-out `i` draws its noise from stream `(seed, EVAL_NOISE, i)`, so two policies
+//! evaluated with the same seed meet the same noise.
+
+use super::{load_via_point_pmp, require_available, MethodKind, Provenance, TaskKind};
+use crate::output::{mean_std, num, plot, OutDir};
+use crate::planner::AicoSettings;
+use crate::rng::{self, purpose};
+use crate::tasks::{via_point::COST_LABELS, Rollout, ViaPointTask};
+use anyhow::{bail, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use std::path::PathBuf;
+
+/// Settings of `pmp evaluate`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvaluateSettings {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// `optimal` or a policy file.
+    pub policy: String,
+    /// Number of roll-outs.
+    pub rollouts: usize,
+    /// The task's noise σ.
+    pub noise: f64,
+    /// The seed of the roll-out noise.
+    pub seed: u64,
+    /// Overrides the policy's κ.
+    pub kappa: Option<f64>,
+    /// Output folder; `None`: `results/evaluate-<task>-<method>`.
+    pub out: Option<PathBuf>,
+}
+
+impl Default for EvaluateSettings {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::ViaPoint,
+            method: MethodKind::Pmp,
+            policy: "optimal".into(),
+            rollouts: 1000,
+            noise: 20.0,
+            seed: 1,
+            kappa: None,
+            out: None,
+        }
+    }
+}
+
+impl EvaluateSettings {
+    /// The output folder in force.
+    pub fn out_dir(&self) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("results/evaluate-{}-{}", self.task, self.method)))
+    }
+}
+
+/// The roll-outs of one evaluation.
+pub struct EvaluateResult {
+    /// The settings used.
+    pub settings: EvaluateSettings,
+    /// Where the policy came from.
+    pub source: String,
+    /// The roll-outs.
+    pub rollouts: Vec<Rollout<2, 1, 3>>,
+    /// The exact expected cost of the controller.
+    pub expected_cost: f64,
+    /// The exact position variance of the closed loop at every step.
+    pub exact_variance: Vec<f64>,
+    /// The task.
+    pub task: ViaPointTask,
+}
+
+/// Plans the policy once and rolls it out.
+pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
+    require_available(settings.task, settings.method)?;
+    if settings.rollouts == 0 {
+        bail!("--rollouts must be at least 1");
+    }
+    let task = ViaPointTask { noise: settings.noise, ..ViaPointTask::default() };
+    task.validate().map_err(anyhow::Error::msg)?;
+    let (pmp, kappa, source) = load_via_point_pmp(&settings.policy, settings.kappa)?;
+    let plan = pmp.plan(&task, kappa, &AicoSettings::default())?;
+    let rollouts = (0..settings.rollouts)
+        .map(|i| task.rollout(&plan.controller, &mut rng::stream(settings.seed, &[purpose::EVAL_NOISE, i as u64])))
+        .collect();
+    Ok(EvaluateResult {
+        settings: settings.clone(),
+        source,
+        rollouts,
+        expected_cost: task.expected_cost(&plan.controller),
+        exact_variance: task.closed_loop_variance(&plan.controller),
+        task,
+    })
+}
+
+/// The paper's figures for the optimal policies (Figure 3).
+fn paper_reference(noise: f64, policy: &str) -> Value {
+    if noise == 20.0 && policy == "optimal" {
+        json!({"cost_mean": 1173.0, "cost_std": 596.0, "source": "section 4.1.1 (optimal PMP, 1000 roll-outs)"})
+    } else if noise == 20.0 {
+        json!({"best_learned_cost": "1190 +- 584", "optimal_cost": "1173 +- 596", "source": "section 4.1.2"})
+    } else if noise == 0.0 {
+        json!({"optimum": 639.6, "handset_optimal": 640.9, "source": "shared/spec/via-point.md"})
+    } else {
+        Value::Null
+    }
+}
+
+/// Per-step mean and variance of the position over roll-outs.
+pub fn position_moments(rollouts: &[Rollout<2, 1, 3>]) -> (Vec<f64>, Vec<f64>) {
+    let steps = rollouts[0].states.len();
+    (0..steps)
+        .map(|k| {
+            let col: Vec<f64> = rollouts.iter().map(|r| r.states[k][0]).collect();
+            let (m, sd) = mean_std(&col);
+            (m, sd * sd)
+        })
+        .unzip()
+}
+
+/// Writes every output of an evaluation into `dir`; returns the summary.
+pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
+    let s = &result.settings;
+    let task = &result.task;
+    dir.write_csv(
+        "rollouts.csv",
+        &["rollout", "t", "phi", "phidot", "u"],
+        result.rollouts.iter().enumerate().flat_map(|(i, r)| {
+            r.states.iter().enumerate().map(move |(k, x)| {
+                let u = r.controls.get(k).map_or(String::new(), |u| num(u[0]));
+                [i.to_string(), (k + 1).to_string(), num(x[0]), num(x[1]), u]
+            })
+        }),
+    )?;
+    let mut header = vec!["rollout", "cost"];
+    header.extend(COST_LABELS);
+    dir.write_csv(
+        "costs.csv",
+        &header,
+        result.rollouts.iter().enumerate().map(|(i, r)| {
+            let mut row = vec![i.to_string(), num(r.cost.total())];
+            row.extend(r.cost.values.iter().map(|v| num(*v)));
+            row
+        }),
+    )?;
+
+    let t: Vec<f64> = (0..task.horizon).map(|k| (k + 1) as f64).collect();
+    let markers = vec![
+        plot::Marker { label: format!("via-point ({}, {})", task.via_index, task.via_point), x: task.via_index as f64, y: task.via_point },
+        plot::Marker { label: format!("target ({}, {})", task.horizon, task.target), x: task.horizon as f64, y: task.target },
+    ];
+    let (mean, var) = position_moments(&result.rollouts);
+    let shown: Vec<(Vec<f64>, Vec<f64>)> = result
+        .rollouts
+        .iter()
+        .take(100)
+        .map(|r| (t.clone(), r.states.iter().map(|x| x[0]).collect()))
+        .collect();
+    dir.write_png("trajectories.png", |p| {
+        plot::lines(
+            p,
+            &plot::Axes {
+                title: format!("PMP, {} of {} roll-outs (σ = {})", shown.len(), result.rollouts.len(), s.noise),
+                x_label: "time index t".into(),
+                y_label: "position φ".into(),
+                log_y: false,
+            },
+            &[plot::Band { label: "mean".into(), x: t.clone(), y: mean.clone(), spread: None }],
+            &shown,
+            &markers,
+        )
+    })?;
+    dir.write_png("variance.png", |p| {
+        plot::lines(
+            p,
+            &plot::Axes {
+                title: format!("PMP, position variance over {} roll-outs (σ = {})", result.rollouts.len(), s.noise),
+                x_label: "time index t".into(),
+                y_label: "variance of φ".into(),
+                log_y: false,
+            },
+            &[
+                plot::Band { label: "roll-outs".into(), x: t.clone(), y: var.clone(), spread: None },
+                plot::Band { label: "exact (closed loop)".into(), x: t.clone(), y: result.exact_variance.clone(), spread: None },
+            ],
+            &[],
+            &[],
+        )
+    })?;
+    dir.write_csv(
+        "variance.csv",
+        &["t", "mean_phi", "var_phi", "exact_var_phi"],
+        (0..task.horizon).map(|k| [(k + 1).to_string(), num(mean[k]), num(var[k]), num(result.exact_variance[k])]),
+    )?;
+
+    let costs: Vec<f64> = result.rollouts.iter().map(|r| r.cost.total()).collect();
+    let (m, sd) = mean_std(&costs);
+    let components: serde_json::Map<String, Value> = COST_LABELS
+        .iter()
+        .enumerate()
+        .map(|(j, l)| {
+            let col: Vec<f64> = result.rollouts.iter().map(|r| r.cost.values[j]).collect();
+            (l.to_string(), json!(mean_std(&col).0))
+        })
+        .collect();
+    let summary = json!({
+        "task": s.task,
+        "method": s.method,
+        "policy": result.source,
+        "cost_mean": m,
+        "cost_std": sd,
+        "cost_sem": sd / (costs.len() as f64).sqrt(),
+        "rollouts": costs.len(),
+        "components_mean": components,
+        "expected_cost_exact": result.expected_cost,
+        "paper": paper_reference(s.noise, &s.policy),
+        "settings": s,
+        "provenance": Provenance::new("evaluate", s.seed),
+    });
+    dir.write_json("summary.json", &summary)?;
+    Ok(summary)
+}

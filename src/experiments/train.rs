@@ -1,0 +1,422 @@
+//! `pmp train`: independent learning runs of a primitive on a task, in parallel.
+//!
+//! Run `r` draws its search noise from stream `(seed, SEARCH, r)` and the task noise of
+//! roll-out `i` of episode `e` from `(seed, TRAIN_NOISE, r, e, i)`, so the results do not
+//! depend on the number of threads. An episode is one evaluated parameter vector (the
+//! mean cost of `rollouts_per_eval` roll-outs); `learning_curve.csv` holds every one.
+//!
+//! The task noise is common to a generation: every candidate of CMA-ES generation `g`
+//! meets the same noise (stream `(seed, TRAIN_NOISE, r, g, i)`), so that candidates are
+//! ranked on their merit rather than on their luck (common random numbers). Without it,
+//! at σ = 20 and 20 roll-outs per evaluation, CMA-ES stalls at d ≈ 0.26 with policies
+//! about 6 % above the optimum.
+//!
+//! A run's learned policy is the final mean of its search distribution; the best
+//! evaluated point is reported too, but with noise its cost is an optimistic estimate.
+
+use super::objective::{Objective, ViaPointPmpObjective};
+use super::policy::PolicyFile;
+use super::{require_available, MethodKind, Provenance, TaskKind};
+use crate::output::{mean_std, median, num, plot, OutDir};
+use crate::primitives::ViaPointPmp;
+use crate::rng::{self, purpose};
+use crate::search::{learn, CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer};
+use crate::tasks::ViaPointTask;
+use anyhow::{bail, Result};
+use nalgebra::DVector;
+use serde::{Deserialize, Serialize};
+use serde_json::{json, Value};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+/// Settings of `pmp train`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSettings {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// The task's noise σ (via-point: on the commanded acceleration).
+    pub noise: f64,
+    /// Independent learning runs.
+    pub runs: usize,
+    /// Episodes (evaluated parameter vectors) per run.
+    pub episodes: usize,
+    /// Roll-outs averaged per evaluation; `None`: 20 with noise, 1 without (the paper's).
+    pub rollouts_per_eval: Option<usize>,
+    /// The seed of every random stream.
+    pub seed: u64,
+    /// Worker threads (does not change the results); `None`: all cores.
+    pub threads: Option<usize>,
+    /// The PMP's within-phase state weight κ.
+    pub kappa: f64,
+    /// CMA-ES exploration rate, relative to the width of the parameter box.
+    pub exploration: f64,
+    /// CMA-ES settings.
+    pub cma: CmaSettings,
+    /// Output folder; `None`: `results/train-<task>-<method>`.
+    pub out: Option<PathBuf>,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::ViaPoint,
+            method: MethodKind::Pmp,
+            noise: 20.0,
+            runs: 15,
+            episodes: 2000,
+            rollouts_per_eval: None,
+            seed: 1,
+            threads: None,
+            kappa: 0.0,
+            exploration: 0.1,
+            cma: CmaSettings::default(),
+            out: None,
+        }
+    }
+}
+
+impl TrainSettings {
+    /// The roll-outs per evaluation in force.
+    pub fn rollouts(&self) -> usize {
+        self.rollouts_per_eval.unwrap_or(if self.noise > 0.0 { 20 } else { 1 })
+    }
+
+    /// The output folder in force.
+    pub fn out_dir(&self) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("results/train-{}-{}", self.task, self.method)))
+    }
+
+    /// Checks the settings, naming the first that is off.
+    pub fn validate(&self) -> Result<()> {
+        require_available(self.task, self.method)?;
+        if self.runs == 0 {
+            bail!("--runs must be at least 1");
+        }
+        if self.episodes == 0 {
+            bail!("--episodes must be at least 1");
+        }
+        if self.rollouts() == 0 {
+            bail!("--rollouts-per-eval must be at least 1");
+        }
+        if self.threads == Some(0) {
+            bail!("--threads must be at least 1");
+        }
+        if !(self.noise >= 0.0 && self.noise.is_finite()) {
+            bail!("--noise must be a finite number >= 0, not {}", self.noise);
+        }
+        if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
+            bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
+        }
+        if !(self.exploration > 0.0 && self.exploration <= 1.0) {
+            bail!("--exploration must be in (0, 1], not {}", self.exploration);
+        }
+        if self.cma.population.is_some_and(|p| p < 2) {
+            bail!("the CMA-ES population must be at least 2");
+        }
+        Ok(())
+    }
+}
+
+/// One learning run's outcome.
+#[derive(Clone, Debug)]
+pub struct RunResult {
+    /// The cost of every episode.
+    pub costs: Vec<f64>,
+    /// The best evaluated parameters (natural units): biased towards lucky noise when
+    /// the task is noisy.
+    pub best_theta: Vec<f64>,
+    /// The best cost.
+    pub best_cost: f64,
+    /// The search distribution's final mean (natural units): the run's learned policy.
+    pub final_mean: Vec<f64>,
+    /// Episodes until the best cost came within 1 % of the optimum.
+    pub episodes_to_1pct: Option<usize>,
+}
+
+/// All runs of one `train`.
+#[derive(Clone, Debug)]
+pub struct TrainResult {
+    /// The settings used.
+    pub settings: TrainSettings,
+    /// The runs, in run order.
+    pub runs: Vec<RunResult>,
+    /// The task's optimal expected cost at this noise level, if known.
+    pub optimum: Option<f64>,
+    /// Parameter names.
+    pub names: Vec<String>,
+}
+
+struct Progress<'a>(&'a indicatif::ProgressBar);
+
+impl Observer for Progress<'_> {
+    fn observe(&mut self, _e: &Evaluation<'_>) {
+        self.0.inc(1);
+    }
+}
+
+/// The objective `settings` describe.
+pub fn objective(settings: &TrainSettings) -> Result<ViaPointPmpObjective> {
+    let task = ViaPointTask { noise: settings.noise, ..ViaPointTask::default() };
+    task.validate().map_err(anyhow::Error::msg)?;
+    Ok(ViaPointPmpObjective::new(task, settings.kappa, settings.rollouts(), settings.exploration))
+}
+
+/// One learning run of CMA-ES on `obj`.
+pub fn run_one(obj: &dyn Objective, settings: &TrainSettings, run: usize, progress: &indicatif::ProgressBar) -> RunResult {
+    let space = obj.space().clone();
+    let n = space.dim();
+    let bounds = (DVector::zeros(n), DVector::from_element(n, 1.0));
+    let mut es = CmaEs::new(
+        space.to_unit(&obj.initial()),
+        obj.exploration(),
+        Some(bounds),
+        &settings.cma,
+        rng::stream(settings.seed, &[purpose::SEARCH, run as u64]),
+    );
+    let lambda = es.population();
+    let mut rec = CurveRecorder::default();
+    let mut bar = Progress(progress);
+    let seed = settings.seed;
+    learn(
+        &mut es,
+        |episode, z| {
+            let theta = space.from_unit(z);
+            obj.evaluate(&theta, &|i| {
+                rng::stream(seed, &[purpose::TRAIN_NOISE, run as u64, ((episode - 1) / lambda) as u64, i as u64])
+            })
+        },
+        settings.episodes,
+        &mut [&mut rec, &mut bar],
+    );
+    let (best_z, best_cost) = rec.best.clone().expect("at least one episode");
+    let episodes_to_1pct = obj.optimum().and_then(|opt| {
+        let mut best = f64::INFINITY;
+        rec.costs.iter().position(|&c| {
+            best = best.min(c);
+            best <= 1.01 * opt
+        })
+    });
+    RunResult {
+        costs: rec.costs,
+        best_theta: space.from_unit(&best_z),
+        best_cost,
+        final_mean: space.from_unit(&es.mean()),
+        episodes_to_1pct: episodes_to_1pct.map(|p| p + 1),
+    }
+}
+
+/// Runs every learning run (in parallel over `threads`), with a progress bar.
+pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult> {
+    settings.validate()?;
+    let obj = objective(settings)?;
+    let threads = settings
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .min(settings.runs);
+    let bar = if show_progress {
+        let b = indicatif::ProgressBar::new((settings.runs * settings.episodes) as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("train {bar:40} {pos}/{len} episodes [{elapsed} < {eta}]")
+                .expect("valid template"),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<Option<RunResult>>> = Mutex::new(vec![None; settings.runs]);
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| loop {
+                let r = next.fetch_add(1, Ordering::SeqCst);
+                if r >= settings.runs {
+                    break;
+                }
+                let res = run_one(&obj, settings, r, &bar);
+                results.lock().expect("no worker panics")[r] = Some(res);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let runs = results
+        .into_inner()
+        .expect("no worker panics")
+        .into_iter()
+        .map(|r| r.expect("every run finished"))
+        .collect();
+    Ok(TrainResult {
+        settings: settings.clone(),
+        runs,
+        optimum: obj.optimum(),
+        names: obj.space().names.clone(),
+    })
+}
+
+/// The paper's figures for a via-point PMP training at this noise level.
+fn paper_reference(noise: f64) -> Value {
+    if noise == 0.0 {
+        json!({"final_cost_mean": 639.6, "final_cost_std": 0.01, "source": "section 4.1.2, Figure 4A"})
+    } else if noise == 20.0 {
+        json!({"final_cost_mean": 1034.0, "final_cost_std": 1.46, "best_policy_1000_rollouts": "1190 +- 584",
+               "source": "section 4.1.2, Figure 4B (20 roll-outs per evaluation)"})
+    } else {
+        Value::Null
+    }
+}
+
+/// Table 1 of the paper, as printed: (mean, std) per first-via-point parameter.
+fn paper_table1(noise: f64) -> Option<[(&'static str, &'static str); 5]> {
+    if noise == 0.0 {
+        Some([("0.29", "0.01"), ("-0.27", "0.03"), ("4.08", "4.18"), ("-0.8", "-0.77"), ("-3.05", "-4")])
+    } else if noise == 20.0 {
+        Some([("0.29", "0.01"), ("-0.23", "0.05"), ("4.93", "5.29"), ("-0.31", "-0.12"), ("-2.85", "-3")])
+    } else {
+        None
+    }
+}
+
+/// The best-so-far cost of every run at every episode.
+pub fn best_so_far(costs: &[f64]) -> Vec<f64> {
+    let mut best = f64::INFINITY;
+    costs.iter().map(|&c| {
+        best = best.min(c);
+        best
+    }).collect()
+}
+
+/// Writes every output of a training into `dir`; returns the summary.
+pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
+    let s = &result.settings;
+    let prov = Provenance::new("train", s.seed);
+    let episodes = s.episodes;
+
+    // Learning curves.
+    dir.write_csv(
+        "learning_curve.csv",
+        &["run", "episode", "cost"],
+        result.runs.iter().enumerate().flat_map(|(r, run)| {
+            run.costs.iter().enumerate().map(move |(e, c)| [r.to_string(), (e + 1).to_string(), num(*c)])
+        }),
+    )?;
+    let bests: Vec<Vec<f64>> = result.runs.iter().map(|r| best_so_far(&r.costs)).collect();
+    let per_episode: Vec<(f64, f64, f64, f64)> = (0..episodes)
+        .map(|e| {
+            let col: Vec<f64> = bests.iter().map(|b| b[e]).collect();
+            let (m, sd) = mean_std(&col);
+            let lo = col.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = col.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            (m, sd, lo, hi)
+        })
+        .collect();
+    dir.write_csv(
+        "learning_curve_summary.csv",
+        &["episode", "best_mean", "best_std", "best_min", "best_max"],
+        per_episode
+            .iter()
+            .enumerate()
+            .map(|(e, (m, sd, lo, hi))| [(e + 1).to_string(), num(*m), num(*sd), num(*lo), num(*hi)]),
+    )?;
+
+    // Policies.
+    let mut runs_json = vec![];
+    for (r, run) in result.runs.iter().enumerate() {
+        let name = format!("policies/run_{r:02}.json");
+        let mut p = prov.clone();
+        p.command = format!("train run {r}");
+        dir.write_json(
+            &name,
+            &PolicyFile::new(s.task, s.method, &super::policy_space(s.task, s.method), &run.final_mean, s.kappa, Some(run.best_cost), p),
+        )?;
+        runs_json.push(json!({
+            "run": r,
+            "best_cost": run.best_cost,
+            "episodes_to_1pct": run.episodes_to_1pct,
+            "params_file": name,
+            "params": result.names.iter().cloned().zip(run.final_mean.iter().map(|v| json!(v)))
+                .collect::<serde_json::Map<String, Value>>(),
+            "best_evaluated_params": result.names.iter().cloned().zip(run.best_theta.iter().map(|v| json!(v)))
+                .collect::<serde_json::Map<String, Value>>(),
+        }));
+    }
+    let best_run = (0..result.runs.len())
+        .min_by(|&a, &b| result.runs[a].best_cost.total_cmp(&result.runs[b].best_cost))
+        .expect("at least one run");
+    let best = &result.runs[best_run];
+    dir.write_json(
+        "best_policy.json",
+        &PolicyFile::new(s.task, s.method, &super::policy_space(s.task, s.method), &best.final_mean, s.kappa, Some(best.best_cost), prov.clone()),
+    )?;
+
+    // Table 1: the learned first via-point over runs.
+    let handset = ViaPointPmp::handset_optimal().theta;
+    let paper = paper_table1(s.noise);
+    dir.write_csv(
+        "table1.csv",
+        &["parameter", "mean", "std", "handset_optimal", "paper_mean", "paper_std"],
+        (0..5).map(|i| {
+            let col: Vec<f64> = result.runs.iter().map(|r| r.final_mean[i]).collect();
+            let (m, sd) = mean_std(&col);
+            let (pm, ps) = paper.map_or(("", ""), |p| p[i]);
+            [result.names[i].clone(), num(m), num(sd), num(handset[i]), pm.to_string(), ps.to_string()]
+        }),
+    )?;
+
+    // The learning-curve picture.
+    let x: Vec<f64> = (1..=episodes).map(|e| e as f64).collect();
+    let mut bands = vec![plot::Band {
+        label: format!("PMP-CMA, {} runs (mean ± std of best so far)", result.runs.len()),
+        x: x.clone(),
+        y: per_episode.iter().map(|p| p.0).collect(),
+        spread: Some(per_episode.iter().map(|p| p.1).collect()),
+    }];
+    if let Some(opt) = result.optimum {
+        bands.push(plot::Band {
+            label: format!("optimum {opt:.1}"),
+            x: vec![1.0, episodes as f64],
+            y: vec![opt, opt],
+            spread: None,
+        });
+    }
+    dir.write_png("learning_curve.png", |p| {
+        plot::lines(
+            p,
+            &plot::Axes {
+                title: format!("{} {}: learning curve (σ = {}, {} roll-outs per evaluation)", s.task, s.method, s.noise, s.rollouts()),
+                x_label: "episode".into(),
+                y_label: "cost (log scale)".into(),
+                log_y: true,
+            },
+            &bands,
+            &[],
+            &[],
+        )
+    })?;
+
+    let finals: Vec<f64> = bests.iter().map(|b| b[episodes - 1]).collect();
+    let (fm, fsd) = mean_std(&finals);
+    let e1: Vec<f64> = result.runs.iter().filter_map(|r| r.episodes_to_1pct.map(|e| e as f64)).collect();
+    let summary = json!({
+        "task": s.task,
+        "method": s.method,
+        "final_cost_mean": fm,
+        "final_cost_std": fsd,
+        "optimum": result.optimum,
+        "episodes_to_1pct_median": median(&e1),
+        "runs_within_1pct": e1.len(),
+        "best_run": best_run,
+        "best_policy_file": "best_policy.json",
+        "runs": runs_json,
+        "paper": paper_reference(s.noise),
+        "settings": s,
+        "rollouts_per_eval": s.rollouts(),
+        "provenance": prov,
+    });
+    dir.write_json("summary.json", &summary)?;
+    Ok(summary)
+}

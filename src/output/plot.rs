@@ -1,0 +1,197 @@
+//! PNG plots drawn with plotters. Text uses DejaVu Sans embedded in the binary, so no
+//! system font or library is needed.
+
+use anyhow::{anyhow, Result};
+use plotters::prelude::*;
+use std::path::Path;
+use std::sync::Once;
+
+const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+const FAMILY: &str = "pmp-sans";
+static REGISTER: Once = Once::new();
+
+fn font() -> &'static str {
+    REGISTER.call_once(|| {
+        // The font is a compile-time constant; a failure here is a build defect.
+        plotters::style::register_font(FAMILY, FontStyle::Normal, FONT)
+            .map_err(|_| ())
+            .expect("the embedded font is valid");
+    });
+    FAMILY
+}
+
+fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
+    anyhow!("plotting failed: {e}")
+}
+
+/// The palette, in series order.
+pub const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(23, 190, 207),
+];
+
+/// A line with an optional ± band.
+#[derive(Clone, Debug)]
+pub struct Band {
+    /// Legend label.
+    pub label: String,
+    /// x values.
+    pub x: Vec<f64>,
+    /// y values (the band's centre).
+    pub y: Vec<f64>,
+    /// Half-width of the band (none: a plain line).
+    pub spread: Option<Vec<f64>>,
+}
+
+/// A marked point (a via-point, a target).
+#[derive(Clone, Debug)]
+pub struct Marker {
+    /// Legend label.
+    pub label: String,
+    /// Position.
+    pub x: f64,
+    /// Position.
+    pub y: f64,
+}
+
+/// Axes and title of a plot.
+#[derive(Clone, Debug)]
+pub struct Axes {
+    /// Title.
+    pub title: String,
+    /// x-axis label.
+    pub x_label: String,
+    /// y-axis label.
+    pub y_label: String,
+    /// Log-scale y axis.
+    pub log_y: bool,
+}
+
+fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in values.filter(|v| v.is_finite() && (!log || *v > 0.0)) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if log {
+        let (l, h) = (lo.log10(), hi.log10().max(lo.log10() + 0.1));
+        let pad = 0.05 * (h - l);
+        (10f64.powf(l - pad), 10f64.powf(h + pad))
+    } else {
+        let pad = 0.05 * (hi - lo).max(1e-9);
+        (lo - pad, hi + pad)
+    }
+}
+
+/// Lines with ± bands (learning curves, variances), plus thin background lines
+/// (individual roll-outs) and markers.
+pub fn lines(
+    path: &Path,
+    axes: &Axes,
+    bands: &[Band],
+    background: &[(Vec<f64>, Vec<f64>)],
+    markers: &[Marker],
+) -> Result<()> {
+    let f = font();
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let xs = bands
+        .iter()
+        .flat_map(|b| b.x.iter().copied())
+        .chain(background.iter().flat_map(|b| b.0.iter().copied()))
+        .chain(markers.iter().map(|m| m.x));
+    let (x0, x1) = range(xs, false);
+    let ys = bands
+        .iter()
+        .flat_map(|b| {
+            let s = b.spread.clone().unwrap_or_else(|| vec![0.0; b.y.len()]);
+            let lo: Vec<f64> = b.y.iter().zip(&s).map(|(y, s)| y - s).collect();
+            let hi: Vec<f64> = b.y.iter().zip(&s).map(|(y, s)| y + s).collect();
+            if axes.log_y { b.y.iter().copied().chain(hi).collect::<Vec<_>>() } else { lo.into_iter().chain(hi).collect() }
+        })
+        .chain(background.iter().flat_map(|b| b.1.iter().copied()))
+        .chain(markers.iter().map(|m| m.y));
+    let (y0, y1) = range(ys, axes.log_y);
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .caption(&axes.title, (f, 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(70);
+
+    macro_rules! draw {
+        ($chart:expr, $clamp:expr) => {{
+            let mut chart = $chart;
+            chart
+                .configure_mesh()
+                .x_desc(axes.x_label.as_str())
+                .y_desc(axes.y_label.as_str())
+                .label_style((f, 14))
+                .axis_desc_style((f, 16))
+                .draw()
+                .map_err(err)?;
+            for (bx, by) in background {
+                chart
+                    .draw_series(LineSeries::new(
+                        bx.iter().zip(by).map(|(x, y)| (*x, $clamp(*y))),
+                        RGBColor(120, 120, 120).mix(0.25),
+                    ))
+                    .map_err(err)?;
+            }
+            for (i, b) in bands.iter().enumerate() {
+                let c = COLORS[i % COLORS.len()];
+                if let Some(s) = &b.spread {
+                    let upper: Vec<(f64, f64)> =
+                        b.x.iter().zip(&b.y).zip(s).map(|((x, y), s)| (*x, $clamp(y + s))).collect();
+                    let lower: Vec<(f64, f64)> =
+                        b.x.iter().zip(&b.y).zip(s).map(|((x, y), s)| (*x, $clamp(y - s))).collect();
+                    let poly: Vec<(f64, f64)> = upper.iter().copied().chain(lower.iter().rev().copied()).collect();
+                    chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2)))).map_err(err)?;
+                }
+                chart
+                    .draw_series(LineSeries::new(
+                        b.x.iter().zip(&b.y).map(|(x, y)| (*x, $clamp(*y))),
+                        c.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(b.label.as_str())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            }
+            for (i, m) in markers.iter().enumerate() {
+                let c = if i == 0 { BLACK } else { COLORS[(i + 1) % COLORS.len()] };
+                let shape = move |p: (f64, f64)| Cross::new(p, 8, c.stroke_width(3));
+                chart
+                    .draw_series(std::iter::once(shape((m.x, $clamp(m.y)))))
+                    .map_err(err)?
+                    .label(m.label.as_str())
+                    .legend(move |(x, y)| Cross::new((x + 10, y), 6, c.stroke_width(3)));
+            }
+            if !bands.is_empty() || !markers.is_empty() {
+                chart
+                    .configure_series_labels()
+                    .label_font((f, 14))
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .position(SeriesLabelPosition::UpperRight)
+                    .draw()
+                    .map_err(err)?;
+            }
+        }};
+    }
+    if axes.log_y {
+        let chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(err)?;
+        draw!(chart, |y: f64| y.max(y0));
+    } else {
+        let chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;
+        draw!(chart, |y: f64| y);
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
