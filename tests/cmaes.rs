@@ -76,7 +76,7 @@ fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
         &CmaSettings::default(),
         rng::stream(3, &[]),
     );
-    for _ in 0..50 {
+    for _ in 0..300 {
         let xs = es.ask();
         assert!(xs.iter().all(|x| x.iter().all(|v| (0.0..=1.0).contains(v))));
         // Non-finite costs must not break the search.
@@ -88,5 +88,5 @@ fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
         es.tell(&xs, &fs);
         assert!(es.mean().iter().all(|m| m.is_finite()) && es.sigma() > 0.0);
     }
-    assert!((es.mean() - DVector::from_element(3, 0.2)).amax() < 0.05, "mean {}", es.mean());
+    assert!((es.mean() - DVector::from_element(3, 0.2)).amax() < 0.02, "mean {}", es.mean());
 }
