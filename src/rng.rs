@@ -74,18 +74,24 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<f64> = (0..5).map({
-            let mut r = stream(7, &[1, 2]);
-            move |_| r.normal()
-        }).collect();
-        let b: Vec<f64> = (0..5).map({
-            let mut r = stream(7, &[1, 2]);
-            move |_| r.normal()
-        }).collect();
-        let c: Vec<f64> = (0..5).map({
-            let mut r = stream(7, &[1, 3]);
-            move |_| r.normal()
-        }).collect();
+        let a: Vec<f64> = (0..5)
+            .map({
+                let mut r = stream(7, &[1, 2]);
+                move |_| r.normal()
+            })
+            .collect();
+        let b: Vec<f64> = (0..5)
+            .map({
+                let mut r = stream(7, &[1, 2]);
+                move |_| r.normal()
+            })
+            .collect();
+        let c: Vec<f64> = (0..5)
+            .map({
+                let mut r = stream(7, &[1, 3]);
+                move |_| r.normal()
+            })
+            .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
     }

@@ -4,7 +4,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn pmp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_pmp")).args(args).output().expect("pmp runs")
+    Command::new(env!("CARGO_BIN_EXE_pmp"))
+        .args(args)
+        .output()
+        .expect("pmp runs")
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -20,16 +23,41 @@ fn json(path: &Path) -> serde_json::Value {
 #[test]
 fn evaluate_optimal_reproduces_the_spec_figures() {
     let out = scratch("eval0");
-    let o = pmp(&["evaluate", "--policy", "optimal", "--noise", "0", "--rollouts", "5", "--out", out.to_str().unwrap(), "--json"]);
+    let o = pmp(&[
+        "evaluate",
+        "--policy",
+        "optimal",
+        "--noise",
+        "0",
+        "--rollouts",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let c = s["cost_mean"].as_f64().unwrap();
     assert!((c - 640.9).abs() < 0.5, "noise-free cost {c}");
-    for f in ["rollouts.csv", "costs.csv", "trajectories.png", "variance.png", "summary.json"] {
+    for f in [
+        "rollouts.csv",
+        "costs.csv",
+        "trajectories.png",
+        "variance.png",
+        "summary.json",
+    ] {
         assert!(out.join(f).exists(), "{f} missing");
     }
     let out = scratch("eval20");
-    let o = pmp(&["evaluate", "--noise", "20", "--rollouts", "1000", "--out", out.to_str().unwrap()]);
+    let o = pmp(&[
+        "evaluate",
+        "--noise",
+        "20",
+        "--rollouts",
+        "1000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
     let s = json(&out.join("summary.json"));
     let c = s["cost_mean"].as_f64().unwrap();
@@ -40,18 +68,30 @@ fn evaluate_optimal_reproduces_the_spec_figures() {
 #[test]
 fn plan_writes_the_controller_for_every_control_step() {
     let out = scratch("plan");
-    let o = pmp(&["plan", "--task", "via-point", "--policy", "optimal", "--out", out.to_str().unwrap()]);
+    let o = pmp(&[
+        "plan",
+        "--task",
+        "via-point",
+        "--policy",
+        "optimal",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
     let text = std::fs::read_to_string(out.join("controller.csv")).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("t,O_0_0,O_0_1,o_0"));
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|v| v.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
     assert_eq!(rows.len(), 49);
     // The file is the planner's controller, written without loss.
     use pmp::planner::AicoSettings;
     use pmp::primitives::ViaPointPmp;
     use pmp::tasks::ViaPointTask;
-    let plan = ViaPointPmp::handset_optimal().plan(&ViaPointTask::default(), 0.0, &AicoSettings::default()).unwrap();
+    let plan = ViaPointPmp::handset_optimal()
+        .plan(&ViaPointTask::default(), 0.0, &AicoSettings::default())
+        .unwrap();
     for (k, r) in rows.iter().enumerate() {
         assert_eq!(r[0] as usize, k + 1);
         assert_eq!(r[1], plan.controller.gains[k][(0, 0)]);
@@ -65,7 +105,21 @@ fn plan_writes_the_controller_for_every_control_step() {
 fn train_is_the_same_whatever_the_number_of_threads() {
     let (a, b) = (scratch("thr1"), scratch("thr2"));
     for (dir, threads) in [(&a, "1"), (&b, "2")] {
-        let o = pmp(&["train", "--noise", "20", "--runs", "3", "--episodes", "150", "--seed", "9", "--threads", threads, "--out", dir.to_str().unwrap()]);
+        let o = pmp(&[
+            "train",
+            "--noise",
+            "20",
+            "--runs",
+            "3",
+            "--episodes",
+            "150",
+            "--seed",
+            "9",
+            "--threads",
+            threads,
+            "--out",
+            dir.to_str().unwrap(),
+        ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     }
     let ca = std::fs::read(a.join("learning_curve.csv")).unwrap();
@@ -79,16 +133,32 @@ fn train_is_the_same_whatever_the_number_of_threads() {
     }
     let file = a.join(s["runs"][0]["params_file"].as_str().unwrap());
     let e = scratch("thr-eval");
-    let o = pmp(&["evaluate", "--policy", file.to_str().unwrap(), "--rollouts", "3", "--out", e.to_str().unwrap()]);
+    let o = pmp(&[
+        "evaluate",
+        "--policy",
+        file.to_str().unwrap(),
+        "--rollouts",
+        "3",
+        "--out",
+        e.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["learning_curve_summary.csv", "table1.csv", "learning_curve.png", "best_policy.json"] {
+    for f in [
+        "learning_curve_summary.csv",
+        "table1.csv",
+        "learning_curve.png",
+        "best_policy.json",
+    ] {
         assert!(a.join(f).exists(), "{f} missing");
     }
 }
 
 /// Runs a bad command; it must fail with one line naming `needle`, no panic, no output.
 fn refuses(args: &[&str], needle: &str) {
-    let out = scratch(&format!("bad-{}", needle.replace(|c: char| !c.is_alphanumeric(), "")));
+    let out = scratch(&format!(
+        "bad-{}",
+        needle.replace(|c: char| !c.is_alphanumeric(), "")
+    ));
     let mut all: Vec<&str> = args.to_vec();
     let o_str = out.to_str().unwrap().to_string();
     all.extend(["--out", o_str.as_str()]);
@@ -96,8 +166,15 @@ fn refuses(args: &[&str], needle: &str) {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{args:?} succeeded");
     assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
-    assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: not one line: {err}");
-    assert!(err.contains(needle), "{args:?}: '{err}' does not name '{needle}'");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
+    assert!(
+        err.contains(needle),
+        "{args:?}: '{err}' does not name '{needle}'"
+    );
     assert!(!out.exists(), "{args:?} wrote {}", out.display());
 }
 
@@ -133,11 +210,26 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     refuses(&["train", "--episodes", "many"], "--episodes");
     refuses(&["train", "--runs", "0"], "--runs");
     refuses(&["train", "--noise", "-1"], "--noise");
-    refuses(&["train", "--config", bad_config.to_str().unwrap()], "episods");
-    refuses(&["evaluate", "--policy", "/no/such/policy.json"], "/no/such/policy.json");
-    refuses(&["evaluate", "--policy", malformed.to_str().unwrap()], "malformed");
-    refuses(&["evaluate", "--policy", other_task.to_str().unwrap()], "balance");
-    refuses(&["evaluate", "--policy", out_of_range.to_str().unwrap()], "d1");
+    refuses(
+        &["train", "--config", bad_config.to_str().unwrap()],
+        "episods",
+    );
+    refuses(
+        &["evaluate", "--policy", "/no/such/policy.json"],
+        "/no/such/policy.json",
+    );
+    refuses(
+        &["evaluate", "--policy", malformed.to_str().unwrap()],
+        "malformed",
+    );
+    refuses(
+        &["evaluate", "--policy", other_task.to_str().unwrap()],
+        "balance",
+    );
+    refuses(
+        &["evaluate", "--policy", out_of_range.to_str().unwrap()],
+        "d1",
+    );
     refuses(&["plan", "--policy", out_of_range.to_str().unwrap()], "d1");
     refuses(&["evaluate", "--rollouts", "0"], "--rollouts");
 }

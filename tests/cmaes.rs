@@ -61,7 +61,10 @@ fn evaluation_counts_are_within_1_5x_of_the_reference() {
     ] {
         let m = median_evaluations(f, x0) as f64;
         eprintln!("{name}: median {m} evaluations (reference {reference})");
-        assert!(m <= 1.5 * reference && m >= reference / 1.5, "{name}: {m} vs {reference}");
+        assert!(
+            m <= 1.5 * reference && m >= reference / 1.5,
+            "{name}: {m} vs {reference}"
+        );
     }
 }
 
@@ -83,10 +86,20 @@ fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
         let fs: Vec<f64> = xs
             .iter()
             .enumerate()
-            .map(|(i, x)| if i % 2 == 0 { f64::NAN } else { (x - DVector::from_element(3, 0.2)).norm() })
+            .map(|(i, x)| {
+                if i % 2 == 0 {
+                    f64::NAN
+                } else {
+                    (x - DVector::from_element(3, 0.2)).norm()
+                }
+            })
             .collect();
         es.tell(&xs, &fs);
         assert!(es.mean().iter().all(|m| m.is_finite()) && es.sigma() > 0.0);
     }
-    assert!((es.mean() - DVector::from_element(3, 0.2)).amax() < 0.02, "mean {}", es.mean());
+    assert!(
+        (es.mean() - DVector::from_element(3, 0.2)).amax() < 0.02,
+        "mean {}",
+        es.mean()
+    );
 }

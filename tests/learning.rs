@@ -9,7 +9,12 @@ use pmp::tasks::ViaPointTask;
 
 #[test]
 fn noise_free_learning_reaches_the_optimum() {
-    let s = TrainSettings { noise: 0.0, runs: 15, episodes: 2000, ..TrainSettings::default() };
+    let s = TrainSettings {
+        noise: 0.0,
+        runs: 15,
+        episodes: 2000,
+        ..TrainSettings::default()
+    };
     let r = train::run(&s, false).unwrap();
     let opt = r.optimum.unwrap();
     let finals: Vec<f64> = r.runs.iter().map(|run| run.best_cost).collect();
@@ -24,7 +29,12 @@ fn noise_free_learning_reaches_the_optimum() {
 
 #[test]
 fn noisy_learning_finds_table_1_and_a_near_optimal_policy() {
-    let s = TrainSettings { noise: 20.0, runs: 15, episodes: 2000, ..TrainSettings::default() };
+    let s = TrainSettings {
+        noise: 20.0,
+        runs: 15,
+        episodes: 2000,
+        ..TrainSettings::default()
+    };
     let r = train::run(&s, false).unwrap();
     let d: Vec<f64> = r.runs.iter().map(|run| run.final_mean[0]).collect();
     let g: Vec<f64> = r.runs.iter().map(|run| run.final_mean[1]).collect();
@@ -35,12 +45,23 @@ fn noisy_learning_finds_table_1_and_a_near_optimal_policy() {
     assert!((gm + 0.23).abs() <= 0.05, "g1 {gm}");
 
     // The best run's policy over 1000 roll-outs, against the hand-set optimum on the same noise.
-    let best = r.runs.iter().min_by(|a, b| a.best_cost.total_cmp(&b.best_cost)).unwrap();
+    let best = r
+        .runs
+        .iter()
+        .min_by(|a, b| a.best_cost.total_cmp(&b.best_cost))
+        .unwrap();
     let task = ViaPointTask::default();
     let mean_cost = |pmp: ViaPointPmp| {
         let plan = pmp.plan(&task, 0.0, &AicoSettings::default()).unwrap();
         (0..1000)
-            .map(|i| task.rollout(&plan.controller, &mut rng::stream(1, &[purpose::EVAL_NOISE, i])).cost.total())
+            .map(|i| {
+                task.rollout(
+                    &plan.controller,
+                    &mut rng::stream(1, &[purpose::EVAL_NOISE, i]),
+                )
+                .cost
+                .total()
+            })
             .sum::<f64>()
             / 1000.0
     };

@@ -79,7 +79,10 @@ fn handset_pmp_controller_is_the_lqr_controller() {
     eprintln!("hand-set PMP: largest relative difference to LQR {worst:e}");
     // With a running state weight the cost has a term at every step.
     let plan = pmp.plan(&task, 1e-4, &AicoSettings::default()).unwrap();
-    assert_same(&plan.controller, &riccati(&task.plant(), &pmp.cost(&task, 1e-4), task.horizon));
+    assert_same(
+        &plan.controller,
+        &riccati(&task.plant(), &pmp.cost(&task, 1e-4), task.horizon),
+    );
 }
 
 /// A coupled, drifting 3-state, 2-control linear plant with a full quadratic cost.

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use pmp::experiments::{self, evaluate, plan, read_config, train, MethodKind, TaskKind};
+use pmp::experiments::{self, MethodKind, TaskKind, evaluate, plan, read_config, train};
 use pmp::output::OutDir;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -117,7 +117,12 @@ struct PlanArgs {
     #[arg(long, value_name = "optimal|FILE", default_value = "optimal")]
     policy: String,
     /// Task noise σ, for the expected cost in the summary.
-    #[arg(long, value_name = "SIGMA", default_value_t = 20.0, allow_negative_numbers = true)]
+    #[arg(
+        long,
+        value_name = "SIGMA",
+        default_value_t = 20.0,
+        allow_negative_numbers = true
+    )]
     noise: f64,
     /// Override the policy's within-phase state weight κ.
     #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
@@ -141,7 +146,16 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         None => train::TrainSettings::default(),
     };
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
-    set!(task, method, noise, runs, episodes, seed, kappa, exploration);
+    set!(
+        task,
+        method,
+        noise,
+        runs,
+        episodes,
+        seed,
+        kappa,
+        exploration
+    );
     if a.rollouts_per_eval.is_some() {
         s.rollouts_per_eval = a.rollouts_per_eval;
     }
@@ -179,7 +193,12 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
 fn plan_cmd(a: PlanArgs) -> Result<()> {
     experiments::require_available(a.task, MethodKind::Pmp)?;
     let (p, task, source) = plan::run(&a.policy, a.kappa, a.noise)?;
-    let dir = OutDir::new(a.common.out.clone().unwrap_or_else(|| PathBuf::from(format!("results/plan-{}", a.task))));
+    let dir = OutDir::new(
+        a.common
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("results/plan-{}", a.task))),
+    );
     let summary = plan::write(&p, &task, &source, &dir)?;
     finish(summary, &a.common, &dir)
 }
@@ -189,9 +208,18 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand) {
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
                 let _ = e.print();
-                return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand { ExitCode::from(2) } else { ExitCode::SUCCESS };
+                return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                    ExitCode::from(2)
+                } else {
+                    ExitCode::SUCCESS
+                };
             }
             // One line: clap's first, which names the flag and the value.
             let text = e.to_string();

@@ -21,7 +21,11 @@ impl ContinuousDynamics<2, 1> for PointMass {
         Vector2::new(x[1], u[0] / self.mass)
     }
 
-    fn jacobians(&self, _x: &Vector2<f64>, _u: &Vector1<f64>) -> (SMatrix<f64, 2, 2>, SVector<f64, 2>) {
+    fn jacobians(
+        &self,
+        _x: &Vector2<f64>,
+        _u: &Vector1<f64>,
+    ) -> (SMatrix<f64, 2, 2>, SVector<f64, 2>) {
         (
             SMatrix::<f64, 2, 2>::new(0.0, 1.0, 0.0, 0.0),
             Vector2::new(0.0, 1.0 / self.mass),
@@ -36,11 +40,14 @@ impl ContinuousDynamics<2, 1> for PointMass {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dynamics::{numerical_linearisation, Dynamics, Euler};
+    use crate::dynamics::{Dynamics, Euler, numerical_linearisation};
 
     #[test]
     fn euler_step_is_the_spec_integration() {
-        let m = Euler { plant: PointMass::default(), dt: 0.01 };
+        let m = Euler {
+            plant: PointMass::default(),
+            dt: 0.01,
+        };
         let x = Vector2::new(0.3, -2.0);
         let next = m.step(&x, &Vector1::new(5.0));
         // phi' = phi + dt phidot; phidot' = phidot + dt u
@@ -50,7 +57,10 @@ mod tests {
 
     #[test]
     fn analytic_jacobians_match_numerical_differences() {
-        let m = Euler { plant: PointMass { mass: 2.0 }, dt: 0.01 };
+        let m = Euler {
+            plant: PointMass { mass: 2.0 },
+            dt: 0.01,
+        };
         let (x, u) = (Vector2::new(0.1, 0.7), Vector1::new(-3.0));
         let an = m.linearise(&x, &u);
         let nu = numerical_linearisation(&m, &x, &u, 1e-6);

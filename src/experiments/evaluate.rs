@@ -3,14 +3,14 @@
 //! Roll-out `i` draws its noise from stream `(seed, EVAL_NOISE, i)`, so two policies
 //! evaluated with the same seed meet the same noise.
 
-use super::{load_via_point_pmp, require_available, MethodKind, Provenance, TaskKind};
-use crate::output::{mean_std, num, plot, OutDir};
+use super::{MethodKind, Provenance, TaskKind, load_via_point_pmp, require_available};
+use crate::output::{OutDir, mean_std, num, plot};
 use crate::planner::AicoSettings;
 use crate::rng::{self, purpose};
-use crate::tasks::{via_point::COST_LABELS, Rollout, ViaPointTask};
-use anyhow::{bail, Result};
+use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
+use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 use std::path::PathBuf;
 
 /// Settings of `pmp evaluate`.
@@ -53,9 +53,9 @@ impl Default for EvaluateSettings {
 impl EvaluateSettings {
     /// The output folder in force.
     pub fn out_dir(&self) -> PathBuf {
-        self.out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(format!("results/evaluate-{}-{}", self.task, self.method)))
+        self.out.clone().unwrap_or_else(|| {
+            PathBuf::from(format!("results/evaluate-{}-{}", self.task, self.method))
+        })
     }
 }
 
@@ -81,12 +81,20 @@ pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
     if settings.rollouts == 0 {
         bail!("--rollouts must be at least 1");
     }
-    let task = ViaPointTask { noise: settings.noise, ..ViaPointTask::default() };
+    let task = ViaPointTask {
+        noise: settings.noise,
+        ..ViaPointTask::default()
+    };
     task.validate().map_err(anyhow::Error::msg)?;
     let (pmp, kappa, source) = load_via_point_pmp(&settings.policy, settings.kappa)?;
     let plan = pmp.plan(&task, kappa, &AicoSettings::default())?;
     let rollouts = (0..settings.rollouts)
-        .map(|i| task.rollout(&plan.controller, &mut rng::stream(settings.seed, &[purpose::EVAL_NOISE, i as u64])))
+        .map(|i| {
+            task.rollout(
+                &plan.controller,
+                &mut rng::stream(settings.seed, &[purpose::EVAL_NOISE, i as u64]),
+            )
+        })
         .collect();
     Ok(EvaluateResult {
         settings: settings.clone(),
@@ -151,8 +159,16 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
 
     let t: Vec<f64> = (0..task.horizon).map(|k| (k + 1) as f64).collect();
     let markers = vec![
-        plot::Marker { label: format!("via-point ({}, {})", task.via_index, task.via_point), x: task.via_index as f64, y: task.via_point },
-        plot::Marker { label: format!("target ({}, {})", task.horizon, task.target), x: task.horizon as f64, y: task.target },
+        plot::Marker {
+            label: format!("via-point ({}, {})", task.via_index, task.via_point),
+            x: task.via_index as f64,
+            y: task.via_point,
+        },
+        plot::Marker {
+            label: format!("target ({}, {})", task.horizon, task.target),
+            x: task.horizon as f64,
+            y: task.target,
+        },
     ];
     let (mean, var) = position_moments(&result.rollouts);
     let shown: Vec<(Vec<f64>, Vec<f64>)> = result
@@ -165,12 +181,22 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
         plot::lines(
             p,
             &plot::Axes {
-                title: format!("PMP, {} of {} roll-outs (σ = {})", shown.len(), result.rollouts.len(), s.noise),
+                title: format!(
+                    "PMP, {} of {} roll-outs (σ = {})",
+                    shown.len(),
+                    result.rollouts.len(),
+                    s.noise
+                ),
                 x_label: "time index t".into(),
                 y_label: "position φ".into(),
                 log_y: false,
             },
-            &[plot::Band { label: "mean".into(), x: t.clone(), y: mean.clone(), spread: None }],
+            &[plot::Band {
+                label: "mean".into(),
+                x: t.clone(),
+                y: mean.clone(),
+                spread: None,
+            }],
             &shown,
             &markers,
         )
@@ -179,14 +205,28 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
         plot::lines(
             p,
             &plot::Axes {
-                title: format!("PMP, position variance over {} roll-outs (σ = {})", result.rollouts.len(), s.noise),
+                title: format!(
+                    "PMP, position variance over {} roll-outs (σ = {})",
+                    result.rollouts.len(),
+                    s.noise
+                ),
                 x_label: "time index t".into(),
                 y_label: "variance of φ".into(),
                 log_y: false,
             },
             &[
-                plot::Band { label: "roll-outs".into(), x: t.clone(), y: var.clone(), spread: None },
-                plot::Band { label: "exact (closed loop)".into(), x: t.clone(), y: result.exact_variance.clone(), spread: None },
+                plot::Band {
+                    label: "roll-outs".into(),
+                    x: t.clone(),
+                    y: var.clone(),
+                    spread: None,
+                },
+                plot::Band {
+                    label: "exact (closed loop)".into(),
+                    x: t.clone(),
+                    y: result.exact_variance.clone(),
+                    spread: None,
+                },
             ],
             &[],
             &[],
@@ -195,7 +235,14 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
     dir.write_csv(
         "variance.csv",
         &["t", "mean_phi", "var_phi", "exact_var_phi"],
-        (0..task.horizon).map(|k| [(k + 1).to_string(), num(mean[k]), num(var[k]), num(result.exact_variance[k])]),
+        (0..task.horizon).map(|k| {
+            [
+                (k + 1).to_string(),
+                num(mean[k]),
+                num(var[k]),
+                num(result.exact_variance[k]),
+            ]
+        }),
     )?;
 
     let costs: Vec<f64> = result.rollouts.iter().map(|r| r.cost.total()).collect();

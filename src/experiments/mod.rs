@@ -8,7 +8,7 @@ pub mod plan;
 pub mod policy;
 pub mod train;
 
-use anyhow::{bail, Result};
+use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
@@ -55,7 +55,9 @@ impl fmt::Display for MethodKind {
 pub fn require_available(task: TaskKind, method: MethodKind) -> Result<()> {
     match (task, method) {
         (TaskKind::ViaPoint, MethodKind::Pmp) => Ok(()),
-        (t, m) => bail!("task '{t}' with method '{m}' is not available in this version of pmp (only via-point with pmp)"),
+        (t, m) => bail!(
+            "task '{t}' with method '{m}' is not available in this version of pmp (only via-point with pmp)"
+        ),
     }
 }
 
@@ -102,16 +104,32 @@ pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamS
 
 /// A via-point PMP from `--policy`: `optimal` (the hand-set row of Table 1) or a policy
 /// file; returns the PMP, its κ and a description of where it came from.
-pub fn load_via_point_pmp(policy: &str, kappa: Option<f64>) -> Result<(crate::primitives::ViaPointPmp, f64, String)> {
+pub fn load_via_point_pmp(
+    policy: &str,
+    kappa: Option<f64>,
+) -> Result<(crate::primitives::ViaPointPmp, f64, String)> {
     use crate::primitives::ViaPointPmp;
-    if let Some(k) = kappa {
-        if !(k >= 0.0 && k.is_finite()) {
-            bail!("--kappa must be a finite number >= 0, not {k}");
-        }
+    if let Some(k) = kappa
+        && !(k >= 0.0 && k.is_finite())
+    {
+        bail!("--kappa must be a finite number >= 0, not {k}");
     }
     if policy == "optimal" {
-        return Ok((ViaPointPmp::handset_optimal(), kappa.unwrap_or(0.0), "optimal (hand-set, Table 1)".into()));
+        return Ok((
+            ViaPointPmp::handset_optimal(),
+            kappa.unwrap_or(0.0),
+            "optimal (hand-set, Table 1)".into(),
+        ));
     }
-    let (file, theta) = policy::PolicyFile::load(Path::new(policy), TaskKind::ViaPoint, MethodKind::Pmp, &ViaPointPmp::space())?;
-    Ok((ViaPointPmp::from_slice(&theta), kappa.unwrap_or(file.kappa), policy.to_string()))
+    let (file, theta) = policy::PolicyFile::load(
+        Path::new(policy),
+        TaskKind::ViaPoint,
+        MethodKind::Pmp,
+        &ViaPointPmp::space(),
+    )?;
+    Ok((
+        ViaPointPmp::from_slice(&theta),
+        kappa.unwrap_or(file.kappa),
+        policy.to_string(),
+    ))
 }

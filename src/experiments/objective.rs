@@ -81,7 +81,12 @@ impl Objective for ViaPointPmpObjective {
             return Self::FAILURE_COST;
         };
         let total: f64 = (0..self.rollouts)
-            .map(|i| self.task.rollout(&plan.controller, &mut noise(i)).cost.total())
+            .map(|i| {
+                self.task
+                    .rollout(&plan.controller, &mut noise(i))
+                    .cost
+                    .total()
+            })
             .sum();
         total / self.rollouts as f64
     }

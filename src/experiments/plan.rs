@@ -1,15 +1,22 @@
 //! `pmp plan`: run the planner once and write its controller and planned trajectory.
 
-use super::{load_via_point_pmp, Provenance};
-use crate::output::{num, OutDir};
+use super::{Provenance, load_via_point_pmp};
+use crate::output::{OutDir, num, plot};
 use crate::planner::{AicoSettings, Plan};
 use crate::tasks::ViaPointTask;
 use anyhow::Result;
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 
 /// Plans `policy` (`optimal` or a policy file) on the via-point task.
-pub fn run(policy: &str, kappa: Option<f64>, noise: f64) -> Result<(Plan<2, 1>, ViaPointTask, String)> {
-    let task = ViaPointTask { noise, ..ViaPointTask::default() };
+pub fn run(
+    policy: &str,
+    kappa: Option<f64>,
+    noise: f64,
+) -> Result<(Plan<2, 1>, ViaPointTask, String)> {
+    let task = ViaPointTask {
+        noise,
+        ..ViaPointTask::default()
+    };
     task.validate().map_err(anyhow::Error::msg)?;
     let (pmp, kappa, source) = load_via_point_pmp(policy, kappa)?;
     let plan = pmp.plan(&task, kappa, &AicoSettings::default())?;
@@ -23,7 +30,12 @@ pub fn write(plan: &Plan<2, 1>, task: &ViaPointTask, source: &str, dir: &OutDir)
         &["t", "O_0_0", "O_0_1", "o_0"],
         (0..plan.controller.len()).map(|k| {
             let (g, o) = (&plan.controller.gains[k], &plan.controller.offsets[k]);
-            [(k + 1).to_string(), num(g[(0, 0)]), num(g[(0, 1)]), num(o[0])]
+            [
+                (k + 1).to_string(),
+                num(g[(0, 0)]),
+                num(g[(0, 1)]),
+                num(o[0]),
+            ]
         }),
     )?;
     dir.write_csv(
@@ -32,9 +44,52 @@ pub fn write(plan: &Plan<2, 1>, task: &ViaPointTask, source: &str, dir: &OutDir)
         plan.mean.iter().enumerate().map(|(k, x)| {
             let u = plan.controls.get(k).map_or(String::new(), |u| num(u[0]));
             let c = &plan.covariance[k];
-            [(k + 1).to_string(), num(x[0]), num(x[1]), u, num(c[(0, 0)]), num(c[(1, 1)])]
+            [
+                (k + 1).to_string(),
+                num(x[0]),
+                num(x[1]),
+                u,
+                num(c[(0, 0)]),
+                num(c[(1, 1)]),
+            ]
         }),
     )?;
+    let t: Vec<f64> = (1..=plan.mean.len()).map(|k| k as f64).collect();
+    dir.write_png("trajectory.png", |p| {
+        plot::lines(
+            p,
+            &plot::Axes {
+                title: "AICO plan: belief mean ± std of the position".into(),
+                x_label: "time index t".into(),
+                y_label: "position φ".into(),
+                log_y: false,
+            },
+            &[plot::Band {
+                label: "planned mean (belief)".into(),
+                x: t.clone(),
+                y: plan.mean.iter().map(|x| x[0]).collect(),
+                spread: Some(
+                    plan.covariance
+                        .iter()
+                        .map(|c| c[(0, 0)].max(0.0).sqrt())
+                        .collect(),
+                ),
+            }],
+            &[],
+            &[
+                plot::Marker {
+                    label: "via-point".into(),
+                    x: task.via_index as f64,
+                    y: task.via_point,
+                },
+                plot::Marker {
+                    label: "target".into(),
+                    x: task.horizon as f64,
+                    y: task.target,
+                },
+            ],
+        )
+    })?;
     let summary = json!({
         "task": "via-point",
         "policy": source,

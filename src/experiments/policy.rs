@@ -3,7 +3,7 @@
 
 use super::{MethodKind, Provenance, TaskKind};
 use crate::search::ParamSpace;
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -48,7 +48,12 @@ impl PolicyFile {
             format: FORMAT.into(),
             task,
             method,
-            params: space.names.iter().cloned().zip(theta.iter().copied()).collect(),
+            params: space
+                .names
+                .iter()
+                .cloned()
+                .zip(theta.iter().copied())
+                .collect(),
             kappa,
             cost,
             provenance,
@@ -57,22 +62,42 @@ impl PolicyFile {
 
     /// Reads and checks a policy file for `task` and `method` in `space`; returns it and
     /// its parameter vector in `space`'s order.
-    pub fn load(path: &Path, task: TaskKind, method: MethodKind, space: &ParamSpace) -> Result<(Self, Vec<f64>)> {
+    pub fn load(
+        path: &Path,
+        task: TaskKind,
+        method: MethodKind,
+        space: &ParamSpace,
+    ) -> Result<(Self, Vec<f64>)> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read policy file {}", path.display()))?;
         let file: PolicyFile = serde_json::from_str(&text)
             .map_err(|e| anyhow::anyhow!("malformed policy file {}: {e}", path.display()))?;
         if file.format != FORMAT {
-            bail!("policy file {} has format '{}', expected '{FORMAT}'", path.display(), file.format);
+            bail!(
+                "policy file {} has format '{}', expected '{FORMAT}'",
+                path.display(),
+                file.format
+            );
         }
         if file.task != task {
-            bail!("policy file {} is for task '{}', not '{task}'", path.display(), file.task);
+            bail!(
+                "policy file {} is for task '{}', not '{task}'",
+                path.display(),
+                file.task
+            );
         }
         if file.method != method {
-            bail!("policy file {} is a '{}' policy, not '{method}'", path.display(), file.method);
+            bail!(
+                "policy file {} is a '{}' policy, not '{method}'",
+                path.display(),
+                file.method
+            );
         }
         if !(file.kappa >= 0.0 && file.kappa.is_finite()) {
-            bail!("policy file {}: kappa must be a finite number >= 0", path.display());
+            bail!(
+                "policy file {}: kappa must be a finite number >= 0",
+                path.display()
+            );
         }
         let mut theta = Vec::with_capacity(space.dim());
         for name in &space.names {
@@ -82,7 +107,10 @@ impl PolicyFile {
             }
         }
         if let Some(extra) = file.params.keys().find(|k| !space.names.contains(k)) {
-            bail!("policy file {} has unknown parameter {extra}", path.display());
+            bail!(
+                "policy file {} has unknown parameter {extra}",
+                path.display()
+            );
         }
         space
             .check(&theta)

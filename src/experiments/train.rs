@@ -16,19 +16,19 @@
 
 use super::objective::{Objective, ViaPointPmpObjective};
 use super::policy::PolicyFile;
-use super::{require_available, MethodKind, Provenance, TaskKind};
-use crate::output::{mean_std, median, num, plot, OutDir};
+use super::{MethodKind, Provenance, TaskKind, require_available};
+use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
 use crate::rng::{self, purpose};
-use crate::search::{learn, CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer};
+use crate::search::{CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer, learn};
 use crate::tasks::ViaPointTask;
-use anyhow::{bail, Result};
+use anyhow::{Result, bail};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Value};
+use serde_json::{Value, json};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Settings of `pmp train`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -82,14 +82,15 @@ impl Default for TrainSettings {
 impl TrainSettings {
     /// The roll-outs per evaluation in force.
     pub fn rollouts(&self) -> usize {
-        self.rollouts_per_eval.unwrap_or(if self.noise > 0.0 { 20 } else { 1 })
+        self.rollouts_per_eval
+            .unwrap_or(if self.noise > 0.0 { 20 } else { 1 })
     }
 
     /// The output folder in force.
     pub fn out_dir(&self) -> PathBuf {
-        self.out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(format!("results/train-{}-{}", self.task, self.method)))
+        self.out.clone().unwrap_or_else(|| {
+            PathBuf::from(format!("results/train-{}-{}", self.task, self.method))
+        })
     }
 
     /// Checks the settings, naming the first that is off.
@@ -162,13 +163,26 @@ impl Observer for Progress<'_> {
 
 /// The objective `settings` describe.
 pub fn objective(settings: &TrainSettings) -> Result<ViaPointPmpObjective> {
-    let task = ViaPointTask { noise: settings.noise, ..ViaPointTask::default() };
+    let task = ViaPointTask {
+        noise: settings.noise,
+        ..ViaPointTask::default()
+    };
     task.validate().map_err(anyhow::Error::msg)?;
-    Ok(ViaPointPmpObjective::new(task, settings.kappa, settings.rollouts(), settings.exploration))
+    Ok(ViaPointPmpObjective::new(
+        task,
+        settings.kappa,
+        settings.rollouts(),
+        settings.exploration,
+    ))
 }
 
 /// One learning run of CMA-ES on `obj`.
-pub fn run_one(obj: &dyn Objective, settings: &TrainSettings, run: usize, progress: &indicatif::ProgressBar) -> RunResult {
+pub fn run_one(
+    obj: &dyn Objective,
+    settings: &TrainSettings,
+    run: usize,
+    progress: &indicatif::ProgressBar,
+) -> RunResult {
     let space = obj.space().clone();
     let n = space.dim();
     let bounds = (DVector::zeros(n), DVector::from_element(n, 1.0));
@@ -188,7 +202,15 @@ pub fn run_one(obj: &dyn Objective, settings: &TrainSettings, run: usize, progre
         |episode, z| {
             let theta = space.from_unit(z);
             obj.evaluate(&theta, &|i| {
-                rng::stream(seed, &[purpose::TRAIN_NOISE, run as u64, ((episode - 1) / lambda) as u64, i as u64])
+                rng::stream(
+                    seed,
+                    &[
+                        purpose::TRAIN_NOISE,
+                        run as u64,
+                        ((episode - 1) / lambda) as u64,
+                        i as u64,
+                    ],
+                )
             })
         },
         settings.episodes,
@@ -222,8 +244,10 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     let bar = if show_progress {
         let b = indicatif::ProgressBar::new((settings.runs * settings.episodes) as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("train {bar:40} {pos}/{len} episodes [{elapsed} < {eta}]")
-                .expect("valid template"),
+            indicatif::ProgressStyle::with_template(
+                "train {bar:40} {pos}/{len} episodes [{elapsed} < {eta}]",
+            )
+            .expect("valid template"),
         );
         b
     } else {
@@ -233,13 +257,15 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     let results: Mutex<Vec<Option<RunResult>>> = Mutex::new(vec![None; settings.runs]);
     std::thread::scope(|s| {
         for _ in 0..threads {
-            s.spawn(|| loop {
-                let r = next.fetch_add(1, Ordering::SeqCst);
-                if r >= settings.runs {
-                    break;
+            s.spawn(|| {
+                loop {
+                    let r = next.fetch_add(1, Ordering::SeqCst);
+                    if r >= settings.runs {
+                        break;
+                    }
+                    let res = run_one(&obj, settings, r, &bar);
+                    results.lock().expect("no worker panics")[r] = Some(res);
                 }
-                let res = run_one(&obj, settings, r, &bar);
-                results.lock().expect("no worker panics")[r] = Some(res);
             });
         }
     });
@@ -273,9 +299,21 @@ fn paper_reference(noise: f64) -> Value {
 /// Table 1 of the paper, as printed: (mean, std) per first-via-point parameter.
 fn paper_table1(noise: f64) -> Option<[(&'static str, &'static str); 5]> {
     if noise == 0.0 {
-        Some([("0.29", "0.01"), ("-0.27", "0.03"), ("4.08", "4.18"), ("-0.8", "-0.77"), ("-3.05", "-4")])
+        Some([
+            ("0.29", "0.01"),
+            ("-0.27", "0.03"),
+            ("4.08", "4.18"),
+            ("-0.8", "-0.77"),
+            ("-3.05", "-4"),
+        ])
     } else if noise == 20.0 {
-        Some([("0.29", "0.01"), ("-0.23", "0.05"), ("4.93", "5.29"), ("-0.31", "-0.12"), ("-2.85", "-3")])
+        Some([
+            ("0.29", "0.01"),
+            ("-0.23", "0.05"),
+            ("4.93", "5.29"),
+            ("-0.31", "-0.12"),
+            ("-2.85", "-3"),
+        ])
     } else {
         None
     }
@@ -284,10 +322,13 @@ fn paper_table1(noise: f64) -> Option<[(&'static str, &'static str); 5]> {
 /// The best-so-far cost of every run at every episode.
 pub fn best_so_far(costs: &[f64]) -> Vec<f64> {
     let mut best = f64::INFINITY;
-    costs.iter().map(|&c| {
-        best = best.min(c);
-        best
-    }).collect()
+    costs
+        .iter()
+        .map(|&c| {
+            best = best.min(c);
+            best
+        })
+        .collect()
 }
 
 /// Writes every output of a training into `dir`; returns the summary.
@@ -301,7 +342,10 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         "learning_curve.csv",
         &["run", "episode", "cost"],
         result.runs.iter().enumerate().flat_map(|(r, run)| {
-            run.costs.iter().enumerate().map(move |(e, c)| [r.to_string(), (e + 1).to_string(), num(*c)])
+            run.costs
+                .iter()
+                .enumerate()
+                .map(move |(e, c)| [r.to_string(), (e + 1).to_string(), num(*c)])
         }),
     )?;
     let bests: Vec<Vec<f64>> = result.runs.iter().map(|r| best_so_far(&r.costs)).collect();
@@ -317,10 +361,9 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
     dir.write_csv(
         "learning_curve_summary.csv",
         &["episode", "best_mean", "best_std", "best_min", "best_max"],
-        per_episode
-            .iter()
-            .enumerate()
-            .map(|(e, (m, sd, lo, hi))| [(e + 1).to_string(), num(*m), num(*sd), num(*lo), num(*hi)]),
+        per_episode.iter().enumerate().map(|(e, (m, sd, lo, hi))| {
+            [(e + 1).to_string(), num(*m), num(*sd), num(*lo), num(*hi)]
+        }),
     )?;
 
     // Policies.
@@ -331,7 +374,15 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         p.command = format!("train run {r}");
         dir.write_json(
             &name,
-            &PolicyFile::new(s.task, s.method, &super::policy_space(s.task, s.method), &run.final_mean, s.kappa, Some(run.best_cost), p),
+            &PolicyFile::new(
+                s.task,
+                s.method,
+                &super::policy_space(s.task, s.method),
+                &run.final_mean,
+                s.kappa,
+                Some(run.best_cost),
+                p,
+            ),
         )?;
         runs_json.push(json!({
             "run": r,
@@ -345,12 +396,24 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         }));
     }
     let best_run = (0..result.runs.len())
-        .min_by(|&a, &b| result.runs[a].best_cost.total_cmp(&result.runs[b].best_cost))
+        .min_by(|&a, &b| {
+            result.runs[a]
+                .best_cost
+                .total_cmp(&result.runs[b].best_cost)
+        })
         .expect("at least one run");
     let best = &result.runs[best_run];
     dir.write_json(
         "best_policy.json",
-        &PolicyFile::new(s.task, s.method, &super::policy_space(s.task, s.method), &best.final_mean, s.kappa, Some(best.best_cost), prov.clone()),
+        &PolicyFile::new(
+            s.task,
+            s.method,
+            &super::policy_space(s.task, s.method),
+            &best.final_mean,
+            s.kappa,
+            Some(best.best_cost),
+            prov.clone(),
+        ),
     )?;
 
     // Table 1: the learned first via-point over runs.
@@ -358,19 +421,36 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
     let paper = paper_table1(s.noise);
     dir.write_csv(
         "table1.csv",
-        &["parameter", "mean", "std", "handset_optimal", "paper_mean", "paper_std"],
+        &[
+            "parameter",
+            "mean",
+            "std",
+            "handset_optimal",
+            "paper_mean",
+            "paper_std",
+        ],
         (0..5).map(|i| {
             let col: Vec<f64> = result.runs.iter().map(|r| r.final_mean[i]).collect();
             let (m, sd) = mean_std(&col);
             let (pm, ps) = paper.map_or(("", ""), |p| p[i]);
-            [result.names[i].clone(), num(m), num(sd), num(handset[i]), pm.to_string(), ps.to_string()]
+            [
+                result.names[i].clone(),
+                num(m),
+                num(sd),
+                num(handset[i]),
+                pm.to_string(),
+                ps.to_string(),
+            ]
         }),
     )?;
 
     // The learning-curve picture.
     let x: Vec<f64> = (1..=episodes).map(|e| e as f64).collect();
     let mut bands = vec![plot::Band {
-        label: format!("PMP-CMA, {} runs (mean ± std of best so far)", result.runs.len()),
+        label: format!(
+            "PMP-CMA, {} runs (mean ± std of best so far)",
+            result.runs.len()
+        ),
         x: x.clone(),
         y: per_episode.iter().map(|p| p.0).collect(),
         spread: Some(per_episode.iter().map(|p| p.1).collect()),
@@ -387,7 +467,13 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         plot::lines(
             p,
             &plot::Axes {
-                title: format!("{} {}: learning curve (σ = {}, {} roll-outs per evaluation)", s.task, s.method, s.noise, s.rollouts()),
+                title: format!(
+                    "{} {}: learning curve (σ = {}, {} roll-outs per evaluation)",
+                    s.task,
+                    s.method,
+                    s.noise,
+                    s.rollouts()
+                ),
                 x_label: "episode".into(),
                 y_label: "cost (log scale)".into(),
                 log_y: true,
@@ -400,7 +486,11 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
 
     let finals: Vec<f64> = bests.iter().map(|b| b[episodes - 1]).collect();
     let (fm, fsd) = mean_std(&finals);
-    let e1: Vec<f64> = result.runs.iter().filter_map(|r| r.episodes_to_1pct.map(|e| e as f64)).collect();
+    let e1: Vec<f64> = result
+        .runs
+        .iter()
+        .filter_map(|r| r.episodes_to_1pct.map(|e| e as f64))
+        .collect();
     let summary = json!({
         "task": s.task,
         "method": s.method,

@@ -35,7 +35,10 @@ impl OutDir {
         let parent = dest.parent().unwrap_or(&self.root).to_path_buf();
         fs::create_dir_all(&parent)
             .with_context(|| format!("cannot create the output folder {}", parent.display()))?;
-        let file = dest.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+        let file = dest
+            .file_name()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
         // Keep the extension last: the PNG encoder picks its format from it.
         let temp = parent.join(format!(".tmp-{}-{}", std::process::id(), file));
         Ok((temp, dest))
@@ -112,5 +115,9 @@ pub fn median(xs: &[f64]) -> Option<f64> {
     let mut v = xs.to_vec();
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    Some(if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) })
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
 }

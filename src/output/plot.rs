@@ -1,7 +1,7 @@
 //! PNG plots drawn with plotters. Text uses DejaVu Sans embedded in the binary, so no
 //! system font or library is needed.
 
-use anyhow::{anyhow, Result};
+use anyhow::{Result, anyhow};
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
@@ -114,7 +114,11 @@ pub fn lines(
             let s = b.spread.clone().unwrap_or_else(|| vec![0.0; b.y.len()]);
             let lo: Vec<f64> = b.y.iter().zip(&s).map(|(y, s)| y - s).collect();
             let hi: Vec<f64> = b.y.iter().zip(&s).map(|(y, s)| y + s).collect();
-            if axes.log_y { b.y.iter().copied().chain(hi).collect::<Vec<_>>() } else { lo.into_iter().chain(hi).collect() }
+            if axes.log_y {
+                b.y.iter().copied().chain(hi).collect::<Vec<_>>()
+            } else {
+                lo.into_iter().chain(hi).collect()
+            }
         })
         .chain(background.iter().flat_map(|b| b.1.iter().copied()))
         .chain(markers.iter().map(|m| m.y));
@@ -149,11 +153,25 @@ pub fn lines(
                 let c = COLORS[i % COLORS.len()];
                 if let Some(s) = &b.spread {
                     let upper: Vec<(f64, f64)> =
-                        b.x.iter().zip(&b.y).zip(s).map(|((x, y), s)| (*x, $clamp(y + s))).collect();
+                        b.x.iter()
+                            .zip(&b.y)
+                            .zip(s)
+                            .map(|((x, y), s)| (*x, $clamp(y + s)))
+                            .collect();
                     let lower: Vec<(f64, f64)> =
-                        b.x.iter().zip(&b.y).zip(s).map(|((x, y), s)| (*x, $clamp(y - s))).collect();
-                    let poly: Vec<(f64, f64)> = upper.iter().copied().chain(lower.iter().rev().copied()).collect();
-                    chart.draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2)))).map_err(err)?;
+                        b.x.iter()
+                            .zip(&b.y)
+                            .zip(s)
+                            .map(|((x, y), s)| (*x, $clamp(y - s)))
+                            .collect();
+                    let poly: Vec<(f64, f64)> = upper
+                        .iter()
+                        .copied()
+                        .chain(lower.iter().rev().copied())
+                        .collect();
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(poly, c.mix(0.2))))
+                        .map_err(err)?;
                 }
                 chart
                     .draw_series(LineSeries::new(
@@ -162,10 +180,16 @@ pub fn lines(
                     ))
                     .map_err(err)?
                     .label(b.label.as_str())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
             }
             for (i, m) in markers.iter().enumerate() {
-                let c = if i == 0 { BLACK } else { COLORS[(i + 1) % COLORS.len()] };
+                let c = if i == 0 {
+                    BLACK
+                } else {
+                    COLORS[(i + 1) % COLORS.len()]
+                };
                 let shape = move |p: (f64, f64)| Cross::new(p, 8, c.stroke_width(3));
                 chart
                     .draw_series(std::iter::once(shape((m.x, $clamp(m.y)))))
@@ -179,14 +203,20 @@ pub fn lines(
                     .label_font((f, 14))
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)
-                    .position(SeriesLabelPosition::UpperRight)
+                    .position(if markers.is_empty() {
+                        SeriesLabelPosition::UpperRight
+                    } else {
+                        SeriesLabelPosition::LowerRight
+                    })
                     .draw()
                     .map_err(err)?;
             }
         }};
     }
     if axes.log_y {
-        let chart = builder.build_cartesian_2d(x0..x1, (y0..y1).log_scale()).map_err(err)?;
+        let chart = builder
+            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .map_err(err)?;
         draw!(chart, |y: f64| y.max(y0));
     } else {
         let chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;

@@ -20,7 +20,7 @@
 //! exact and the controller is the finite-horizon LQR controller.
 
 use super::linalg::Lu;
-use super::{rollout_model, total_cost, LinearFeedback, Plan, PlanError, StageCost};
+use super::{LinearFeedback, Plan, PlanError, StageCost, rollout_model, total_cost};
 use crate::dynamics::Dynamics;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -83,7 +83,10 @@ where
             "the horizon must hold at least 2 states, not {horizon}"
         )));
     }
-    if !(settings.transition_noise >= 0.0) || settings.max_sweeps == 0 {
+    if settings.transition_noise.is_nan()
+        || settings.transition_noise < 0.0
+        || settings.max_sweeps == 0
+    {
         return Err(PlanError::BadProblem(
             "transition noise must be >= 0 and max_sweeps >= 1".into(),
         ));
@@ -138,9 +141,10 @@ where
             if k < steps {
                 let lin = model.linearise(&xhat[k], &uhat[k]);
                 let hh = sym(quad.h_mat) * 2.0;
-                let chol = hh
-                    .cholesky()
-                    .ok_or(PlanError::NotPositiveDefinite { what: "the control cost H", step: k + 1 })?;
+                let chol = hh.cholesky().ok_or(PlanError::NotPositiveDefinite {
+                    what: "the control cost H",
+                    step: k + 1,
+                })?;
                 let u_bar = chol.solve(&(quad.h_vec * 2.0));
                 let hinv_bt = chol.solve(&lin.b_mat.transpose());
                 a_off[k] = lin.offset(&xhat[k], &uhat[k]);
@@ -191,7 +195,8 @@ where
                 step: k + 1,
             })?;
             controller.gains[k] = -chol.solve(&(bt_mw * a));
-            controller.offsets[k] = chol.solve(&(h_lin[k] + b.transpose() * mwv - bt_mw * a_off[k]));
+            controller.offsets[k] =
+                chol.solve(&(h_lin[k] + b.transpose() * mwv - bt_mw * a_off[k]));
         }
 
         // Beliefs b_t ∝ α_t β_t ρ_t.
@@ -207,8 +212,14 @@ where
         }
 
         let finite = b_mean.iter().all(|v| v.iter().all(|x| x.is_finite()))
-            && controller.gains.iter().all(|g| g.iter().all(|x| x.is_finite()))
-            && controller.offsets.iter().all(|o| o.iter().all(|x| x.is_finite()));
+            && controller
+                .gains
+                .iter()
+                .all(|g| g.iter().all(|x| x.is_finite()))
+            && controller
+                .offsets
+                .iter()
+                .all(|o| o.iter().all(|x| x.is_finite()));
         if !finite {
             return Err(PlanError::Diverged { sweep: sweeps });
         }

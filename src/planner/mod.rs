@@ -7,7 +7,7 @@
 pub mod aico;
 pub mod linalg;
 
-pub use aico::{plan, AicoSettings};
+pub use aico::{AicoSettings, plan};
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;
@@ -117,10 +117,16 @@ impl fmt::Display for PlanError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             PlanError::Diverged { sweep } => {
-                write!(f, "the planner diverged (non-finite numbers in sweep {sweep})")
+                write!(
+                    f,
+                    "the planner diverged (non-finite numbers in sweep {sweep})"
+                )
             }
             PlanError::NotPositiveDefinite { what, step } => {
-                write!(f, "the planner failed: {what} is not positive definite at step {step}")
+                write!(
+                    f,
+                    "the planner failed: {what} is not positive definite at step {step}"
+                )
             }
             PlanError::BadProblem(s) => write!(f, "bad planning problem: {s}"),
         }

@@ -106,6 +106,11 @@ impl ViaPointPmp {
         settings: &AicoSettings,
     ) -> Result<Plan<2, 1>, PlanError> {
         let cost = self.cost(task, kappa);
-        planner::plan(&task.plant(), &cost, &cost.straight_line(&task.start_state()), settings)
+        planner::plan(
+            &task.plant(),
+            &cost,
+            &cost.straight_line(&task.start_state()),
+            settings,
+        )
     }
 }

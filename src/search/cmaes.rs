@@ -18,17 +18,11 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 /// User settings of CMA-ES; everything else is Hansen's default.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CmaSettings {
     /// Population size λ; `None` is the default `4 + floor(3 ln n)`.
     pub population: Option<usize>,
-}
-
-impl Default for CmaSettings {
-    fn default() -> Self {
-        Self { population: None }
-    }
 }
 
 /// The state of one CMA-ES run.
@@ -87,7 +81,11 @@ impl CmaEs {
         let neg_sum: f64 = -raw[mu..].iter().filter(|w| **w < 0.0).sum::<f64>();
         let mueff = pos_sum.powi(2) / raw[..mu].iter().map(|w| w * w).sum::<f64>();
         let neg_sq: f64 = raw[mu..].iter().map(|w| w * w).sum();
-        let mueff_neg = if neg_sq > 0.0 { neg_sum.powi(2) / neg_sq } else { 0.0 };
+        let mueff_neg = if neg_sq > 0.0 {
+            neg_sum.powi(2) / neg_sq
+        } else {
+            0.0
+        };
         let cc = (4.0 + mueff / nf) / (nf + 4.0 + 2.0 * mueff / nf);
         let cs = (mueff + 2.0) / (nf + mueff + 5.0);
         let c1 = 2.0 / ((nf + 1.3).powi(2) + mueff);
@@ -97,7 +95,13 @@ impl CmaEs {
             .min((1.0 - c1 - cmu) / (nf * cmu));
         let weights: Vec<f64> = raw
             .iter()
-            .map(|&w| if w >= 0.0 { w / pos_sum } else { w * alpha_neg / neg_sum })
+            .map(|&w| {
+                if w >= 0.0 {
+                    w / pos_sum
+                } else {
+                    w * alpha_neg / neg_sum
+                }
+            })
             .collect();
         let ds = 1.0 + 2.0 * (((mueff - 1.0) / (nf + 1.0)).sqrt() - 1.0).max(0.0) + cs;
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
@@ -166,7 +170,10 @@ impl CmaEs {
             let Some((lo, hi)) = &self.bounds else {
                 return x;
             };
-            let inside = x.iter().zip(lo.iter().zip(hi.iter())).all(|(v, (l, h))| v >= l && v <= h);
+            let inside = x
+                .iter()
+                .zip(lo.iter().zip(hi.iter()))
+                .all(|(v, (l, h))| v >= l && v <= h);
             tries += 1;
             if inside || tries > Self::RESAMPLES {
                 return x.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h));
@@ -183,7 +190,9 @@ impl CmaEs {
         let (min, max) = eig
             .eigenvalues
             .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &e| (a.min(e), b.max(e)));
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &e| {
+                (a.min(e), b.max(e))
+            });
         if !(min > 0.0 && max.is_finite() && max / min < 1e14) {
             return false;
         }
@@ -219,13 +228,15 @@ impl Optimizer for CmaEs {
         // C^{-1/2} y_w = B D^{-1} B' y_w
         let bt_yw = self.basis.transpose() * &yw;
         let inv_sqrt_yw = &self.basis * bt_yw.component_div(&self.scales);
-        self.ps = &self.ps * (1.0 - self.cs) + inv_sqrt_yw * (self.cs * (2.0 - self.cs) * self.mueff).sqrt();
+        self.ps = &self.ps * (1.0 - self.cs)
+            + inv_sqrt_yw * (self.cs * (2.0 - self.cs) * self.mueff).sqrt();
         let g = (self.generation + 1) as f64;
         let ps_norm = self.ps.norm();
         let hsig = ps_norm / (1.0 - (1.0 - self.cs).powf(2.0 * g)).sqrt() / self.chi_n
             < 1.4 + 2.0 / (n + 1.0);
         let hs = if hsig { 1.0 } else { 0.0 };
-        self.pc = &self.pc * (1.0 - self.cc) + &yw * (hs * (self.cc * (2.0 - self.cc) * self.mueff).sqrt());
+        self.pc = &self.pc * (1.0 - self.cc)
+            + &yw * (hs * (self.cc * (2.0 - self.cc) * self.mueff).sqrt());
 
         // Rank-μ update; negative weights are rescaled by n / |C^{-1/2} y|² (tutorial eq. 46).
         let mut rank_mu = DMatrix::zeros(self.n, self.n);
@@ -239,8 +250,10 @@ impl Optimizer for CmaEs {
             rank_mu += (y * y.transpose()) * w;
         }
         let wsum: f64 = self.weights.iter().sum();
-        let decay = 1.0 - self.c1 - self.cmu * wsum + (1.0 - hs) * self.c1 * self.cc * (2.0 - self.cc);
-        self.cov = &self.cov * decay + (&self.pc * self.pc.transpose()) * self.c1 + rank_mu * self.cmu;
+        let decay =
+            1.0 - self.c1 - self.cmu * wsum + (1.0 - hs) * self.c1 * self.cc * (2.0 - self.cc);
+        self.cov =
+            &self.cov * decay + (&self.pc * self.pc.transpose()) * self.c1 + rank_mu * self.cmu;
         self.cov = (&self.cov + self.cov.transpose()) * 0.5;
         self.sigma *= ((self.cs / self.ds) * (ps_norm / self.chi_n - 1.0)).exp();
         self.generation += 1;
@@ -249,7 +262,7 @@ impl Optimizer for CmaEs {
         if !mean_ok {
             self.mean = old;
         }
-        if !mean_ok || !(self.sigma.is_finite() && self.sigma > 0.0) || !self.decompose() {
+        if !(mean_ok && self.sigma.is_finite() && self.sigma > 0.0 && self.decompose()) {
             self.reset_covariance();
         }
     }

@@ -38,17 +38,25 @@ impl ParamSpace {
 
     /// The centre of the box.
     pub fn centre(&self) -> Vec<f64> {
-        self.lower.iter().zip(&self.upper).map(|(l, u)| 0.5 * (l + u)).collect()
+        self.lower
+            .iter()
+            .zip(&self.upper)
+            .map(|(l, u)| 0.5 * (l + u))
+            .collect()
     }
 
     /// Checks a parameter vector: its length, finiteness and bounds, naming the first
     /// parameter that is off.
     pub fn check(&self, theta: &[f64]) -> Result<(), String> {
         if theta.len() != self.dim() {
-            return Err(format!("expected {} parameters, got {}", self.dim(), theta.len()));
+            return Err(format!(
+                "expected {} parameters, got {}",
+                self.dim(),
+                theta.len()
+            ));
         }
-        for i in 0..self.dim() {
-            let (v, l, u) = (theta[i], self.lower[i], self.upper[i]);
+        for (i, &v) in theta.iter().enumerate() {
+            let (l, u) = (self.lower[i], self.upper[i]);
             // A tiny tolerance for values written to text and read back.
             let tol = 1e-9 * (u - l);
             if !(v.is_finite() && v >= l - tol && v <= u + tol) {
@@ -147,7 +155,11 @@ pub fn learn<O, F>(
             episode += 1;
             let c = evaluate(episode, p);
             for o in observers.iter_mut() {
-                o.observe(&Evaluation { episode, point: p, cost: c });
+                o.observe(&Evaluation {
+                    episode,
+                    point: p,
+                    cost: c,
+                });
             }
             costs.push(c);
         }

@@ -83,11 +83,16 @@ impl ViaPointTask {
     pub fn validate(&self) -> Result<(), String> {
         let (lo, hi) = Self::POSITION_RANGE;
         if !(self.noise >= 0.0 && self.noise.is_finite()) {
-            return Err(format!("noise must be a finite number >= 0, not {}", self.noise));
+            return Err(format!(
+                "noise must be a finite number >= 0, not {}",
+                self.noise
+            ));
         }
         for (name, v) in [("start", self.start), ("target", self.target)] {
             if !(v >= lo && v <= hi) {
-                return Err(format!("{name} position {v} is outside the task's valid range [{lo}, {hi}]"));
+                return Err(format!(
+                    "{name} position {v} is outside the task's valid range [{lo}, {hi}]"
+                ));
             }
         }
         if self.horizon < 3 || self.via_index < 2 || self.via_index >= self.horizon {
@@ -96,7 +101,7 @@ impl ViaPointTask {
                 self.via_index, self.horizon
             ));
         }
-        if !(self.dt > 0.0) {
+        if self.dt.is_nan() || self.dt <= 0.0 {
             return Err(format!("dt must be > 0, not {}", self.dt));
         }
         Ok(())
@@ -132,7 +137,11 @@ impl ViaPointTask {
             states.push(x);
         }
         let cost = self.cost(&states, &controls);
-        Rollout { states, controls, cost }
+        Rollout {
+            states,
+            controls,
+            cost,
+        }
     }
 
     /// The exact expected extrinsic cost of a linear feedback controller under the task's

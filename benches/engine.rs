@@ -1,0 +1,69 @@
+//! Speed of the engine's hot paths (`make bench`): the median of repeated timings.
+//!
+//! - one via-point PMP episode: plan (AICO) plus one noisy roll-out;
+//! - one CMA-ES generation's own overhead (ask + tell, no objective), n = 8 and n = 48.
+
+use nalgebra::DVector;
+use pmp::planner::AicoSettings;
+use pmp::primitives::ViaPointPmp;
+use pmp::rng;
+use pmp::search::{CmaEs, CmaSettings, Optimizer};
+use pmp::tasks::ViaPointTask;
+use std::hint::black_box;
+use std::time::Instant;
+
+fn median_time(label: &str, reps: usize, mut f: impl FnMut()) {
+    for _ in 0..reps / 10 + 1 {
+        f();
+    }
+    let mut ts: Vec<f64> = (0..reps)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .collect();
+    ts.sort_by(f64::total_cmp);
+    let m = ts[reps / 2];
+    let (v, unit) = if m < 1e-3 {
+        (m * 1e6, "µs")
+    } else {
+        (m * 1e3, "ms")
+    };
+    println!("{label:<48} {v:>10.2} {unit}  (median of {reps})");
+}
+
+fn main() {
+    let task = ViaPointTask::default();
+    let pmp = ViaPointPmp::handset_optimal();
+    let settings = AicoSettings::default();
+    let mut r = rng::stream(0, &[]);
+    median_time("via-point PMP episode (plan + 1 roll-out)", 20_000, || {
+        let plan = pmp.plan(&task, 0.0, &settings).unwrap();
+        black_box(task.rollout(&plan.controller, &mut r).cost.total());
+    });
+    median_time("via-point AICO plan (T = 50)", 20_000, || {
+        black_box(pmp.plan(&task, 0.0, &settings).unwrap());
+    });
+    for n in [8usize, 48] {
+        let mut es = CmaEs::new(
+            DVector::from_element(n, 0.5),
+            0.1,
+            Some((DVector::zeros(n), DVector::from_element(n, 1.0))),
+            &CmaSettings::default(),
+            rng::stream(1, &[]),
+        );
+        let costs: Vec<f64> = (0..es.population()).map(|i| i as f64).collect();
+        median_time(
+            &format!(
+                "CMA-ES generation overhead, n = {n} (λ = {})",
+                es.population()
+            ),
+            2_000,
+            || {
+                let xs = es.ask();
+                es.tell(&xs, &costs);
+            },
+        );
+    }
+}
