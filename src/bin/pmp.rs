@@ -2,6 +2,7 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
+use pmp::experiments::train::Algorithm;
 use pmp::experiments::{self, MethodKind, TaskKind, evaluate, plan, read_config, train};
 use pmp::output::OutDir;
 use std::io::IsTerminal;
@@ -50,6 +51,9 @@ struct TrainArgs {
     /// The movement primitive [default: pmp].
     #[arg(long, value_enum)]
     method: Option<MethodKind>,
+    /// The policy-search algorithm (pi2: DMP weights only) [default: cma].
+    #[arg(long, value_enum)]
+    algorithm: Option<Algorithm>,
     /// Task noise σ (via-point: on the commanded acceleration) [default: 20].
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     noise: Option<f64>,
@@ -71,7 +75,7 @@ struct TrainArgs {
     /// PMP within-phase state weight κ [default: 0].
     #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
     kappa: Option<f64>,
-    /// CMA-ES exploration rate, relative to the parameter box [default: 0.1].
+    /// CMA-ES exploration rate, relative to the parameter box [default: 0.1 PMP, 0.05 DMP].
     #[arg(long, value_name = "RATE", allow_negative_numbers = true)]
     exploration: Option<f64>,
     #[command(flatten)]
@@ -89,8 +93,9 @@ struct EvaluateArgs {
     /// The movement primitive [default: pmp].
     #[arg(long, value_enum)]
     method: Option<MethodKind>,
-    /// `optimal` (the hand-set row of the paper's Table 1) or a policy file [default: optimal].
-    #[arg(long, value_name = "optimal|FILE")]
+    /// `optimal` (PMP: the hand-set row of Table 1; DMP: the best DMP found from an
+    /// imitation of the optimal PMP), `imitation` (DMP only) or a policy file [default: optimal].
+    #[arg(long, value_name = "optimal|imitation|FILE")]
     policy: Option<String>,
     /// Number of roll-outs [default: 1000].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
@@ -146,16 +151,10 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         None => train::TrainSettings::default(),
     };
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
-    set!(
-        task,
-        method,
-        noise,
-        runs,
-        episodes,
-        seed,
-        kappa,
-        exploration
-    );
+    set!(task, method, algorithm, noise, runs, episodes, seed, kappa);
+    if a.exploration.is_some() {
+        s.exploration = a.exploration;
+    }
     if a.rollouts_per_eval.is_some() {
         s.rollouts_per_eval = a.rollouts_per_eval;
     }

@@ -3,9 +3,8 @@
 //! Roll-out `i` draws its noise from stream `(seed, EVAL_NOISE, i)`, so two policies
 //! evaluated with the same seed meet the same noise.
 
-use super::{MethodKind, Provenance, TaskKind, load_via_point_pmp, require_available};
+use super::{MethodKind, Provenance, TaskKind, load_via_point_policy, require_available};
 use crate::output::{OutDir, mean_std, num, plot};
-use crate::planner::AicoSettings;
 use crate::rng::{self, purpose};
 use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
 use anyhow::{Result, bail};
@@ -86,12 +85,13 @@ pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
         ..ViaPointTask::default()
     };
     task.validate().map_err(anyhow::Error::msg)?;
-    let (pmp, kappa, source) = load_via_point_pmp(&settings.policy, settings.kappa)?;
-    let plan = pmp.plan(&task, kappa, &AicoSettings::default())?;
+    let (policy, source) =
+        load_via_point_policy(settings.method, &settings.policy, settings.kappa)?;
+    let controller = policy.controller(&task)?;
     let rollouts = (0..settings.rollouts)
         .map(|i| {
             task.rollout(
-                &plan.controller,
+                &controller,
                 &mut rng::stream(settings.seed, &[purpose::EVAL_NOISE, i as u64]),
             )
         })
@@ -100,14 +100,23 @@ pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
         settings: settings.clone(),
         source,
         rollouts,
-        expected_cost: task.expected_cost(&plan.controller),
-        exact_variance: task.closed_loop_variance(&plan.controller),
+        expected_cost: task.expected_cost(&controller),
+        exact_variance: task.closed_loop_variance(&controller),
         task,
     })
 }
 
 /// The paper's figures for the optimal policies (Figure 3).
-fn paper_reference(noise: f64, policy: &str) -> Value {
+fn paper_reference(method: MethodKind, noise: f64, policy: &str) -> Value {
+    if method == MethodKind::Dmp {
+        return if noise == 20.0 && policy == "optimal" {
+            json!({"cost_mean": 1286.0, "cost_std": 556.0, "source": "section 4.1.1 (optimal DMP, 1000 roll-outs)"})
+        } else if noise == 20.0 {
+            json!({"best_learned_cost": "1478 +- 837", "optimal_cost": "1286 +- 556", "source": "section 4.1.2"})
+        } else {
+            Value::Null
+        };
+    }
     if noise == 20.0 && policy == "optimal" {
         json!({"cost_mean": 1173.0, "cost_std": 596.0, "source": "section 4.1.1 (optimal PMP, 1000 roll-outs)"})
     } else if noise == 20.0 {
@@ -182,7 +191,8 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
             p,
             &plot::Axes {
                 title: format!(
-                    "PMP, {} of {} roll-outs (σ = {})",
+                    "{}, {} of {} roll-outs (σ = {})",
+                    s.method.to_string().to_uppercase(),
                     shown.len(),
                     result.rollouts.len(),
                     s.noise
@@ -206,7 +216,8 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
             p,
             &plot::Axes {
                 title: format!(
-                    "PMP, position variance over {} roll-outs (σ = {})",
+                    "{}, position variance over {} roll-outs (σ = {})",
+                    s.method.to_string().to_uppercase(),
                     result.rollouts.len(),
                     s.noise
                 ),
@@ -265,7 +276,7 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
         "rollouts": costs.len(),
         "components_mean": components,
         "expected_cost_exact": result.expected_cost,
-        "paper": paper_reference(s.noise, &s.policy),
+        "paper": paper_reference(s.method, s.noise, &s.policy),
         "settings": s,
         "provenance": Provenance::new("evaluate", s.seed),
     });

@@ -4,6 +4,7 @@
 
 pub mod evaluate;
 pub mod objective;
+pub mod optimal;
 pub mod plan;
 pub mod policy;
 pub mod train;
@@ -54,9 +55,9 @@ impl fmt::Display for MethodKind {
 /// Fails with a clear message for the combinations this version cannot run yet.
 pub fn require_available(task: TaskKind, method: MethodKind) -> Result<()> {
     match (task, method) {
-        (TaskKind::ViaPoint, MethodKind::Pmp) => Ok(()),
+        (TaskKind::ViaPoint, _) => Ok(()),
         (t, m) => bail!(
-            "task '{t}' with method '{m}' is not available in this version of pmp (only via-point with pmp)"
+            "task '{t}' with method '{m}' is not available in this version of pmp (only the via-point task)"
         ),
     }
 }
@@ -97,6 +98,9 @@ pub fn read_config<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
 pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamSpace {
     match (task, method) {
         (TaskKind::ViaPoint, MethodKind::Pmp) => crate::primitives::ViaPointPmp::space(),
+        (TaskKind::ViaPoint, MethodKind::Dmp) => crate::primitives::ViaPointDmp::space(
+            crate::primitives::DmpConstants::via_point().basis,
+        ),
         // Only reached after `require_available`, which refuses these.
         _ => crate::search::ParamSpace::new(&[], &[], &[]),
     }
@@ -132,4 +136,48 @@ pub fn load_via_point_pmp(
         kappa.unwrap_or(file.kappa),
         policy.to_string(),
     ))
+}
+
+/// A via-point policy of `method` from `--policy`: a name (`optimal` for both methods,
+/// `imitation` for the DMP; see [`optimal`]) or a policy file. Returns the policy and a
+/// description of where it came from.
+pub fn load_via_point_policy(
+    method: MethodKind,
+    policy: &str,
+    kappa: Option<f64>,
+) -> Result<(crate::primitives::ViaPointPolicy, String)> {
+    use crate::primitives::{ViaPointDmp, ViaPointPolicy};
+    use crate::tasks::ViaPointTask;
+    match method {
+        MethodKind::Pmp => {
+            let (params, kappa, source) = load_via_point_pmp(policy, kappa)?;
+            Ok((ViaPointPolicy::Pmp { params, kappa }, source))
+        }
+        MethodKind::Dmp => {
+            if kappa.is_some() {
+                bail!("--kappa is a PMP setting; a DMP has none");
+            }
+            let task = ViaPointTask::default();
+            match policy {
+                "optimal" => Ok((
+                    ViaPointPolicy::Dmp(optimal::optimal_dmp(&task)),
+                    "optimal DMP (imitation of the optimal PMP, then CMA-ES on all parameters)"
+                        .into(),
+                )),
+                "imitation" => Ok((
+                    ViaPointPolicy::Dmp(optimal::imitation_dmp(&task)),
+                    "imitation DMP (imitation of the optimal PMP, gains by CMA-ES)".into(),
+                )),
+                file => {
+                    let (_, theta) = policy::PolicyFile::load(
+                        Path::new(file),
+                        TaskKind::ViaPoint,
+                        MethodKind::Dmp,
+                        &policy_space(TaskKind::ViaPoint, MethodKind::Dmp),
+                    )?;
+                    Ok((ViaPointPolicy::Dmp(ViaPointDmp { theta }), file.to_string()))
+                }
+            }
+        }
+    }
 }

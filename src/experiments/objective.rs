@@ -1,13 +1,14 @@
 //! Objectives: a task plus a primitive's parameterisation, seen by policy search as
-//! "parameters in, one scalar cost out" (the dmpbbo split of task, task solver, updater).
+//! "parameters in, one scalar cost out" (the dmpbbo split of task, task solver, updater),
+//! and, for PI², as per-step features and costs.
 
-use crate::planner::AicoSettings;
-use crate::primitives::ViaPointPmp;
+use super::MethodKind;
+use crate::primitives::{Dmp, ViaPointDmp, ViaPointPmp, ViaPointPolicy};
 use crate::rng::Rng;
-use crate::search::ParamSpace;
+use crate::search::{ParamSpace, StepObjective};
 use crate::tasks::ViaPointTask;
 
-/// What policy search optimises.
+/// What episode-based policy search optimises.
 pub trait Objective: Sync {
     /// The parameter box.
     fn space(&self) -> &ParamSpace;
@@ -22,49 +23,83 @@ pub trait Objective: Sync {
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
 }
 
-/// The via-point task learned with a PMP.
+/// The via-point task learned with a PMP or a DMP.
 #[derive(Clone, Debug)]
-pub struct ViaPointPmpObjective {
+pub struct ViaPointObjective {
     /// The task (its noise included).
     pub task: ViaPointTask,
+    /// The primitive.
+    pub method: MethodKind,
     /// The PMP's within-phase state weight κ.
     pub kappa: f64,
     /// Roll-outs averaged per evaluation.
     pub rollouts: usize,
-    /// Planner settings.
-    pub aico: AicoSettings,
-    /// The CMA-ES exploration rate (0.1 in the paper).
+    /// The CMA-ES exploration rate (paper: 0.1 for PMPs, 0.05 for DMPs).
     pub exploration: f64,
     space: ParamSpace,
     optimum: Option<f64>,
+    dmp: Dmp,
 }
 
-impl ViaPointPmpObjective {
+impl ViaPointObjective {
     /// The cost of a roll-out whose plan failed.
     pub const FAILURE_COST: f64 = 1e9;
 
     /// A new objective.
-    pub fn new(task: ViaPointTask, kappa: f64, rollouts: usize, exploration: f64) -> Self {
+    pub fn new(
+        task: ViaPointTask,
+        method: MethodKind,
+        kappa: f64,
+        rollouts: usize,
+        exploration: f64,
+    ) -> Self {
         let optimum = task.optimum().ok().map(|(_, c)| c);
+        let dmp = ViaPointDmp::dmp(&task);
+        let space = match method {
+            MethodKind::Pmp => ViaPointPmp::space(),
+            MethodKind::Dmp => ViaPointDmp::space(dmp.constants.basis),
+        };
         Self {
             task,
+            method,
             kappa,
             rollouts,
-            aico: AicoSettings::default(),
             exploration,
-            space: ViaPointPmp::space(),
+            space,
             optimum,
+            dmp,
         }
+    }
+
+    /// The policy a parameter vector stands for.
+    pub fn policy(&self, theta: &[f64]) -> ViaPointPolicy {
+        match self.method {
+            MethodKind::Pmp => ViaPointPolicy::Pmp {
+                params: ViaPointPmp::from_slice(theta),
+                kappa: self.kappa,
+            },
+            MethodKind::Dmp => ViaPointPolicy::Dmp(ViaPointDmp {
+                theta: theta.to_vec(),
+            }),
+        }
+    }
+
+    /// The DMP behind a DMP objective.
+    pub fn dmp(&self) -> &Dmp {
+        &self.dmp
     }
 }
 
-impl Objective for ViaPointPmpObjective {
+impl Objective for ViaPointObjective {
     fn space(&self) -> &ParamSpace {
         &self.space
     }
 
     fn initial(&self) -> Vec<f64> {
-        ViaPointPmp::initial(&self.task).theta.to_vec()
+        match self.method {
+            MethodKind::Pmp => ViaPointPmp::initial(&self.task).theta.to_vec(),
+            MethodKind::Dmp => ViaPointDmp::initial(self.dmp.constants.basis).theta,
+        }
     }
 
     fn exploration(&self) -> f64 {
@@ -76,18 +111,85 @@ impl Objective for ViaPointPmpObjective {
     }
 
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64 {
-        let pmp = ViaPointPmp::from_slice(theta);
-        let Ok(plan) = pmp.plan(&self.task, self.kappa, &self.aico) else {
-            return Self::FAILURE_COST;
+        let controller = match self.method {
+            MethodKind::Dmp => ViaPointDmp {
+                theta: theta.to_vec(),
+            }
+            .controller(&self.task, &self.dmp, false),
+            MethodKind::Pmp => match self.policy(theta).controller(&self.task) {
+                Ok(c) => c,
+                Err(_) => return Self::FAILURE_COST,
+            },
         };
         let total: f64 = (0..self.rollouts)
-            .map(|i| {
-                self.task
-                    .rollout(&plan.controller, &mut noise(i))
-                    .cost
-                    .total()
-            })
+            .map(|i| self.task.rollout(&controller, &mut noise(i)).cost.total())
             .sum();
         total / self.rollouts as f64
+    }
+}
+
+/// PI² on the via-point DMP: it learns the weights; the gains stay at the values the
+/// objective's parameter vector gives them ([`ViaPointDmpSteps::gains`]).
+pub struct ViaPointDmpSteps<'a> {
+    /// The DMP objective (method DMP).
+    pub objective: &'a ViaPointObjective,
+    /// The fixed PD gains `(k_pos, k_vel)`.
+    pub gains: (f64, f64),
+}
+
+impl StepObjective for ViaPointDmpSteps<'_> {
+    fn dim(&self) -> usize {
+        self.objective.dmp.constants.basis
+    }
+
+    fn steps(&self) -> usize {
+        self.objective.task.horizon - 1
+    }
+
+    fn features(&self, t: usize) -> &[f64] {
+        self.objective.dmp.features(t)
+    }
+
+    fn activations(&self, t: usize) -> &[f64] {
+        self.objective.dmp.normalised_activations(t)
+    }
+
+    fn clamp(&self, theta: &mut [f64]) {
+        let sp = &self.objective.space;
+        for (j, v) in theta.iter_mut().enumerate() {
+            *v = v.clamp(sp.lower[j], sp.upper[j]);
+        }
+    }
+
+    fn step_costs(
+        &self,
+        theta: &[f64],
+        eps: &[Vec<f64>],
+        noise: &dyn Fn(usize) -> Rng,
+    ) -> Vec<f64> {
+        let o = self.objective;
+        let task = &o.task;
+        let perturbed: Vec<Vec<f64>> = eps
+            .iter()
+            .map(|e| theta.iter().zip(e).map(|(a, b)| a + b).collect())
+            .collect();
+        let desired = o.dmp.rollout_with(task.start, task.target, |t| {
+            perturbed[t.min(perturbed.len() - 1)].as_slice()
+        });
+        let mut full = theta.to_vec();
+        full.extend([self.gains.0, self.gains.1]);
+        let controller = ViaPointDmp { theta: full }.tracking(&desired, false, task.dt);
+        let mut out = vec![0.0; task.horizon];
+        for i in 0..o.rollouts {
+            let r = task.rollout(&controller, &mut noise(i));
+            for (t, u) in r.controls.iter().enumerate() {
+                out[t] += task.w_control * u[0] * u[0];
+            }
+            let [target, via, _] = r.cost.values;
+            out[task.via_index - 1] += via;
+            out[task.horizon - 1] += target;
+        }
+        out.iter_mut().for_each(|c| *c /= o.rollouts as f64);
+        out
     }
 }

@@ -14,13 +14,16 @@
 //! A run's learned policy is the final mean of its search distribution; the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
-use super::objective::{Objective, ViaPointPmpObjective};
+use super::objective::{Objective, ViaPointDmpSteps, ViaPointObjective};
 use super::policy::PolicyFile;
 use super::{MethodKind, Provenance, TaskKind, require_available};
 use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
 use crate::rng::{self, purpose};
-use crate::search::{CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer, learn};
+use crate::search::{
+    CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer, Pi2Settings, learn,
+    learn_pi2,
+};
 use crate::tasks::ViaPointTask;
 use anyhow::{Result, bail};
 use nalgebra::DVector;
@@ -30,6 +33,25 @@ use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// The policy-search algorithm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// CMA-ES on the whole parameter vector (episode-based).
+    Cma,
+    /// PI² on a DMP's weights (step-based); the gains stay at the initial values.
+    Pi2,
+}
+
+impl std::fmt::Display for Algorithm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Algorithm::Cma => "cma",
+            Algorithm::Pi2 => "pi2",
+        })
+    }
+}
+
 /// Settings of `pmp train`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -38,6 +60,8 @@ pub struct TrainSettings {
     pub task: TaskKind,
     /// The primitive.
     pub method: MethodKind,
+    /// The policy-search algorithm.
+    pub algorithm: Algorithm,
     /// The task's noise σ (via-point: on the commanded acceleration).
     pub noise: f64,
     /// Independent learning runs.
@@ -52,10 +76,13 @@ pub struct TrainSettings {
     pub threads: Option<usize>,
     /// The PMP's within-phase state weight κ.
     pub kappa: f64,
-    /// CMA-ES exploration rate, relative to the width of the parameter box.
-    pub exploration: f64,
+    /// CMA-ES exploration rate, relative to the width of the parameter box; `None`: the
+    /// paper's (0.1 for PMPs, 0.05 for DMPs).
+    pub exploration: Option<f64>,
     /// CMA-ES settings.
     pub cma: CmaSettings,
+    /// PI² settings.
+    pub pi2: Pi2Settings,
     /// Output folder; `None`: `results/train-<task>-<method>`.
     pub out: Option<PathBuf>,
 }
@@ -65,6 +92,7 @@ impl Default for TrainSettings {
         Self {
             task: TaskKind::ViaPoint,
             method: MethodKind::Pmp,
+            algorithm: Algorithm::Cma,
             noise: 20.0,
             runs: 15,
             episodes: 2000,
@@ -72,8 +100,9 @@ impl Default for TrainSettings {
             seed: 1,
             threads: None,
             kappa: 0.0,
-            exploration: 0.1,
+            exploration: None,
             cma: CmaSettings::default(),
+            pi2: Pi2Settings::default(),
             out: None,
         }
     }
@@ -89,8 +118,21 @@ impl TrainSettings {
     /// The output folder in force.
     pub fn out_dir(&self) -> PathBuf {
         self.out.clone().unwrap_or_else(|| {
-            PathBuf::from(format!("results/train-{}-{}", self.task, self.method))
+            PathBuf::from(format!("results/train-{}-{}", self.task, self.label()))
         })
+    }
+
+    /// The exploration rate in force.
+    pub fn exploration(&self) -> f64 {
+        self.exploration.unwrap_or(match self.method {
+            MethodKind::Pmp => 0.1,
+            MethodKind::Dmp => 0.05,
+        })
+    }
+
+    /// A short name: `pmp-cma`, `dmp-pi2`.
+    pub fn label(&self) -> String {
+        format!("{}-{}", self.method, self.algorithm)
     }
 
     /// Checks the settings, naming the first that is off.
@@ -114,8 +156,24 @@ impl TrainSettings {
         if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
             bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
         }
-        if !(self.exploration > 0.0 && self.exploration <= 1.0) {
-            bail!("--exploration must be in (0, 1], not {}", self.exploration);
+        let e = self.exploration();
+        if !(e > 0.0 && e <= 1.0) {
+            bail!("--exploration must be in (0, 1], not {e}");
+        }
+        if self.algorithm == Algorithm::Pi2 && self.method != MethodKind::Dmp {
+            bail!(
+                "--algorithm pi2 learns DMP weights only (step-based exploration needs a policy linear in its parameters); use --method dmp"
+            );
+        }
+        let p = &self.pi2;
+        if self.algorithm == Algorithm::Pi2
+            && !(p.rollouts >= 2
+                && p.noise > 0.0
+                && p.decay > 0.0
+                && p.decay <= 1.0
+                && p.lambda > 0.0)
+        {
+            bail!("PI² settings must have rollouts >= 2, noise > 0, decay in (0, 1], lambda > 0");
         }
         if self.cma.population.is_some_and(|p| p < 2) {
             bail!("the CMA-ES population must be at least 2");
@@ -162,18 +220,83 @@ impl Observer for Progress<'_> {
 }
 
 /// The objective `settings` describe.
-pub fn objective(settings: &TrainSettings) -> Result<ViaPointPmpObjective> {
+pub fn objective(settings: &TrainSettings) -> Result<ViaPointObjective> {
     let task = ViaPointTask {
         noise: settings.noise,
         ..ViaPointTask::default()
     };
     task.validate().map_err(anyhow::Error::msg)?;
-    Ok(ViaPointPmpObjective::new(
+    Ok(ViaPointObjective::new(
         task,
+        settings.method,
         settings.kappa,
         settings.rollouts(),
-        settings.exploration,
+        settings.exploration(),
     ))
+}
+
+/// One learning run of PI² on the DMP's weights; the gains stay at their initial values
+/// (the centre of their range, where DMP-CMA starts too).
+fn run_pi2(
+    obj: &ViaPointObjective,
+    settings: &TrainSettings,
+    run: usize,
+    progress: &indicatif::ProgressBar,
+) -> RunResult {
+    let init = obj.initial();
+    let k = obj.dmp().constants.basis;
+    let steps = ViaPointDmpSteps {
+        objective: obj,
+        gains: (init[k], init[k + 1]),
+    };
+    let mut rec = CurveRecorder::default();
+    let mut bar = Progress(progress);
+    let seed = settings.seed;
+    let weights = learn_pi2(
+        &steps,
+        init[..k].to_vec(),
+        &settings.pi2,
+        &mut rng::stream(seed, &[purpose::SEARCH, run as u64]),
+        settings.episodes,
+        &|episode, i| {
+            rng::stream(
+                seed,
+                &[purpose::TRAIN_NOISE, run as u64, episode as u64, i as u64],
+            )
+        },
+        &mut [&mut rec, &mut bar],
+    );
+    let mut final_mean = weights;
+    final_mean.extend([init[k], init[k + 1]]);
+    finish_run(obj, rec, final_mean, |z| z.iter().copied().collect())
+}
+
+/// A run's result from its recorded curve and its final parameters.
+fn finish_run(
+    obj: &dyn Objective,
+    rec: CurveRecorder,
+    final_mean: Vec<f64>,
+    to_theta: impl Fn(&DVector<f64>) -> Vec<f64>,
+) -> RunResult {
+    let (best_z, best_cost) = rec.best.clone().expect("at least one episode");
+    let episodes_to_1pct = obj.optimum().and_then(|opt| {
+        let mut best = f64::INFINITY;
+        rec.costs.iter().position(|&c| {
+            best = best.min(c);
+            best <= 1.01 * opt
+        })
+    });
+    let mut best_theta = to_theta(&best_z);
+    if best_theta.len() < final_mean.len() {
+        best_theta.extend_from_slice(&final_mean[best_theta.len()..]);
+    }
+    RunResult {
+        costs: rec.costs,
+        best_theta,
+        best_cost,
+        final_mean,
+        episodes_to_1pct: episodes_to_1pct.map(|p| p + 1),
+    }
 }
 
 /// One learning run of CMA-ES on `obj`.
@@ -216,21 +339,8 @@ pub fn run_one(
         settings.episodes,
         &mut [&mut rec, &mut bar],
     );
-    let (best_z, best_cost) = rec.best.clone().expect("at least one episode");
-    let episodes_to_1pct = obj.optimum().and_then(|opt| {
-        let mut best = f64::INFINITY;
-        rec.costs.iter().position(|&c| {
-            best = best.min(c);
-            best <= 1.01 * opt
-        })
-    });
-    RunResult {
-        costs: rec.costs,
-        best_theta: space.from_unit(&best_z),
-        best_cost,
-        final_mean: space.from_unit(&es.mean()),
-        episodes_to_1pct: episodes_to_1pct.map(|p| p + 1),
-    }
+    let final_mean = space.from_unit(&es.mean());
+    finish_run(obj, rec, final_mean, |z| space.from_unit(z))
 }
 
 /// Runs every learning run (in parallel over `threads`), with a progress bar.
@@ -263,7 +373,10 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
                     if r >= settings.runs {
                         break;
                     }
-                    let res = run_one(&obj, settings, r, &bar);
+                    let res = match settings.algorithm {
+                        Algorithm::Cma => run_one(&obj, settings, r, &bar),
+                        Algorithm::Pi2 => run_pi2(&obj, settings, r, &bar),
+                    };
                     results.lock().expect("no worker panics")[r] = Some(res);
                 }
             });
@@ -284,8 +397,22 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     })
 }
 
-/// The paper's figures for a via-point PMP training at this noise level.
-fn paper_reference(noise: f64) -> Value {
+/// The paper's figures for a via-point training at this noise level.
+fn paper_reference(method: MethodKind, algorithm: Algorithm, noise: f64) -> Value {
+    match (method, algorithm) {
+        (MethodKind::Dmp, Algorithm::Cma) if noise == 0.0 => {
+            return json!({"final_cost_mean": 657.5, "final_cost_std": 0.18, "source": "section 4.1.2, Figure 4A"});
+        }
+        (MethodKind::Dmp, Algorithm::Cma) if noise == 20.0 => {
+            return json!({"final_cost_mean": 1876.0, "final_cost_std": 131.0, "best_policy_1000_rollouts": "1478 +- 837",
+                          "source": "section 4.1.2, Figure 4B (20 roll-outs per evaluation)"});
+        }
+        (MethodKind::Dmp, Algorithm::Pi2) => {
+            return json!({"finding": "PI2 ends worse than CMA-ES", "source": "section 4.1.2, Figure 4"});
+        }
+        (MethodKind::Dmp, _) => return Value::Null,
+        _ => {}
+    }
     if noise == 0.0 {
         json!({"final_cost_mean": 639.6, "final_cost_std": 0.01, "source": "section 4.1.2, Figure 4A"})
     } else if noise == 20.0 {
@@ -416,39 +543,42 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         ),
     )?;
 
-    // Table 1: the learned first via-point over runs.
+    // Table 1: the learned first via-point over runs (PMPs only).
     let handset = ViaPointPmp::handset_optimal().theta;
     let paper = paper_table1(s.noise);
-    dir.write_csv(
-        "table1.csv",
-        &[
-            "parameter",
-            "mean",
-            "std",
-            "handset_optimal",
-            "paper_mean",
-            "paper_std",
-        ],
-        (0..5).map(|i| {
-            let col: Vec<f64> = result.runs.iter().map(|r| r.final_mean[i]).collect();
-            let (m, sd) = mean_std(&col);
-            let (pm, ps) = paper.map_or(("", ""), |p| p[i]);
-            [
-                result.names[i].clone(),
-                num(m),
-                num(sd),
-                num(handset[i]),
-                pm.to_string(),
-                ps.to_string(),
-            ]
-        }),
-    )?;
+    if s.method == MethodKind::Pmp {
+        dir.write_csv(
+            "table1.csv",
+            &[
+                "parameter",
+                "mean",
+                "std",
+                "handset_optimal",
+                "paper_mean",
+                "paper_std",
+            ],
+            (0..5).map(|i| {
+                let col: Vec<f64> = result.runs.iter().map(|r| r.final_mean[i]).collect();
+                let (m, sd) = mean_std(&col);
+                let (pm, ps) = paper.map_or(("", ""), |p| p[i]);
+                [
+                    result.names[i].clone(),
+                    num(m),
+                    num(sd),
+                    num(handset[i]),
+                    pm.to_string(),
+                    ps.to_string(),
+                ]
+            }),
+        )?;
+    }
 
     // The learning-curve picture.
     let x: Vec<f64> = (1..=episodes).map(|e| e as f64).collect();
     let mut bands = vec![plot::Band {
         label: format!(
-            "PMP-CMA, {} runs (mean ± std of best so far)",
+            "{}, {} runs (mean ± std of best so far)",
+            s.label().to_uppercase(),
             result.runs.len()
         ),
         x: x.clone(),
@@ -502,7 +632,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         "best_run": best_run,
         "best_policy_file": "best_policy.json",
         "runs": runs_json,
-        "paper": paper_reference(s.noise),
+        "paper": paper_reference(s.method, s.algorithm, s.noise),
         "settings": s,
         "rollouts_per_eval": s.rollouts(),
         "provenance": prov,

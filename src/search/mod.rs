@@ -3,8 +3,10 @@
 //! ([`learn`]) with observers that watch it (as in argmin).
 
 pub mod cmaes;
+pub mod pi2;
 
 pub use cmaes::{CmaEs, CmaSettings};
+pub use pi2::{Pi2Settings, StepObjective, learn_pi2};
 
 use nalgebra::DVector;
 
