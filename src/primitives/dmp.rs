@@ -28,6 +28,10 @@ pub struct DmpConstants {
     pub substeps: usize,
     /// Where the basis centres lie.
     pub spacing: CentreSpacing,
+    /// Each basis width σ_i as a multiple of the distance between neighbouring centres.
+    /// 0.4 is the best of {0.2, 0.3, 0.4, 0.5, 1, 2, 4} for DMP-CMA on the noise-free
+    /// via-point task (675 against 728 at 1 and 1761 at 4; paper 657.5).
+    pub width: f64,
 }
 
 /// Where a DMP's basis centres lie.
@@ -35,10 +39,11 @@ pub struct DmpConstants {
 /// The paper and the spec say "equally spaced in s". With the via-point task's τ = 0.1
 /// the phase falls from 1 to 0.0067 over the movement, so centres equally spaced in s
 /// put 8 of 10 basis functions in the first 0.2 s and none near the via-point at 0.3 s.
-/// Measured (see the issue note): imitating the optimal PMP then leaves a position error
-/// of 0.10 (0.013 with time spacing), and the best DMP CMA-ES finds on the noisy task
-/// costs about 4500 (1390 with time spacing; paper 1286). So pmp spaces the centres
-/// equally in time by default and keeps the paper's wording as an option.
+/// Measured (widths 0.4 of the spacing): the best DMP CMA-ES finds on the noisy task
+/// from an imitation of the optimal PMP costs about 3760 with phase spacing and 1303
+/// with time spacing (paper: 1286); without noise DMP-CMA reaches 674 and 675. So pmp
+/// spaces the centres equally in time by default and keeps the paper's wording as an
+/// option.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum CentreSpacing {
@@ -62,6 +67,7 @@ impl DmpConstants {
             tau: 0.1,
             substeps: 1,
             spacing: CentreSpacing::Time,
+            width: 0.4,
         }
     }
 
@@ -75,15 +81,16 @@ impl DmpConstants {
             tau: 1.0,
             substeps: 1,
             spacing: CentreSpacing::Time,
+            width: 0.4,
         }
     }
 }
 
 /// A DMP over a fixed horizon of `steps` states spaced `dt` apart.
 ///
-/// Basis centres are equally spaced in the phase `s` between its value at the last state
-/// and 1; every width `σ_i` is the spacing of the centres (neighbouring basis functions
-/// cross at `exp(-1/8)` of their peak), a choice the paper leaves open.
+/// Basis centres lie as [`DmpConstants::spacing`] says; every width `σ_i` is
+/// [`DmpConstants::width`] times the distance to the neighbouring centre, a choice the
+/// paper leaves open.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Dmp {
     /// The constants.
@@ -123,7 +130,7 @@ impl Dmp {
         };
         let (centres, widths): (Vec<f64>, Vec<f64>) = match constants.spacing {
             CentreSpacing::Phase => (0..k)
-                .map(|i| (s_end + spacing * i as f64, spacing))
+                .map(|i| (s_end + spacing * i as f64, spacing * constants.width))
                 .unzip(),
             CentreSpacing::Time => {
                 let t_end = (steps.max(2) - 1) as f64 * dt;
@@ -138,11 +145,12 @@ impl Dmp {
                 // Each width is the distance to the next centre (the last takes its neighbour's).
                 let w: Vec<f64> = (0..k)
                     .map(|i| {
-                        if i + 1 < k {
+                        let d = if i + 1 < k {
                             (c[i] - c[i + 1]).abs()
                         } else {
                             (c[i - 1] - c[i]).abs()
-                        }
+                        };
+                        d * constants.width
                     })
                     .collect();
                 (c, w)
