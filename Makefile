@@ -2,7 +2,7 @@
 CARGO ?= cargo
 PMP = target/release/pmp
 
-.PHONY: all build run test lint figures bench docs-images clean
+.PHONY: all build run test lint figures figures-quick bench docs-images clean
 
 all: build
 
@@ -20,14 +20,15 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --release --all-targets -- -D warnings
 
-# Every via-point figure and table of the paper this version reproduces, into results/.
-# Each summary.json holds the paper's figures beside ours under "paper".
+# Every figure and table of the paper's via-point study (Figures 3-5, Table 1), from the
+# configs in experiments/, into results/; results/REPORT.md puts the paper's numbers
+# beside ours. About two minutes on 2 cores.
 figures: build
-	$(PMP) evaluate --config experiments/fig3_pmp_optimal.toml
-	$(PMP) train --config experiments/fig4a_pmp_no_noise.toml
-	$(PMP) train --config experiments/fig4b_pmp_noise.toml
-	$(PMP) evaluate --config experiments/best_pmp_1000.toml
-	$(PMP) plan --policy optimal --out results/plan-optimal
+	$(PMP) reproduce --task via-point --experiments experiments --out results
+
+# The same pipeline, shortened (a check that it runs, not the figures).
+figures-quick: build
+	$(PMP) reproduce --quick --out results/quick
 
 bench:
 	$(CARGO) bench --bench engine
@@ -35,10 +36,13 @@ bench:
 # The README's pictures, regenerated from the code as it is.
 docs-images: figures
 	mkdir -p docs/img
-	cp results/fig3-pmp-optimal/trajectories.png docs/img/evaluate_trajectories.png
-	cp results/fig3-pmp-optimal/variance.png docs/img/evaluate_variance.png
-	cp results/fig4b-pmp-noise/learning_curve.png docs/img/train_learning_curve.png
+	$(PMP) plan --policy optimal --out results/plan-optimal
+	cp results/fig3_pmp_optimal/trajectories.png docs/img/evaluate_trajectories.png
+	cp results/fig3_pmp_optimal/variance.png docs/img/evaluate_variance.png
+	cp results/fig4b_pmp_noise/learning_curve.png docs/img/train_learning_curve.png
 	cp results/plan-optimal/trajectory.png docs/img/plan_trajectory.png
+	cp results/fig5_pmp_target/generalize.png docs/img/generalize_pmp_target.png
+	cp results/figure3.png results/figure4a.png results/figure4b.png results/figure5.png docs/img/
 
 clean:
 	$(CARGO) clean

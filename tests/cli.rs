@@ -233,3 +233,95 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     refuses(&["plan", "--policy", out_of_range.to_str().unwrap()], "d1");
     refuses(&["evaluate", "--rollouts", "0"], "--rollouts");
 }
+
+#[test]
+fn generalize_pmp_keeps_the_via_point_and_dmp_does_not() {
+    let read = |method: &str, flag: &str, values: &[&str]| {
+        let out = scratch(&format!("gen-{method}-{flag}"));
+        let mut args = vec![
+            "generalize",
+            "--task",
+            "via-point",
+            "--method",
+            method,
+            "--policy",
+            "optimal",
+            flag,
+        ];
+        args.extend_from_slice(values);
+        args.extend(["--out", out.to_str().unwrap(), "--json"]);
+        let o = pmp(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        for f in [
+            "generalize.csv",
+            "mean_trajectories.csv",
+            "generalize.png",
+            "summary.json",
+        ] {
+            assert!(out.join(f).exists(), "{f}");
+        }
+        let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        s["settings"].as_array().unwrap().clone()
+    };
+    let starts = ["-0.6", "-0.4", "-0.2", "0", "0.2", "0.4", "0.6"];
+    let targets = ["1.5", "1.25", "1", "0.75", "0.5"];
+    for (flag, values) in [("--start", &starts[..]), ("--target", &targets[..])] {
+        let p = read("pmp", flag, values);
+        let d = read("dmp", flag, values);
+        assert_eq!(p.len(), values.len());
+        for (sp, sd) in p.iter().zip(&d) {
+            let (ep, ed) = (
+                sp["via_point_error"].as_f64().unwrap(),
+                sd["via_point_error"].as_f64().unwrap(),
+            );
+            assert!(ep < 0.02, "PMP misses the via-point by {ep} at {sp}");
+            let moved =
+                sp["start"].as_f64().unwrap() != 0.0 || sp["target"].as_f64().unwrap() != 1.0;
+            if moved {
+                assert!(ed > 2.0 * ep && ed > 0.03, "DMP error {ed} at {sd}");
+            }
+            assert!(sp["cost"].as_f64().unwrap().is_finite());
+        }
+    }
+}
+
+#[test]
+fn dmp_bad_input_is_refused() {
+    let dir = scratch("dmp-inputs");
+    std::fs::create_dir_all(&dir).unwrap();
+    let dmp_file = dir.join("dmp.json");
+    let space = pmp::experiments::policy_space(
+        pmp::experiments::TaskKind::ViaPoint,
+        pmp::experiments::MethodKind::Dmp,
+    );
+    let f = pmp::experiments::policy::PolicyFile::new(
+        pmp::experiments::TaskKind::ViaPoint,
+        pmp::experiments::MethodKind::Dmp,
+        &space,
+        &space.centre(),
+        0.0,
+        None,
+        pmp::experiments::Provenance::new("test", 0),
+    );
+    std::fs::write(&dmp_file, serde_json::to_string(&f).unwrap()).unwrap();
+    refuses(
+        &[
+            "evaluate",
+            "--method",
+            "pmp",
+            "--policy",
+            dmp_file.to_str().unwrap(),
+        ],
+        "dmp",
+    );
+    refuses(
+        &["generalize", "--method", "pmp", "--target", "3.5"],
+        "target",
+    );
+    refuses(
+        &["generalize", "--method", "dmp", "--start", "-2.5"],
+        "start",
+    );
+    refuses(&["generalize", "--method", "dmp"], "--target");
+    refuses(&["train", "--method", "pmp", "--algorithm", "pi2"], "pi2");
+}

@@ -3,7 +3,9 @@
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use pmp::experiments::train::Algorithm;
-use pmp::experiments::{self, MethodKind, TaskKind, evaluate, plan, read_config, train};
+use pmp::experiments::{
+    self, MethodKind, TaskKind, evaluate, generalize, plan, read_config, train,
+};
 use pmp::output::OutDir;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -28,6 +30,61 @@ enum Command {
     Evaluate(EvaluateArgs),
     /// Run the planner once: the feedback controller (O_t, o_t) and the planned trajectory.
     Plan(PlanArgs),
+    /// Apply a policy, unchanged, to new starts or targets (mean trajectories, via-point
+    /// error, cost).
+    Generalize(GeneralizeArgs),
+    /// Regenerate every figure and table of the paper's via-point study (Figures 3-5,
+    /// Table 1) from experiments/*.toml, with the paper's numbers beside ours in REPORT.md.
+    Reproduce(ReproduceArgs),
+}
+
+#[derive(Args, Debug)]
+struct ReproduceArgs {
+    /// The task whose study to reproduce.
+    #[arg(long, value_enum, default_value_t = TaskKind::ViaPoint)]
+    task: TaskKind,
+    /// The folder of experiment configs.
+    #[arg(long, value_name = "DIR", default_value = "experiments")]
+    experiments: PathBuf,
+    /// The results folder.
+    #[arg(long, value_name = "DIR", default_value = "results")]
+    out: PathBuf,
+    /// A shortened run (3 runs, a tenth of the episodes): checks the pipeline, not the figures.
+    #[arg(long)]
+    quick: bool,
+    /// Worker threads for training; results do not depend on it [default: all cores].
+    #[arg(long, value_name = "N")]
+    threads: Option<usize>,
+    /// Print the report as JSON on standard output.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Args, Debug)]
+struct GeneralizeArgs {
+    /// A TOML file of generalize settings; flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The task [default: via-point].
+    #[arg(long, value_enum)]
+    task: Option<TaskKind>,
+    /// The movement primitive [default: pmp].
+    #[arg(long, value_enum)]
+    method: Option<MethodKind>,
+    /// `optimal`, `imitation` (DMP only) or a policy file [default: optimal].
+    #[arg(long, value_name = "optimal|imitation|FILE")]
+    policy: Option<String>,
+    /// New start positions φ_1.
+    #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
+    start: Option<Vec<f64>>,
+    /// New target positions φ_T.
+    #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
+    target: Option<Vec<f64>>,
+    /// Task noise σ, for the expected cost [default: 20].
+    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    noise: Option<f64>,
+    #[command(flatten)]
+    common: Common,
 }
 
 #[derive(Args, Debug)]
@@ -202,6 +259,43 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
     finish(summary, &a.common, &dir)
 }
 
+fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
+    let mut s: generalize::GeneralizeSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => generalize::GeneralizeSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
+    set!(task, method, policy, start, target, noise);
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    let (results, source, task) = generalize::run(&s)?;
+    let dir = OutDir::new(s.out_dir());
+    let summary = generalize::write(&s, &results, &source, &task, &dir)?;
+    finish(summary, &a.common, &dir)
+}
+
+fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
+    experiments::require_available(a.task, MethodKind::Pmp)?;
+    if a.threads == Some(0) {
+        anyhow::bail!("--threads must be at least 1");
+    }
+    let s = experiments::reproduce::ReproduceSettings {
+        experiments: a.experiments,
+        out: a.out.clone(),
+        quick: a.quick,
+        threads: a.threads,
+        progress: std::io::stderr().is_terminal(),
+    };
+    let report = experiments::reproduce::via_point(&s)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        eprintln!("wrote {}", a.out.join("REPORT.md").display());
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -230,6 +324,8 @@ fn main() -> ExitCode {
         Command::Train(a) => train_cmd(a),
         Command::Evaluate(a) => evaluate_cmd(a),
         Command::Plan(a) => plan_cmd(a),
+        Command::Generalize(a) => generalize_cmd(a),
+        Command::Reproduce(a) => reproduce_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

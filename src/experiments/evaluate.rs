@@ -200,6 +200,7 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
                 x_label: "time index t".into(),
                 y_label: "position φ".into(),
                 log_y: false,
+                log_x: false,
             },
             &[plot::Band {
                 label: "mean".into(),
@@ -224,6 +225,7 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
                 x_label: "time index t".into(),
                 y_label: "variance of φ".into(),
                 log_y: false,
+                log_x: false,
             },
             &[
                 plot::Band {

@@ -3,10 +3,12 @@
 //! that puts the results in a folder; nothing is written until everything is computed.
 
 pub mod evaluate;
+pub mod generalize;
 pub mod objective;
 pub mod optimal;
 pub mod plan;
 pub mod policy;
+pub mod reproduce;
 pub mod train;
 
 use anyhow::{Result, bail};

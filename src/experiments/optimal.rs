@@ -44,7 +44,7 @@ fn minimise(
         sigma,
         Some((DVector::zeros(n), DVector::from_element(n, 1.0))),
         &CmaSettings::default(),
-        rng::stream(0x0971_3A1, &[n as u64]),
+        rng::stream(0x0097_13A1, &[n as u64]),
     );
     let mut rec = CurveRecorder::default();
     learn(&mut es, |_, z| f(z), evaluations, &mut [&mut rec]);

@@ -63,6 +63,7 @@ pub fn write(plan: &Plan<2, 1>, task: &ViaPointTask, source: &str, dir: &OutDir)
                 x_label: "time index t".into(),
                 y_label: "position φ".into(),
                 log_y: false,
+                log_x: false,
             },
             &[plot::Band {
                 label: "planned mean (belief)".into(),

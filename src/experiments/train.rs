@@ -446,6 +446,16 @@ fn paper_table1(noise: f64) -> Option<[(&'static str, &'static str); 5]> {
     }
 }
 
+/// The first episode (1-based) at which a best-so-far curve is within `fraction` of its
+/// final value: how fast a run learned what it learned.
+pub fn episodes_to_within(best_so_far: &[f64], fraction: f64) -> usize {
+    let last = *best_so_far.last().unwrap_or(&0.0);
+    best_so_far
+        .iter()
+        .position(|&c| c <= last * (1.0 + fraction))
+        .map_or(best_so_far.len(), |p| p + 1)
+}
+
 /// The best-so-far cost of every run at every episode.
 pub fn best_so_far(costs: &[f64]) -> Vec<f64> {
     let mut best = f64::INFINITY;
@@ -607,6 +617,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
                 x_label: "episode".into(),
                 y_label: "cost (log scale)".into(),
                 log_y: true,
+                log_x: false,
             },
             &bands,
             &[],
@@ -621,6 +632,10 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         .iter()
         .filter_map(|r| r.episodes_to_1pct.map(|e| e as f64))
         .collect();
+    let e5: Vec<f64> = bests
+        .iter()
+        .map(|b| episodes_to_within(b, 0.05) as f64)
+        .collect();
     let summary = json!({
         "task": s.task,
         "method": s.method,
@@ -628,6 +643,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         "final_cost_std": fsd,
         "optimum": result.optimum,
         "episodes_to_1pct_median": median(&e1),
+        "episodes_to_5pct_of_final_median": median(&e5),
         "runs_within_1pct": e1.len(),
         "best_run": best_run,
         "best_policy_file": "best_policy.json",

@@ -25,13 +25,15 @@ fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
 }
 
 /// The palette, in series order.
-pub const COLORS: [RGBColor; 6] = [
+pub const COLORS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
     RGBColor(255, 127, 14),
     RGBColor(148, 103, 189),
     RGBColor(23, 190, 207),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
 ];
 
 /// A line with an optional ± band.
@@ -69,6 +71,8 @@ pub struct Axes {
     pub y_label: String,
     /// Log-scale y axis.
     pub log_y: bool,
+    /// Log-scale x axis.
+    pub log_x: bool,
 }
 
 fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
@@ -99,9 +103,47 @@ pub fn lines(
     background: &[(Vec<f64>, Vec<f64>)],
     markers: &[Marker],
 ) -> Result<()> {
-    let f = font();
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
+    draw_panel(&root, axes, bands, background, markers)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// One panel of a [`grid`].
+#[derive(Clone, Debug)]
+pub struct Panel {
+    /// Axes and title.
+    pub axes: Axes,
+    /// Lines with bands.
+    pub bands: Vec<Band>,
+    /// Thin grey background lines.
+    pub background: Vec<(Vec<f64>, Vec<f64>)>,
+    /// Marked points.
+    pub markers: Vec<Marker>,
+}
+
+/// Several panels side by side, `cols` to a row (paper-figure style).
+pub fn grid(path: &Path, cols: usize, panels: &[Panel]) -> Result<()> {
+    let cols = cols.max(1);
+    let rows = panels.len().div_ceil(cols).max(1);
+    let root = BitMapBackend::new(path, (700 * cols as u32, 460 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    for (area, p) in root.split_evenly((rows, cols)).iter().zip(panels) {
+        draw_panel(area, &p.axes, &p.bands, &p.background, &p.markers)?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    axes: &Axes,
+    bands: &[Band],
+    background: &[(Vec<f64>, Vec<f64>)],
+    markers: &[Marker],
+) -> Result<()> {
+    let f = font();
     let xs = bands
         .iter()
         .flat_map(|b| b.x.iter().copied())
@@ -123,12 +165,12 @@ pub fn lines(
         .chain(background.iter().flat_map(|b| b.1.iter().copied()))
         .chain(markers.iter().map(|m| m.y));
     let (y0, y1) = range(ys, axes.log_y);
-    let mut builder = ChartBuilder::on(&root);
+    let mut builder = ChartBuilder::on(root);
     builder
         .caption(&axes.title, (f, 22))
         .margin(12)
         .x_label_area_size(45)
-        .y_label_area_size(70);
+        .y_label_area_size(85);
 
     macro_rules! draw {
         ($chart:expr, $clamp:expr) => {{
@@ -213,15 +255,31 @@ pub fn lines(
             }
         }};
     }
-    if axes.log_y {
-        let chart = builder
-            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
-            .map_err(err)?;
-        draw!(chart, |y: f64| y.max(y0));
-    } else {
-        let chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;
-        draw!(chart, |y: f64| y);
+    match (axes.log_x, axes.log_y) {
+        (false, true) => {
+            let chart = builder
+                .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+                .map_err(err)?;
+            draw!(chart, |y: f64| y.max(y0));
+        }
+        (true, true) => {
+            let (lx0, lx1) = (x0.max(1.0), x1.max(2.0));
+            let chart = builder
+                .build_cartesian_2d((lx0..lx1).log_scale(), (y0..y1).log_scale())
+                .map_err(err)?;
+            draw!(chart, |y: f64| y.max(y0));
+        }
+        (true, false) => {
+            let (lx0, lx1) = (x0.max(1.0), x1.max(2.0));
+            let chart = builder
+                .build_cartesian_2d((lx0..lx1).log_scale(), y0..y1)
+                .map_err(err)?;
+            draw!(chart, |y: f64| y);
+        }
+        (false, false) => {
+            let chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?;
+            draw!(chart, |y: f64| y);
+        }
     }
-    root.present().map_err(err)?;
     Ok(())
 }

@@ -1,0 +1,549 @@
+//! `pmp reproduce`: every figure and table of the paper's section 4.1 in one run, from
+//! the configs in `experiments/`, with the paper's figures beside ours in `REPORT.md`.
+//!
+//! Each experiment writes its own folder `<out>/<config name>/` exactly as the single
+//! command would; the combined figures (Figures 3, 4A, 4B, 5), `table1.csv`,
+//! `report.json` and `REPORT.md` go to `<out>/`. `--quick` cuts every experiment down
+//! (3 runs, a tenth of the episodes, 200 roll-outs) to check the pipeline, not the
+//! figures.
+
+use super::evaluate::{self, EvaluateResult, EvaluateSettings};
+use super::generalize::{self, GeneralizeSettings, SettingResult};
+use super::train::{self, TrainResult, TrainSettings};
+use super::{Provenance, read_config};
+use crate::output::{OutDir, mean_std, num, plot};
+use crate::primitives::ViaPointPmp;
+use anyhow::Result;
+use serde::de::DeserializeOwned;
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Settings of `pmp reproduce`.
+#[derive(Clone, Debug)]
+pub struct ReproduceSettings {
+    /// The folder of experiment configs.
+    pub experiments: PathBuf,
+    /// The results folder.
+    pub out: PathBuf,
+    /// Shortened experiments (a pipeline check).
+    pub quick: bool,
+    /// Worker threads for training.
+    pub threads: Option<usize>,
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+/// Rewrites a `results/...` path of a config to the chosen results folder.
+fn retarget(path: &str, root: &Path) -> String {
+    match path.strip_prefix("results/") {
+        Some(rest) => root.join(rest).to_string_lossy().to_string(),
+        None => path.to_string(),
+    }
+}
+
+impl ReproduceSettings {
+    fn config<T: DeserializeOwned>(&self, name: &str) -> Result<T> {
+        read_config(&self.experiments.join(format!("{name}.toml")))
+    }
+
+    fn dir(&self, name: &str) -> OutDir {
+        OutDir::new(self.out.join(name))
+    }
+
+    fn train(&self, name: &str) -> Result<(TrainResult, Value)> {
+        let mut s: TrainSettings = self.config(name)?;
+        s.out = Some(self.out.join(name));
+        s.threads = self.threads.or(s.threads);
+        if self.quick {
+            s.runs = s.runs.min(3);
+            s.episodes = (s.episodes / 10).max(50);
+        }
+        if self.progress {
+            eprintln!("{name}: {} runs x {} episodes", s.runs, s.episodes);
+        }
+        let r = train::run(&s, self.progress)?;
+        let summary = train::write(&r, &self.dir(name))?;
+        Ok((r, summary))
+    }
+
+    fn evaluate(&self, name: &str) -> Result<(EvaluateResult, Value)> {
+        let mut s: EvaluateSettings = self.config(name)?;
+        s.out = Some(self.out.join(name));
+        s.policy = retarget(&s.policy, &self.out);
+        if self.quick {
+            s.rollouts = s.rollouts.min(200);
+        }
+        let r = evaluate::run(&s)?;
+        let summary = evaluate::write(&r, &self.dir(name))?;
+        Ok((r, summary))
+    }
+
+    fn generalize(&self, name: &str) -> Result<(Vec<SettingResult>, Value)> {
+        let mut s: GeneralizeSettings = self.config(name)?;
+        s.out = Some(self.out.join(name));
+        s.policy = retarget(&s.policy, &self.out);
+        let (r, source, task) = generalize::run(&s)?;
+        let summary = generalize::write(&s, &r, &source, &task, &self.dir(name))?;
+        Ok((r, summary))
+    }
+}
+
+/// The standard normal upper tail `P(Z > z)`, by the complementary error function
+/// (Numerical Recipes' `erfcc`, relative error below 1.2e-7).
+pub fn normal_tail(z: f64) -> f64 {
+    let x = z.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.5 * x);
+    let poly = -x * x - 1.265_512_23
+        + t * (1.000_023_68
+            + t * (0.374_091_96
+                + t * (0.096_784_18
+                    + t * (-0.186_288_06
+                        + t * (0.278_868_07
+                            + t * (-1.135_203_98
+                                + t * (1.488_515_87 + t * (-0.822_152_23 + t * 0.170_872_77))))))));
+    let erfc = t * poly.exp();
+    if z >= 0.0 {
+        0.5 * erfc
+    } else {
+        1.0 - 0.5 * erfc
+    }
+}
+
+/// Welch's two-sample t statistic of `b - a` and its two-sided p-value (normal
+/// approximation: with 1000 roll-outs per side the t distribution has about 2000
+/// degrees of freedom).
+pub fn welch(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let (ma, sa) = mean_std(a);
+    let (mb, sb) = mean_std(b);
+    let se = (sa * sa / a.len() as f64 + sb * sb / b.len() as f64).sqrt();
+    let t = (mb - ma) / se;
+    (t, 2.0 * normal_tail(t.abs()))
+}
+
+/// The paired t statistic of `b - a` (the same noise seeds) and its two-sided p-value.
+pub fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| y - x).collect();
+    let (m, s) = mean_std(&d);
+    let t = m / (s / (d.len() as f64).sqrt());
+    (t, 2.0 * normal_tail(t.abs()))
+}
+
+fn costs(r: &EvaluateResult) -> Vec<f64> {
+    r.rollouts.iter().map(|x| x.cost.total()).collect()
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or(f64::NAN)
+}
+
+fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel) {
+    let task = &r.task;
+    let t: Vec<f64> = (1..=task.horizon).map(|k| k as f64).collect();
+    let (mean, var) = evaluate::position_moments(&r.rollouts);
+    let markers = vec![
+        plot::Marker {
+            label: "via-point".into(),
+            x: task.via_index as f64,
+            y: task.via_point,
+        },
+        plot::Marker {
+            label: "target".into(),
+            x: task.horizon as f64,
+            y: task.target,
+        },
+    ];
+    let traj = plot::Panel {
+        axes: plot::Axes {
+            title: format!("{label}: 100 roll-outs"),
+            x_label: "time index t".into(),
+            y_label: "position φ".into(),
+            log_y: false,
+            log_x: false,
+        },
+        bands: vec![plot::Band {
+            label: "mean".into(),
+            x: t.clone(),
+            y: mean,
+            spread: None,
+        }],
+        background: r
+            .rollouts
+            .iter()
+            .take(100)
+            .map(|x| (t.clone(), x.states.iter().map(|s| s[0]).collect()))
+            .collect(),
+        markers,
+    };
+    let var = plot::Panel {
+        axes: plot::Axes {
+            title: format!("{label}: variance of the position"),
+            x_label: "time index t".into(),
+            y_label: "variance of φ".into(),
+            log_y: false,
+            log_x: false,
+        },
+        bands: vec![plot::Band {
+            label: "roll-outs".into(),
+            x: t,
+            y: var,
+            spread: None,
+        }],
+        background: vec![],
+        markers: vec![],
+    };
+    (traj, var)
+}
+
+fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>) -> plot::Panel {
+    let mut bands = vec![];
+    let mut max_ep = 1.0f64;
+    for (label, r) in runs {
+        let bests: Vec<Vec<f64>> = r
+            .runs
+            .iter()
+            .map(|x| train::best_so_far(&x.costs))
+            .collect();
+        let n = r.settings.episodes;
+        max_ep = max_ep.max(n as f64);
+        // Thin the curve to at most 400 points, evenly in log(episode).
+        let mut idx: Vec<usize> = (0..400)
+            .map(|i| ((n as f64).powf(i as f64 / 399.0) as usize).clamp(1, n) - 1)
+            .collect();
+        idx.dedup();
+        let (ys, sds): (Vec<f64>, Vec<f64>) = idx
+            .iter()
+            .map(|&e| mean_std(&bests.iter().map(|b| b[e]).collect::<Vec<_>>()))
+            .unzip();
+        bands.push(plot::Band {
+            label: format!("{label} ({} runs)", r.runs.len()),
+            x: idx.iter().map(|&e| (e + 1) as f64).collect(),
+            y: ys,
+            spread: Some(sds),
+        });
+    }
+    if let Some(o) = optimum {
+        bands.push(plot::Band {
+            label: format!("optimum {o:.1}"),
+            x: vec![1.0, max_ep],
+            y: vec![o, o],
+            spread: None,
+        });
+    }
+    plot::Panel {
+        axes: plot::Axes {
+            title: title.into(),
+            x_label: "episode (log scale)".into(),
+            y_label: "best cost so far (log scale)".into(),
+            log_y: true,
+            log_x: true,
+        },
+        bands,
+        background: vec![],
+        markers: vec![],
+    }
+}
+
+fn generalize_panel(r: &[SettingResult], title: &str) -> plot::Panel {
+    let t: Vec<f64> = (1..=r[0].mean.len()).map(|k| k as f64).collect();
+    plot::Panel {
+        axes: plot::Axes {
+            title: title.into(),
+            x_label: "time index t".into(),
+            y_label: "mean position φ".into(),
+            log_y: false,
+            log_x: false,
+        },
+        bands: r
+            .iter()
+            .map(|x| plot::Band {
+                label: format!("φ_1 = {}, φ_T = {}", x.start, x.target),
+                x: t.clone(),
+                y: x.mean.clone(),
+                spread: None,
+            })
+            .collect(),
+        background: vec![],
+        markers: vec![plot::Marker {
+            label: "via-point".into(),
+            x: 30.0,
+            y: -0.2,
+        }],
+    }
+}
+
+fn max_err(r: &[SettingResult]) -> f64 {
+    r.iter().map(|x| x.via_point_error).fold(0.0, f64::max)
+}
+
+/// Runs the whole via-point study.
+pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
+    let root = OutDir::new(&s.out);
+
+    // Figure 3: the optimal policies.
+    let (pmp3, pmp3s) = s.evaluate("fig3_pmp_optimal")?;
+    let (dmp3, dmp3s) = s.evaluate("fig3_dmp_optimal")?;
+    let (cp, cd) = (costs(&pmp3), costs(&dmp3));
+    let (tw, pw) = welch(&cp, &cd);
+    let (tp, pp) = paired(&cp, &cd);
+    let (dt, dv) = evaluate_panels(&dmp3, "optimal DMP");
+    let (pt, pv) = evaluate_panels(&pmp3, "optimal PMP");
+    root.write_png("figure3.png", |p| plot::grid(p, 2, &[dt, pt, dv, pv]))?;
+
+    // Figure 4: learning.
+    let (p4a, p4as) = s.train("fig4a_pmp_no_noise")?;
+    let (d4a, d4as) = s.train("fig4a_dmp_cma_no_noise")?;
+    let (i4a, i4as) = s.train("fig4a_dmp_pi2_no_noise")?;
+    let (p4b, p4bs) = s.train("fig4b_pmp_noise")?;
+    let (d4b, d4bs) = s.train("fig4b_dmp_cma_noise")?;
+    let (i4b, i4bs) = s.train("fig4b_dmp_pi2_noise")?;
+    root.write_png("figure4a.png", |p| {
+        plot::grid(
+            p,
+            1,
+            &[curve_panel(
+                "Figure 4A: no noise",
+                &[("PMP-CMA", &p4a), ("DMP-CMA", &d4a), ("DMP-PI²", &i4a)],
+                p4a.optimum,
+            )],
+        )
+    })?;
+    root.write_png("figure4b.png", |p| {
+        plot::grid(
+            p,
+            1,
+            &[curve_panel(
+                "Figure 4B: σ = 20, 20 roll-outs per evaluation",
+                &[("PMP-CMA", &p4b), ("DMP-CMA", &d4b), ("DMP-PI²", &i4b)],
+                p4b.optimum,
+            )],
+        )
+    })?;
+
+    // Table 1: the learned first via-point.
+    let handset = ViaPointPmp::handset_optimal().theta;
+    let stats = |r: &TrainResult, i: usize| {
+        mean_std(&r.runs.iter().map(|x| x.final_mean[i]).collect::<Vec<_>>())
+    };
+    let paper0 = [
+        "0.29 ± 0.01",
+        "-0.27 ± 0.03",
+        "4.08 ± 4.18",
+        "-0.8 ± -0.77",
+        "-3.05 ± -4",
+    ];
+    let paper20 = [
+        "0.29 ± 0.01",
+        "-0.23 ± 0.05",
+        "4.93 ± 5.29",
+        "-0.31 ± -0.12",
+        "-2.85 ± -3",
+    ];
+    root.write_csv(
+        "table1.csv",
+        &[
+            "parameter",
+            "optimal",
+            "no_noise_mean",
+            "no_noise_std",
+            "paper_no_noise",
+            "noise_mean",
+            "noise_std",
+            "paper_noise",
+        ],
+        (0..5).map(|i| {
+            let (m0, s0) = stats(&p4a, i);
+            let (m1, s1) = stats(&p4b, i);
+            [
+                ViaPointPmp::NAMES[i].to_string(),
+                num(handset[i]),
+                num(m0),
+                num(s0),
+                paper0[i].to_string(),
+                num(m1),
+                num(s1),
+                paper20[i].to_string(),
+            ]
+        }),
+    )?;
+
+    // The best learned policies over the Figure 3 roll-outs.
+    let (bp, bps) = s.evaluate("best_pmp_1000")?;
+    let (bd, bds) = s.evaluate("best_dmp_1000")?;
+    let (tb, pb) = paired(&costs(&bp), &costs(&bd));
+
+    // Figure 5: generalisation.
+    let (gps, _) = s.generalize("fig5_pmp_start")?;
+    let (gpt, _) = s.generalize("fig5_pmp_target")?;
+    let (gds, _) = s.generalize("fig5_dmp_start")?;
+    let (gdt, _) = s.generalize("fig5_dmp_target")?;
+    root.write_png("figure5.png", |p| {
+        plot::grid(
+            p,
+            2,
+            &[
+                generalize_panel(&gds, "A: DMP, new starts"),
+                generalize_panel(&gps, "B: PMP, new starts"),
+                generalize_panel(&gdt, "C: DMP, new targets"),
+                generalize_panel(&gpt, "D: PMP, new targets"),
+            ],
+        )
+    })?;
+
+    // The report.
+    let pm = |v: &Value, a: &str, b: &str| format!("{:.1} ± {:.1}", f(v, a), f(v, b));
+    let e5 = |v: &Value| {
+        v["episodes_to_5pct_of_final_median"]
+            .as_f64()
+            .unwrap_or(f64::NAN)
+    };
+    let within = |r: &TrainResult| {
+        let o = r.optimum.unwrap_or(f64::NAN);
+        r.runs.iter().filter(|x| x.best_cost <= 1.003 * o).count()
+    };
+    let (d1, d1s) = stats(&p4b, 0);
+    let (g1, g1s) = stats(&p4b, 1);
+    let rows: Vec<[String; 3]> = vec![
+        [
+            "Fig. 3: optimal PMP, 1000 roll-outs".into(),
+            "1173 ± 596".into(),
+            pm(&pmp3s, "cost_mean", "cost_std"),
+        ],
+        [
+            "Fig. 3: optimal DMP, 1000 roll-outs".into(),
+            "1286 ± 556".into(),
+            pm(&dmp3s, "cost_mean", "cost_std"),
+        ],
+        [
+            "Fig. 3: DMP worse than PMP (t-test)".into(),
+            "p < 1e-3".into(),
+            format!("Welch t = {tw:.1}, p = {pw:.1e}; paired t = {tp:.1}, p = {pp:.1e}"),
+        ],
+        [
+            "Fig. 4A: PMP-CMA, no noise".into(),
+            "639.6 ± 0.01".into(),
+            format!(
+                "{} ({} of {} runs within 0.3 % of {:.2})",
+                pm(&p4as, "final_cost_mean", "final_cost_std"),
+                within(&p4a),
+                p4a.runs.len(),
+                p4a.optimum.unwrap_or(f64::NAN)
+            ),
+        ],
+        [
+            "Fig. 4A: DMP-CMA, no noise".into(),
+            "657.5 ± 0.18".into(),
+            pm(&d4as, "final_cost_mean", "final_cost_std"),
+        ],
+        [
+            "Fig. 4A: DMP-PI², no noise".into(),
+            "worse than CMA".into(),
+            pm(&i4as, "final_cost_mean", "final_cost_std"),
+        ],
+        [
+            "Fig. 4A: episodes to 5 % of the final cost (median), PMP / DMP-CMA".into(),
+            "PMP about 10x faster".into(),
+            format!("{} / {}", e5(&p4as), e5(&d4as)),
+        ],
+        [
+            "Fig. 4B: PMP-CMA, σ = 20 (best so far)".into(),
+            "1034 ± 1.46".into(),
+            pm(&p4bs, "final_cost_mean", "final_cost_std"),
+        ],
+        [
+            "Fig. 4B: DMP-CMA, σ = 20 (best so far)".into(),
+            "1876 ± 131".into(),
+            pm(&d4bs, "final_cost_mean", "final_cost_std"),
+        ],
+        [
+            "Fig. 4B: DMP-PI², σ = 20 (best so far)".into(),
+            "worse than CMA".into(),
+            pm(&i4bs, "final_cost_mean", "final_cost_std"),
+        ],
+        [
+            "Fig. 4B: episodes to 5 % of the final cost (median), PMP / DMP-CMA".into(),
+            "PMP about 10x faster".into(),
+            format!("{} / {}", e5(&p4bs), e5(&d4bs)),
+        ],
+        {
+            let n = p4b.settings.episodes.min(d4b.settings.episodes);
+            let at = |r: &TrainResult| {
+                mean_std(
+                    &r.runs
+                        .iter()
+                        .map(|x| train::best_so_far(&x.costs)[n - 1])
+                        .collect::<Vec<_>>(),
+                )
+            };
+            let ((a, sa), (b, sb)) = (at(&p4b), at(&d4b));
+            [
+                format!("Fig. 4B at equal budget ({n} episodes): PMP-CMA / DMP-CMA best so far"),
+                "1034 ± 1.46 / 1876 ± 131".into(),
+                format!("{a:.1} ± {sa:.1} / {b:.1} ± {sb:.1}"),
+            ]
+        },
+        [
+            "best learned PMP, 1000 roll-outs".into(),
+            "1190 ± 584".into(),
+            pm(&bps, "cost_mean", "cost_std"),
+        ],
+        [
+            "best learned DMP, 1000 roll-outs".into(),
+            "1478 ± 837".into(),
+            format!(
+                "{} (paired t against the PMP = {tb:.1}, p = {pb:.1e})",
+                pm(&bds, "cost_mean", "cost_std")
+            ),
+        ],
+        [
+            "Table 1: learned d¹, σ = 20".into(),
+            "0.29 ± 0.01".into(),
+            format!("{d1:.3} ± {d1s:.3}"),
+        ],
+        [
+            "Table 1: learned g¹, σ = 20".into(),
+            "-0.23 ± 0.05".into(),
+            format!("{g1:.3} ± {g1s:.3}"),
+        ],
+        [
+            "Fig. 5: largest via-point error, PMP (starts / targets)".into(),
+            "passes the via-point".into(),
+            format!("{:.3} / {:.3}", max_err(&gps), max_err(&gpt)),
+        ],
+        [
+            "Fig. 5: largest via-point error, DMP (starts / targets)".into(),
+            "does not".into(),
+            format!("{:.3} / {:.3}", max_err(&gds), max_err(&gdt)),
+        ],
+    ];
+    let mut md = String::new();
+    let _ = writeln!(md, "# pmp: the via-point study (paper section 4.1)\n");
+    if s.quick {
+        let _ = writeln!(
+            md,
+            "**Quick run** (3 runs, a tenth of the episodes, 200 roll-outs): a pipeline check, not the paper's figures.\n"
+        );
+    }
+    let _ = writeln!(
+        md,
+        "Made by pmp {} with `pmp reproduce`; every experiment's settings and seed are in its folder's `summary.json`.\n",
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(md, "| experiment | paper | pmp |\n|---|---|---|");
+    for r in &rows {
+        let _ = writeln!(md, "| {} | {} | {} |", r[0], r[1], r[2]);
+    }
+    let _ = writeln!(
+        md,
+        "\nFigures: `figure3.png`, `figure4a.png`, `figure4b.png`, `figure5.png`; Table 1: `table1.csv`."
+    );
+    root.write_bytes("REPORT.md", md.as_bytes())?;
+    let report = json!({
+        "rows": rows.iter().map(|r| json!({"experiment": r[0], "paper": r[1], "pmp": r[2]})).collect::<Vec<_>>(),
+        "quick": s.quick,
+        "t_test": {"welch_t": tw, "welch_p": pw, "paired_t": tp, "paired_p": pp},
+        "provenance": Provenance::new("reproduce", 1),
+    });
+    root.write_json("report.json", &report)?;
+    Ok(report)
+}
