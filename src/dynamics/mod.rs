@@ -6,8 +6,11 @@
 //! of paper eq. 1. A learned model (LWR, paper section 3.3) implements the same traits,
 //! so the planner never knows which model it plans with.
 
+pub mod dual;
+mod four_link;
 mod point_mass;
 
+pub use four_link::{FourLink, Link};
 pub use point_mass::PointMass;
 
 use nalgebra::{SMatrix, SVector};
@@ -128,5 +131,81 @@ where
         a_mat,
         b_mat,
         next: model.step(x, u),
+    }
+}
+
+/// Classic fourth-order Runge-Kutta with `substeps` sub-steps per control step, the
+/// control held over the step (zero-order hold). Its Jacobians are the exact derivatives
+/// of the discrete map, chained through every stage.
+#[derive(Clone, Debug)]
+pub struct Rk4<C> {
+    /// The continuous plant.
+    pub plant: C,
+    /// The control step Δt in seconds.
+    pub dt: f64,
+    /// Sub-steps per control step.
+    pub substeps: usize,
+}
+
+impl<C, const NX: usize, const NU: usize> Dynamics<NX, NU> for Rk4<C>
+where
+    C: ContinuousDynamics<NX, NU>,
+{
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        let h = self.dt / self.substeps as f64;
+        let mut x = *x;
+        for _ in 0..self.substeps {
+            let k1 = self.plant.xdot(&x, u);
+            let k2 = self.plant.xdot(&(x + k1 * (0.5 * h)), u);
+            let k3 = self.plant.xdot(&(x + k2 * (0.5 * h)), u);
+            let k4 = self.plant.xdot(&(x + k3 * h), u);
+            x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        }
+        x
+    }
+
+    fn linearise(&self, x0: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU> {
+        let h = self.dt / self.substeps as f64;
+        let id = SMatrix::<f64, NX, NX>::identity();
+        let mut x = *x0;
+        // d x / d x0 and d x / d u, carried through the sub-steps.
+        let mut sx = id;
+        let mut su = SMatrix::<f64, NX, NU>::zeros();
+        for _ in 0..self.substeps {
+            let k1 = self.plant.xdot(&x, u);
+            let (a1, b1) = self.plant.jacobians(&x, u);
+            let x2 = x + k1 * (0.5 * h);
+            let k2 = self.plant.xdot(&x2, u);
+            let (a2, b2) = self.plant.jacobians(&x2, u);
+            let x3 = x + k2 * (0.5 * h);
+            let k3 = self.plant.xdot(&x3, u);
+            let (a3, b3) = self.plant.jacobians(&x3, u);
+            let x4 = x + k3 * h;
+            let k4 = self.plant.xdot(&x4, u);
+            let (a4, b4) = self.plant.jacobians(&x4, u);
+            // Stage derivatives with respect to the sub-step's start state and the control.
+            let d1x = a1;
+            let d1u = b1;
+            let d2x = a2 * (id + d1x * (0.5 * h));
+            let d2u = a2 * d1u * (0.5 * h) + b2;
+            let d3x = a3 * (id + d2x * (0.5 * h));
+            let d3u = a3 * d2u * (0.5 * h) + b3;
+            let d4x = a4 * (id + d3x * h);
+            let d4u = a4 * d3u * h + b4;
+            let step_x = id + (d1x + d2x * 2.0 + d3x * 2.0 + d4x) * (h / 6.0);
+            let step_u = (d1u + d2u * 2.0 + d3u * 2.0 + d4u) * (h / 6.0);
+            su = step_x * su + step_u;
+            sx = step_x * sx;
+            x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        }
+        Linearisation { a_mat: sx, b_mat: su, next: x }
+    }
+
+    fn is_linear(&self) -> bool {
+        self.plant.is_linear()
     }
 }

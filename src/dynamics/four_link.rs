@@ -1,0 +1,270 @@
+//! The planar 4-link robot of the balancing task (paper section 4.2;
+//! `shared/spec/balance.md`): shank (ankle joint), thigh (knee), torso (hip) and an arm
+//! hinged at the top of the torso (shoulder), standing on a fixed foot.
+//!
+//! Coordinates are relative joint angles, counter-clockwise positive, 0 with every link
+//! vertical (the arm at 0 hangs down along the torso). The state and control are in the
+//! paper's order: `x = [arm, hip, knee, ankle, their velocities]`, `u` the four torques;
+//! internally the chain runs from the foot up (ankle, knee, hip, shoulder).
+//!
+//! The dynamics are computed by the recursive Newton-Euler algorithm (inverse dynamics;
+//! four calls give the mass matrix), generic over [`Scalar`] so that evaluating them on
+//! dual numbers gives their exact Jacobians.
+
+use super::dual::{Dual, Scalar};
+use super::ContinuousDynamics;
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+/// One link: its proximal joint is where it hangs from its parent.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Link {
+    /// Length (m): the distance from the proximal joint to the next link's joint.
+    pub length: f64,
+    /// Mass (kg).
+    pub mass: f64,
+    /// Centre of mass along the link from its proximal joint (m).
+    pub com: f64,
+    /// Moment of inertia about the centre of mass (kg m²).
+    pub inertia: f64,
+}
+
+/// The robot's parameters (the spec's table).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FourLink {
+    /// Shank, thigh, torso, arm: from the foot up.
+    pub links: [Link; 4],
+    /// Gravity (m/s²).
+    pub gravity: f64,
+}
+
+impl Default for FourLink {
+    fn default() -> Self {
+        let l = |length, mass, com, inertia| Link { length, mass, com, inertia };
+        Self {
+            links: [
+                l(0.339, 6.58, 0.241, 0.055),
+                l(0.353, 14.44, 0.212, 0.202),
+                l(0.698, 38.97, 0.332, 1.485),
+                // The arm hangs down from the shoulder at arm angle 0.
+                l(0.611, 10.01, -0.364, 0.392),
+            ],
+            gravity: 9.81,
+        }
+    }
+}
+
+/// Chain index (foot up) of paper index (arm, hip, knee, ankle).
+#[inline]
+fn chain<T: Copy>(v: [T; 4]) -> [T; 4] {
+    [v[3], v[2], v[1], v[0]]
+}
+
+#[inline]
+fn cross<T: Scalar>(a: (T, T), b: (T, T)) -> T {
+    a.0 * b.1 - a.1 * b.0
+}
+
+impl FourLink {
+    /// Inverse dynamics in chain order: the joint torques for `q, qd, qdd`, with gravity
+    /// scaled by `g` (0 to get the mass matrix).
+    fn rnea<T: Scalar>(&self, q: &[T; 4], qd: &[T; 4], qdd: &[T; 4], g: f64) -> [T; 4] {
+        let zero = T::cst(0.0);
+        let mut phi = zero;
+        let mut om = zero;
+        let mut al = zero;
+        let mut pa = (zero, zero); // joint acceleration
+        let mut e = [(zero, zero); 4];
+        let mut ac = [(zero, zero); 4];
+        let mut acc = [zero; 4];
+        for i in 0..4 {
+            phi = phi + q[i];
+            om = om + qd[i];
+            al = al + qdd[i];
+            let (s, c) = (phi.sin(), phi.cos());
+            let ei = (-s, c);
+            let ni = (-c, -s);
+            let l = &self.links[i];
+            // (α n - ω² e): the acceleration of a point at unit distance along the link.
+            let w2 = om * om;
+            let rel = (al * ni.0 - w2 * ei.0, al * ni.1 - w2 * ei.1);
+            ac[i] = (pa.0 + rel.0 * l.com, pa.1 + rel.1 * l.com);
+            e[i] = ei;
+            acc[i] = al;
+            if i < 3 {
+                pa = (pa.0 + rel.0 * l.length, pa.1 + rel.1 * l.length);
+            }
+        }
+        let mut f_child = (zero, zero);
+        let mut tau_child = zero;
+        let mut tau = [zero; 4];
+        for i in (0..4).rev() {
+            let l = &self.links[i];
+            let f = (ac[i].0 * l.mass + f_child.0, (ac[i].1 + T::cst(g)) * l.mass + f_child.1);
+            // Arms from the centre of mass to the joint and to the child's joint.
+            let to_joint = (e[i].0 * -l.com, e[i].1 * -l.com);
+            let child_at = if i < 3 { l.length - l.com } else { 0.0 };
+            let to_child = (e[i].0 * child_at, e[i].1 * child_at);
+            tau[i] = acc[i] * l.inertia + tau_child - cross(to_joint, f) + cross(to_child, f_child);
+            f_child = f;
+            tau_child = tau[i];
+        }
+        tau
+    }
+
+    /// The mass matrix in chain order.
+    fn mass_matrix<T: Scalar>(&self, q: &[T; 4]) -> [[T; 4]; 4] {
+        let zero = T::cst(0.0);
+        let mut m = [[zero; 4]; 4];
+        for j in 0..4 {
+            let mut e = [zero; 4];
+            e[j] = T::cst(1.0);
+            let col = self.rnea(q, &[zero; 4], &e, 0.0);
+            for i in 0..4 {
+                m[i][j] = col[i];
+            }
+        }
+        m
+    }
+
+    /// Forward dynamics in paper order: joint accelerations for angles, velocities and torques.
+    pub fn accelerations<T: Scalar>(&self, q: [T; 4], qd: [T; 4], tau: [T; 4]) -> [T; 4] {
+        let (q, qd, tau) = (chain(q), chain(qd), chain(tau));
+        let zero = T::cst(0.0);
+        let bias = self.rnea(&q, &qd, &[zero; 4], self.gravity);
+        let mut m = self.mass_matrix(&q);
+        let mut b = [zero; 4];
+        for i in 0..4 {
+            b[i] = tau[i] - bias[i];
+        }
+        // Gaussian elimination (M is symmetric positive definite: no pivoting needed).
+        for c in 0..4 {
+            for r in (c + 1)..4 {
+                let f = m[r][c] / m[c][c];
+                for k in c..4 {
+                    m[r][k] = m[r][k] - f * m[c][k];
+                }
+                b[r] = b[r] - f * b[c];
+            }
+        }
+        let mut x = [zero; 4];
+        for r in (0..4).rev() {
+            let mut s = b[r];
+            for k in (r + 1)..4 {
+                s = s - m[r][k] * x[k];
+            }
+            x[r] = s / m[r][r];
+        }
+        chain(x)
+    }
+
+    /// The mass matrix in paper order.
+    pub fn mass(&self, q: &[f64; 4]) -> SMatrix<f64, 4, 4> {
+        let m = self.mass_matrix(&chain(*q));
+        SMatrix::<f64, 4, 4>::from_fn(|i, j| m[3 - i][3 - j])
+    }
+
+    /// Kinetic plus potential energy of a state (potential 0 at the foot's height).
+    pub fn energy(&self, x: &SVector<f64, 8>) -> f64 {
+        let q = [x[0], x[1], x[2], x[3]];
+        let qd = SVector::<f64, 4>::new(x[4], x[5], x[6], x[7]);
+        let kinetic = 0.5 * qd.dot(&(self.mass(&q) * qd));
+        let potential: f64 = self
+            .com_positions(&q)
+            .iter()
+            .zip(&self.links)
+            .map(|(p, l)| l.mass * self.gravity * p.1)
+            .sum();
+        kinetic + potential
+    }
+
+    /// Joint positions from the foot up (ankle, knee, hip, shoulder) and the arm's tip.
+    pub fn joint_positions(&self, q: &[f64; 4]) -> [(f64, f64); 5] {
+        let q = chain(*q);
+        let mut out = [(0.0, 0.0); 5];
+        let (mut phi, mut p) = (0.0, (0.0, 0.0));
+        for i in 0..4 {
+            phi += q[i];
+            let l = &self.links[i];
+            out[i] = p;
+            // The arm's far end: from the shoulder along the arm, which hangs at angle 0.
+            let len = if i == 3 { -l.length } else { l.length };
+            let next = (p.0 - len * phi.sin(), p.1 + len * phi.cos());
+            if i < 3 {
+                p = next;
+            }
+            out[i + 1] = next;
+        }
+        out
+    }
+
+    /// Centres of mass, from the foot up.
+    pub fn com_positions(&self, q: &[f64; 4]) -> [(f64, f64); 4] {
+        let joints = self.joint_positions(q);
+        let q = chain(*q);
+        let mut phi = 0.0;
+        let mut out = [(0.0, 0.0); 4];
+        for i in 0..4 {
+            phi += q[i];
+            let c = self.links[i].com;
+            out[i] = (joints[i].0 - c * phi.sin(), joints[i].1 + c * phi.cos());
+        }
+        out
+    }
+
+    /// The joint velocities (paper order) right after a horizontal impulse `force` (N s)
+    /// at a point `at` metres along link `link` (chain index: 2 = torso), from rest:
+    /// `qd = M^-1 J_p' [F, 0]` (spec: the push).
+    pub fn impulse_response(&self, q: &[f64; 4], link: usize, at: f64, force: f64) -> [f64; 4] {
+        let qc = chain(*q);
+        // J_p column j: Σ over links k in j..=link of (lever_k n_k), x component only.
+        let mut phis = [0.0; 4];
+        let mut acc = 0.0;
+        for i in 0..4 {
+            acc += qc[i];
+            phis[i] = acc;
+        }
+        let mut jx = [0.0; 4];
+        for (j, jxj) in jx.iter_mut().enumerate() {
+            for (k, phi) in phis.iter().enumerate().take(link + 1).skip(j) {
+                let lever = if k == link { at } else { self.links[k].length };
+                *jxj += lever * -phi.cos();
+            }
+        }
+        // In paper order, solve M qd = J' F.
+        let m = self.mass(q);
+        let rhs = SVector::<f64, 4>::new(jx[3] * force, jx[2] * force, jx[1] * force, jx[0] * force);
+        let qd = m.cholesky().map(|c| c.solve(&rhs)).unwrap_or_else(SVector::zeros);
+        [qd[0], qd[1], qd[2], qd[3]]
+    }
+}
+
+impl ContinuousDynamics<8, 4> for FourLink {
+    fn xdot(&self, x: &SVector<f64, 8>, u: &SVector<f64, 4>) -> SVector<f64, 8> {
+        let a = self.accelerations([x[0], x[1], x[2], x[3]], [x[4], x[5], x[6], x[7]], [u[0], u[1], u[2], u[3]]);
+        SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], a[0], a[1], a[2], a[3]])
+    }
+
+    fn jacobians(&self, x: &SVector<f64, 8>, u: &SVector<f64, 4>) -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
+        type D = Dual<12>;
+        let v = |i: usize, val: f64| D::var(val, i);
+        let q = [v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])];
+        let qd = [v(4, x[4]), v(5, x[5]), v(6, x[6]), v(7, x[7])];
+        let tau = [v(8, u[0]), v(9, u[1]), v(10, u[2]), v(11, u[3])];
+        let a = self.accelerations(q, qd, tau);
+        let mut fx = SMatrix::<f64, 8, 8>::zeros();
+        let mut fu = SMatrix::<f64, 8, 4>::zeros();
+        for i in 0..4 {
+            fx[(i, 4 + i)] = 1.0;
+            for j in 0..8 {
+                fx[(4 + i, j)] = a[i].d[j];
+            }
+            for j in 0..4 {
+                fu[(4 + i, j)] = a[i].d[8 + j];
+            }
+        }
+        (fx, fu)
+    }
+}

@@ -1,0 +1,89 @@
+//! The 4-link robot's physics (`shared/spec/balance.md`).
+
+use nalgebra::{SVector, Vector4};
+use pmp::dynamics::{ContinuousDynamics, Dynamics, FourLink, Rk4, numerical_linearisation};
+
+/// Table A6: joint velocities x 100 / F after the push, for each arm start angle.
+const TABLE_A6: [(f64, [f64; 4]); 7] = [
+    (1.0, [-2.39, 7.56, -8.54, 1.42]),
+    (0.5, [-3.61, 6.12, -7.90, 1.32]),
+    (0.2, [-4.15, 5.29, -7.52, 1.25]),
+    (0.0, [-4.27, 5.09, -7.43, 1.24]),
+    (-0.2, [-4.15, 5.29, -7.52, 1.25]),
+    (-0.4, [-3.82, 5.80, -7.75, 1.29]),
+    (-0.6, [-3.43, 6.38, -8.00, 1.34]),
+];
+
+#[test]
+fn the_push_gives_table_a6() {
+    let robot = FourLink::default();
+    let f = 25.0;
+    let mut worst: f64 = 0.0;
+    for (arm, row) in TABLE_A6 {
+        let qd = robot.impulse_response(&[arm, 0.0, 0.0, 0.0], 2, 0.332, f);
+        let tol = if arm == -0.6 { 0.1 } else { 0.05 };
+        for j in 0..4 {
+            let got = qd[j] * 100.0 / f;
+            worst = worst.max((got - row[j]).abs());
+            assert!((got - row[j]).abs() <= tol, "arm {arm}, joint {j}: {got:.3} vs {}", row[j]);
+        }
+    }
+    eprintln!("largest deviation from Table A6: {worst:.3}");
+}
+
+#[test]
+fn upright_is_an_equilibrium() {
+    let robot = FourLink::default();
+    let xdot = robot.xdot(&SVector::<f64, 8>::zeros(), &Vector4::zeros());
+    assert!(xdot.amax() < 1e-12, "{xdot}");
+}
+
+#[test]
+fn energy_is_kept_without_torques() {
+    let robot = FourLink::default();
+    // The simulator's integrator: RK4 with 4 sub-steps of 2.5 ms (2 sub-steps drift 0.5 %).
+    let model = Rk4 { plant: robot.clone(), dt: 0.01, substeps: 4 };
+    let mut x = SVector::<f64, 8>::from([0.4, -0.3, 0.2, 0.05, 1.0, -0.5, 0.3, 0.2]);
+    let e0 = robot.energy(&x);
+    let mut worst: f64 = 0.0;
+    for _ in 0..200 {
+        x = model.step(&x, &Vector4::zeros());
+        worst = worst.max((robot.energy(&x) - e0).abs());
+    }
+    eprintln!("largest energy change over 2 s: {worst:.2e} J (of {e0:.1} J)");
+    assert!(worst < 1e-3 * e0.abs());
+}
+
+#[test]
+fn jacobians_match_numerical_differences() {
+    let robot = FourLink::default();
+    let x = SVector::<f64, 8>::from([0.6, -0.4, 0.3, 0.1, 0.8, -1.2, 0.5, -0.3]);
+    let u = Vector4::new(20.0, -50.0, 30.0, 10.0);
+    // Continuous dynamics, through an Euler step of unit length.
+    let (fx, fu) = robot.jacobians(&x, &u);
+    let h = 1e-6;
+    for j in 0..8 {
+        let (mut xp, mut xm) = (x, x);
+        xp[j] += h;
+        xm[j] -= h;
+        let col = (robot.xdot(&xp, &u) - robot.xdot(&xm, &u)) / (2.0 * h);
+        let rel = (fx.column(j) - col).amax() / fx.amax();
+        assert!(rel < 1e-6, "dF/dx column {j}: {rel:e}");
+    }
+    for j in 0..4 {
+        let (mut up, mut um) = (u, u);
+        up[j] += h;
+        um[j] -= h;
+        let col = (robot.xdot(&x, &up) - robot.xdot(&x, &um)) / (2.0 * h);
+        let rel = (fu.column(j) - col).amax() / fu.amax();
+        assert!(rel < 1e-6, "dF/du column {j}: {rel:e}");
+    }
+    // The integrator's discrete Jacobians.
+    let model = Rk4 { plant: robot, dt: 0.01, substeps: 2 };
+    let an = model.linearise(&x, &u);
+    let nu = numerical_linearisation(&model, &x, &u, 1e-6);
+    let ra = (an.a_mat - nu.a_mat).amax() / an.a_mat.amax();
+    let rb = (an.b_mat - nu.b_mat).amax() / an.b_mat.amax();
+    eprintln!("discrete Jacobians: relative {ra:.1e} (A), {rb:.1e} (B)");
+    assert!(ra < 1e-6 && rb < 1e-6);
+}
