@@ -1,7 +1,9 @@
 //! The 4-link robot's physics (`shared/spec/balance.md`).
 
 use nalgebra::{SVector, Vector4};
-use pmp::dynamics::{ContinuousDynamics, Dynamics, FourLink, Rk4, numerical_linearisation};
+use pmp::dynamics::{
+    ContinuousDynamics, Dynamics, FourLink, Rk4, StepJacobian, numerical_linearisation,
+};
 
 /// Table A6: joint velocities x 100 / F after the push, for each arm start angle.
 const TABLE_A6: [(f64, [f64; 4]); 7] = [
@@ -25,7 +27,11 @@ fn the_push_gives_table_a6() {
         for j in 0..4 {
             let got = qd[j] * 100.0 / f;
             worst = worst.max((got - row[j]).abs());
-            assert!((got - row[j]).abs() <= tol, "arm {arm}, joint {j}: {got:.3} vs {}", row[j]);
+            assert!(
+                (got - row[j]).abs() <= tol,
+                "arm {arm}, joint {j}: {got:.3} vs {}",
+                row[j]
+            );
         }
     }
     eprintln!("largest deviation from Table A6: {worst:.3}");
@@ -42,7 +48,12 @@ fn upright_is_an_equilibrium() {
 fn energy_is_kept_without_torques() {
     let robot = FourLink::default();
     // The simulator's integrator: RK4 with 4 sub-steps of 2.5 ms (2 sub-steps drift 0.5 %).
-    let model = Rk4 { plant: robot.clone(), dt: 0.01, substeps: 4 };
+    let model = Rk4 {
+        plant: robot.clone(),
+        dt: 0.01,
+        substeps: 4,
+        jacobian: StepJacobian::Exact,
+    };
     let mut x = SVector::<f64, 8>::from([0.4, -0.3, 0.2, 0.05, 1.0, -0.5, 0.3, 0.2]);
     let e0 = robot.energy(&x);
     let mut worst: f64 = 0.0;
@@ -79,7 +90,12 @@ fn jacobians_match_numerical_differences() {
         assert!(rel < 1e-6, "dF/du column {j}: {rel:e}");
     }
     // The integrator's discrete Jacobians.
-    let model = Rk4 { plant: robot, dt: 0.01, substeps: 2 };
+    let model = Rk4 {
+        plant: robot,
+        dt: 0.01,
+        substeps: 2,
+        jacobian: StepJacobian::Exact,
+    };
     let an = model.linearise(&x, &u);
     let nu = numerical_linearisation(&model, &x, &u, 1e-6);
     let ra = (an.a_mat - nu.a_mat).amax() / an.a_mat.amax();

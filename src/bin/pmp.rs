@@ -36,6 +36,37 @@ enum Command {
     /// Regenerate every figure and table of the paper's via-point study (Figures 3-5,
     /// Table 1) from experiments/*.toml, with the paper's numbers beside ours in REPORT.md.
     Reproduce(ReproduceArgs),
+    /// Balancing task: replay open-loop torques after the push (trajectory, fall, cost).
+    Simulate(SimulateArgs),
+}
+
+#[derive(Args, Debug)]
+struct SimulateArgs {
+    /// The task (only balance has a simulator to replay).
+    #[arg(long, value_enum, default_value_t = TaskKind::Balance)]
+    task: TaskKind,
+    /// The arm's angle before the push (rad).
+    #[arg(
+        long,
+        value_name = "A",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    arm_start: f64,
+    /// The push (N s); negative pushes the other way (Figure 13).
+    #[arg(
+        long,
+        value_name = "F",
+        default_value_t = 25.0,
+        allow_negative_numbers = true
+    )]
+    force: f64,
+    /// `zero` or a CSV of torques, one row per control step (T - 1 = 499), one column per
+    /// joint (arm, hip, knee, ankle), optionally after a `t` column.
+    #[arg(long, value_name = "FILE|zero", default_value = "zero")]
+    controls: String,
+    #[command(flatten)]
+    common: Common,
 }
 
 #[derive(Args, Debug)]
@@ -296,6 +327,39 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
+fn simulate_cmd(a: SimulateArgs) -> Result<()> {
+    use pmp::experiments::simulate;
+    use pmp::tasks::BalanceTask;
+    if a.task != TaskKind::Balance {
+        anyhow::bail!(
+            "simulate replays torques on the balance task, not '{}'",
+            a.task
+        );
+    }
+    let task = BalanceTask {
+        arm_start: a.arm_start,
+        force: a.force,
+        ..BalanceTask::default()
+    };
+    task.validate().map_err(anyhow::Error::msg)?;
+    let torques = match a.controls.as_str() {
+        "zero" => None,
+        f => Some(simulate::read_torques(
+            std::path::Path::new(f),
+            task.horizon - 1,
+        )?),
+    };
+    let r = simulate::run(&task, torques.as_deref())?;
+    let dir = OutDir::new(
+        a.common
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results/simulate-balance")),
+    );
+    let summary = simulate::write(&task, &r, &a.controls, &dir)?;
+    finish(summary, &a.common, &dir)
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -326,6 +390,7 @@ fn main() -> ExitCode {
         Command::Plan(a) => plan_cmd(a),
         Command::Generalize(a) => generalize_cmd(a),
         Command::Reproduce(a) => reproduce_cmd(a),
+        Command::Simulate(a) => simulate_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

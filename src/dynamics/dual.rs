@@ -4,6 +4,9 @@
 //! they simulate, evaluated on [`Dual`] they also return their exact Jacobians (no
 //! finite differences), which the tests check against numerical differences.
 
+// Index loops over the derivative components read as the formulas they implement.
+#![allow(clippy::needless_range_loop)]
+
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// The numbers the dynamics can be evaluated on.

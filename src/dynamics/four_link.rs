@@ -11,8 +11,11 @@
 //! four calls give the mass matrix), generic over [`Scalar`] so that evaluating them on
 //! dual numbers gives their exact Jacobians.
 
-use super::dual::{Dual, Scalar};
+// Index loops over joints read as the recursions they implement.
+#![allow(clippy::needless_range_loop)]
+
 use super::ContinuousDynamics;
+use super::dual::{Dual, Scalar};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -42,7 +45,12 @@ pub struct FourLink {
 
 impl Default for FourLink {
     fn default() -> Self {
-        let l = |length, mass, com, inertia| Link { length, mass, com, inertia };
+        let l = |length, mass, com, inertia| Link {
+            length,
+            mass,
+            com,
+            inertia,
+        };
         Self {
             links: [
                 l(0.339, 6.58, 0.241, 0.055),
@@ -102,7 +110,10 @@ impl FourLink {
         let mut tau = [zero; 4];
         for i in (0..4).rev() {
             let l = &self.links[i];
-            let f = (ac[i].0 * l.mass + f_child.0, (ac[i].1 + T::cst(g)) * l.mass + f_child.1);
+            let f = (
+                ac[i].0 * l.mass + f_child.0,
+                (ac[i].1 + T::cst(g)) * l.mass + f_child.1,
+            );
             // Arms from the centre of mass to the joint and to the child's joint.
             let to_joint = (e[i].0 * -l.com, e[i].1 * -l.com);
             let child_at = if i < 3 { l.length - l.com } else { 0.0 };
@@ -235,19 +246,31 @@ impl FourLink {
         }
         // In paper order, solve M qd = J' F.
         let m = self.mass(q);
-        let rhs = SVector::<f64, 4>::new(jx[3] * force, jx[2] * force, jx[1] * force, jx[0] * force);
-        let qd = m.cholesky().map(|c| c.solve(&rhs)).unwrap_or_else(SVector::zeros);
+        let rhs =
+            SVector::<f64, 4>::new(jx[3] * force, jx[2] * force, jx[1] * force, jx[0] * force);
+        let qd = m
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .unwrap_or_else(SVector::zeros);
         [qd[0], qd[1], qd[2], qd[3]]
     }
 }
 
 impl ContinuousDynamics<8, 4> for FourLink {
     fn xdot(&self, x: &SVector<f64, 8>, u: &SVector<f64, 4>) -> SVector<f64, 8> {
-        let a = self.accelerations([x[0], x[1], x[2], x[3]], [x[4], x[5], x[6], x[7]], [u[0], u[1], u[2], u[3]]);
+        let a = self.accelerations(
+            [x[0], x[1], x[2], x[3]],
+            [x[4], x[5], x[6], x[7]],
+            [u[0], u[1], u[2], u[3]],
+        );
         SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], a[0], a[1], a[2], a[3]])
     }
 
-    fn jacobians(&self, x: &SVector<f64, 8>, u: &SVector<f64, 4>) -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
+    fn jacobians(
+        &self,
+        x: &SVector<f64, 8>,
+        u: &SVector<f64, 4>,
+    ) -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
         type D = Dual<12>;
         let v = |i: usize, val: f64| D::var(val, i);
         let q = [v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])];

@@ -135,8 +135,7 @@ where
 }
 
 /// Classic fourth-order Runge-Kutta with `substeps` sub-steps per control step, the
-/// control held over the step (zero-order hold). Its Jacobians are the exact derivatives
-/// of the discrete map, chained through every stage.
+/// control held over the step (zero-order hold).
 #[derive(Clone, Debug)]
 pub struct Rk4<C> {
     /// The continuous plant.
@@ -145,6 +144,22 @@ pub struct Rk4<C> {
     pub dt: f64,
     /// Sub-steps per control step.
     pub substeps: usize,
+    /// How [`Dynamics::linearise`] differentiates the step.
+    pub jacobian: StepJacobian,
+}
+
+/// How an integrator's step is differentiated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StepJacobian {
+    /// The exact derivative of the discrete map, chained through every stage (four
+    /// Jacobian evaluations per sub-step).
+    Exact,
+    /// The step of the dynamics linearised at its start, `x' = x + F_x (x - x̂) + ...`
+    /// integrated exactly by RK4: `A = Σ_{k=0}^{4} (h F_x)^k / k!` per sub-step, one
+    /// Jacobian evaluation per control step. An approximation for planning, several
+    /// times cheaper.
+    Frozen,
 }
 
 impl<C, const NX: usize, const NU: usize> Dynamics<NX, NU> for Rk4<C>
@@ -171,6 +186,24 @@ where
     fn linearise(&self, x0: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU> {
         let h = self.dt / self.substeps as f64;
         let id = SMatrix::<f64, NX, NX>::identity();
+        if self.jacobian == StepJacobian::Frozen {
+            let (fx, fu) = self.plant.jacobians(x0, u);
+            let m = fx * h;
+            let m2 = m * m;
+            let m3 = m2 * m;
+            let a1 = id + m + m2 * 0.5 + m3 * (1.0 / 6.0) + m3 * m * (1.0 / 24.0);
+            let b1 = (id + m * 0.5 + m2 * (1.0 / 6.0) + m3 * (1.0 / 24.0)) * fu * h;
+            let (mut a, mut b) = (a1, b1);
+            for _ in 1..self.substeps {
+                b = a1 * b + b1;
+                a = a1 * a;
+            }
+            return Linearisation {
+                a_mat: a,
+                b_mat: b,
+                next: self.step(x0, u),
+            };
+        }
         let mut x = *x0;
         // d x / d x0 and d x / d u, carried through the sub-steps.
         let mut sx = id;
@@ -202,7 +235,11 @@ where
             sx = step_x * sx;
             x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
         }
-        Linearisation { a_mat: sx, b_mat: su, next: x }
+        Linearisation {
+            a_mat: sx,
+            b_mat: su,
+            next: x,
+        }
     }
 
     fn is_linear(&self) -> bool {

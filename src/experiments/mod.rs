@@ -9,6 +9,7 @@ pub mod optimal;
 pub mod plan;
 pub mod policy;
 pub mod reproduce;
+pub mod simulate;
 pub mod train;
 
 use anyhow::{Result, bail};

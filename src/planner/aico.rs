@@ -42,6 +42,21 @@ pub struct AicoSettings {
     pub step: f64,
     /// The smallest step size damping may reach.
     pub min_step: f64,
+    /// Where the dynamics and the cost are re-linearised after a sweep.
+    pub linearise_on: LinearisationPoint,
+}
+
+/// Where AICO re-linearises after a sweep.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LinearisationPoint {
+    /// The belief means (Toussaint's AICO), damped by a step towards them.
+    Beliefs,
+    /// The roll-out of the new controller on the model, with a line search on the
+    /// controller's change (as iLQG does): every linearisation point is a trajectory
+    /// the model can follow, which keeps strongly unstable plants (the balancing robot)
+    /// from being linearised far from anything reachable.
+    Rollout,
 }
 
 impl Default for AicoSettings {
@@ -52,6 +67,7 @@ impl Default for AicoSettings {
             transition_noise: 0.0,
             step: 1.0,
             min_step: 1.0 / 64.0,
+            linearise_on: LinearisationPoint::Beliefs,
         }
     }
 }
@@ -118,14 +134,16 @@ where
     let mut b_mean = vec![zx; horizon];
     let mut b_cov = vec![zxx; horizon];
     let mut b_u = vec![zu; steps];
+    let mut roll_x = vec![zx; horizon];
+    let mut roll_u = vec![zu; steps];
     let mut controller = LinearFeedback {
         gains: vec![SMatrix::<f64, NU, NX>::zeros(); steps],
         offsets: vec![zu; steps],
     };
 
     let mut alpha = settings.step;
-    let mut best = f64::INFINITY;
-    let mut cost_now = f64::INFINITY;
+    let mut best = Best::new(horizon);
+    let mut cost_now;
     let mut converged = false;
     let mut sweeps = 0;
 
@@ -224,10 +242,63 @@ where
             return Err(PlanError::Diverged { sweep: sweeps });
         }
 
+        if settings.linearise_on == LinearisationPoint::Rollout && !model.is_linear() {
+            // Line search: u_t = O_t x_t + o_t + (1 - a) (û_t - O_t x̂_t - o_t), a = 1, 1/2, ...
+            let mut a = 1.0;
+            let mut accepted = None;
+            while a >= settings.min_step {
+                let mut x = x1;
+                let mut c = 0.0;
+                for k in 0..steps {
+                    let nominal = controller.control(k, &xhat[k]);
+                    let u = controller.control(k, &x) + (uhat[k] - nominal) * (1.0 - a);
+                    c += cost.cost(k, &x, Some(&u));
+                    roll_u[k] = u;
+                    roll_x[k] = x;
+                    x = model.step(&x, &u);
+                }
+                roll_x[steps] = x;
+                c += cost.cost(steps, &x, None);
+                if c.is_finite() && c < best.cost {
+                    accepted = Some(c);
+                    break;
+                }
+                a *= 0.5;
+            }
+            let Some(c) = accepted else {
+                // No step lowers the cost: the best controller is a local optimum.
+                converged = best.cost.is_finite();
+                break;
+            };
+            let change = roll_x
+                .iter()
+                .zip(&xhat)
+                .map(|(r, x)| (r - x).amax())
+                .fold(0.0, f64::max);
+            // The offsets of a partial step are folded into the stored controller.
+            if a < 1.0 {
+                for k in 0..steps {
+                    let nominal = controller.control(k, &xhat[k]);
+                    let shift = (uhat[k] - nominal) * (1.0 - a);
+                    controller.offsets[k] += shift;
+                }
+            }
+            best.keep(&controller, &roll_x, &b_cov, &roll_u, &roll_x, &roll_u, c);
+            xhat.copy_from_slice(&roll_x);
+            uhat.copy_from_slice(&roll_u);
+            if change < settings.tolerance {
+                converged = true;
+                break;
+            }
+            continue;
+        }
+
         let (rx, ru) = rollout_model(model, &controller, &x1);
         cost_now = total_cost(cost, &rx, &ru);
         if !cost_now.is_finite() {
-            return Err(PlanError::Diverged { sweep: sweeps });
+            // The controller's roll-out on the model blew up: a bad sweep, not a failed
+            // plan; damping takes a smaller step from here.
+            cost_now = f64::INFINITY;
         }
 
         let delta = b_mean
@@ -235,32 +306,103 @@ where
             .zip(&xhat)
             .map(|(b, x)| (b - x).amax())
             .fold(0.0, f64::max);
-        if model.is_linear() || delta < settings.tolerance {
+        let improved = cost_now < best.cost;
+        if improved {
+            best.keep(&controller, &b_mean, &b_cov, &b_u, &xhat, &uhat, cost_now);
+        }
+        if model.is_linear() || (improved && delta < settings.tolerance) {
             converged = true;
             break;
         }
-        if cost_now > best {
-            alpha = (alpha * 0.5).max(settings.min_step);
+        // Damping (a line search on the linearisation point): after a sweep that lowered
+        // the cost, step from the current point towards its beliefs; after one that did
+        // not, go back to the best sweep's point and take a shorter step towards its
+        // beliefs.
+        if improved {
+            alpha = (alpha * 2.0).min(settings.step);
         } else {
-            best = cost_now;
+            alpha *= 0.5;
+            if alpha < settings.min_step {
+                break;
+            }
+            xhat.copy_from_slice(&best.xhat);
+            uhat.copy_from_slice(&best.uhat);
         }
+        let (target_x, target_u) = if improved {
+            (&b_mean, &b_u)
+        } else {
+            (&best.mean, &best.controls)
+        };
         for k in 0..horizon {
-            let dx = (b_mean[k] - xhat[k]) * alpha;
+            let dx = (target_x[k] - xhat[k]) * alpha;
             xhat[k] += dx;
             if k < steps {
-                let du = (b_u[k] - uhat[k]) * alpha;
+                let du = (target_u[k] - uhat[k]) * alpha;
                 uhat[k] += du;
             }
         }
     }
 
+    if !best.cost.is_finite() {
+        return Err(PlanError::Diverged { sweep: sweeps });
+    }
     Ok(Plan {
-        controller,
-        mean: b_mean,
-        covariance: b_cov,
-        controls: b_u,
-        cost: cost_now,
+        controller: best.controller,
+        mean: best.mean,
+        covariance: best.covariance,
+        controls: best.controls,
+        cost: best.cost,
         sweeps,
         converged,
     })
+}
+
+/// The best sweep so far: its outputs and the linearisation point that produced them.
+struct Best<const NX: usize, const NU: usize> {
+    controller: LinearFeedback<NX, NU>,
+    mean: Vec<SVector<f64, NX>>,
+    covariance: Vec<SMatrix<f64, NX, NX>>,
+    controls: Vec<SVector<f64, NU>>,
+    xhat: Vec<SVector<f64, NX>>,
+    uhat: Vec<SVector<f64, NU>>,
+    cost: f64,
+}
+
+impl<const NX: usize, const NU: usize> Best<NX, NU> {
+    fn new(horizon: usize) -> Self {
+        let steps = horizon - 1;
+        Self {
+            controller: LinearFeedback {
+                gains: vec![SMatrix::zeros(); steps],
+                offsets: vec![SVector::zeros(); steps],
+            },
+            mean: vec![SVector::zeros(); horizon],
+            covariance: vec![SMatrix::zeros(); horizon],
+            controls: vec![SVector::zeros(); steps],
+            xhat: vec![SVector::zeros(); horizon],
+            uhat: vec![SVector::zeros(); steps],
+            cost: f64::INFINITY,
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn keep(
+        &mut self,
+        controller: &LinearFeedback<NX, NU>,
+        mean: &[SVector<f64, NX>],
+        covariance: &[SMatrix<f64, NX, NX>],
+        controls: &[SVector<f64, NU>],
+        xhat: &[SVector<f64, NX>],
+        uhat: &[SVector<f64, NU>],
+        cost: f64,
+    ) {
+        self.controller.gains.copy_from_slice(&controller.gains);
+        self.controller.offsets.copy_from_slice(&controller.offsets);
+        self.mean.copy_from_slice(mean);
+        self.covariance.copy_from_slice(covariance);
+        self.controls.copy_from_slice(controls);
+        self.xhat.copy_from_slice(xhat);
+        self.uhat.copy_from_slice(uhat);
+        self.cost = cost;
+    }
 }

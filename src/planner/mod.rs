@@ -5,9 +5,11 @@
 //! here are 0-based, so `xs[k]` is `x_{k+1}` and the controller's `gains[k]` acts on `xs[k]`.
 
 pub mod aico;
+pub mod limits;
 pub mod linalg;
 
 pub use aico::{AicoSettings, plan};
+pub use limits::ControlLimited;
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;

@@ -10,6 +10,7 @@ pub use pmp::{Phase, ViaPointCost};
 pub mod via_point_pmp;
 
 pub use via_point_pmp::ViaPointPmp;
+pub mod balance_pmp;
 pub mod dmp;
 
 pub use dmp::{CentreSpacing, Dmp, DmpConstants};
@@ -54,3 +55,4 @@ impl ViaPointPolicy {
         }
     }
 }
+pub use balance_pmp::BalancePmp;

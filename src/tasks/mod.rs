@@ -1,8 +1,10 @@
 //! Tasks: a plant, its start state, its noise and its extrinsic cost `C(τ)` (paper
 //! section 2.2): one scalar per roll-out, whose labelled components become CSV columns.
 
+pub mod balance;
 pub mod via_point;
 
+pub use balance::BalanceTask;
 pub use via_point::ViaPointTask;
 
 use nalgebra::SVector;

@@ -1,0 +1,117 @@
+//! `pmp simulate --task balance`: replays an open-loop torque sequence on the robot
+//! after the push (a check of the simulator against the paper's Table A6, and a way to
+//! drive the robot with torques from elsewhere).
+
+use super::Provenance;
+use crate::output::{OutDir, num};
+use crate::rng;
+use crate::tasks::balance::{BalanceRollout, BalanceTask, COST_LABELS, JOINTS, Torques};
+use anyhow::{Context, Result, bail};
+use serde_json::{Value, json};
+use std::path::Path;
+
+/// Reads a torque file: one row per control step (T - 1 of them), one column per joint
+/// in state order, optionally preceded by a `t` column; a header row is allowed.
+pub fn read_torques(path: &Path, steps: usize) -> Result<Vec<Torques>> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read torque file {}", path.display()))?;
+    let mut rows = vec![];
+    for (i, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(|f| f.trim()).collect();
+        let parsed: Result<Vec<f64>, _> = fields.iter().map(|f| f.parse::<f64>()).collect();
+        let Ok(values) = parsed else {
+            if i == 0 {
+                continue; // a header
+            }
+            bail!(
+                "torque file {}: line {} is not a row of numbers",
+                path.display(),
+                i + 1
+            );
+        };
+        let v = match values.len() {
+            4 => values,
+            5 => values[1..].to_vec(),
+            n => bail!(
+                "torque file {}: line {} has {n} columns, expected 4 torques (or t and 4 torques)",
+                path.display(),
+                i + 1
+            ),
+        };
+        if !v.iter().all(|x| x.is_finite()) {
+            bail!(
+                "torque file {}: line {} has a non-finite torque",
+                path.display(),
+                i + 1
+            );
+        }
+        rows.push(Torques::new(v[0], v[1], v[2], v[3]));
+    }
+    if rows.len() != steps {
+        bail!(
+            "torque file {} has {} rows, expected {steps} (one per control step)",
+            path.display(),
+            rows.len()
+        );
+    }
+    Ok(rows)
+}
+
+/// Replays `torques` (zero when `None`) without noise.
+pub fn run(task: &BalanceTask, torques: Option<&[Torques]>) -> Result<BalanceRollout> {
+    task.validate().map_err(anyhow::Error::msg)?;
+    let quiet = BalanceTask {
+        noise: 0.0,
+        ..task.clone()
+    };
+    Ok(quiet.rollout(
+        |k, _| torques.map_or(Torques::zeros(), |t| t[k]),
+        &mut rng::stream(0, &[]),
+    ))
+}
+
+/// Writes a balancing trajectory as CSV (first row: the state right after the push).
+pub fn write_trajectory(dir: &OutDir, name: &str, r: &BalanceRollout) -> Result<()> {
+    let mut header = vec!["t".to_string()];
+    header.extend(JOINTS.iter().map(|j| j.to_string()));
+    header.extend(JOINTS.iter().map(|j| format!("{j}_vel")));
+    let refs: Vec<&str> = header.iter().map(|s| s.as_str()).collect();
+    dir.write_csv(
+        name,
+        &refs,
+        r.states.iter().enumerate().map(|(k, x)| {
+            let mut row = vec![(k + 1).to_string()];
+            row.extend(x.iter().map(|v| num(*v)));
+            row
+        }),
+    )?;
+    Ok(())
+}
+
+/// Writes `trajectory.csv` and `summary.json`.
+pub fn write(task: &BalanceTask, r: &BalanceRollout, source: &str, dir: &OutDir) -> Result<Value> {
+    write_trajectory(dir, "trajectory.csv", r)?;
+    let components: serde_json::Map<String, Value> = COST_LABELS
+        .iter()
+        .zip(r.cost.values)
+        .map(|(l, v)| (l.to_string(), json!(v)))
+        .collect();
+    let summary = json!({
+        "task": "balance",
+        "controls": source,
+        "fallen": r.fallen,
+        "t_s": r.t_s,
+        "cost": r.cost.total(),
+        "components": components,
+        "initial_velocities": &r.states[0].as_slice()[4..],
+        "initial_velocities_x100_over_F": r.states[0].as_slice()[4..].iter().map(|v| v * 100.0 / task.force).collect::<Vec<_>>(),
+        "settings": {"arm_start": task.arm_start, "force": task.force},
+        "provenance": Provenance::new("simulate", 0),
+    });
+    dir.write_json("summary.json", &summary)?;
+    Ok(summary)
+}

@@ -1,0 +1,56 @@
+//! Control limits for the planner: the known constraint cost `c_p` of paper eq. 2
+//! (section 3.5; Rückert and Neumann 2012).
+//!
+//! Around the nominal controls of the last sweep, every control component beyond its
+//! limit gets a stiff quadratic pull towards the limit, `k (u_i - ±L_i)²`: a shifted,
+//! sharper control prior that enters both message passes and the controller. The active
+//! set is re-estimated at every sweep, as the rest of the cost is re-linearised. The
+//! penalty is the planner's, not part of any extrinsic cost.
+
+use super::{StageCost, StageQuad};
+use nalgebra::SVector;
+
+/// A stage cost with control limits.
+#[derive(Clone, Debug)]
+pub struct ControlLimited<C, const NU: usize> {
+    /// The cost without limits.
+    pub inner: C,
+    /// The symmetric limits `|u_i| <= L_i`.
+    pub limits: SVector<f64, NU>,
+    /// The stiffness `k` of the pull towards a violated limit.
+    pub stiffness: f64,
+}
+
+impl<C, const NX: usize, const NU: usize> StageCost<NX, NU> for ControlLimited<C, NU>
+where
+    C: StageCost<NX, NU>,
+{
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
+        let mut c = self.inner.cost(k, x, u);
+        if let Some(u) = u {
+            for i in 0..NU {
+                let excess = (u[i].abs() - self.limits[i]).max(0.0);
+                c += self.stiffness * excess * excess;
+            }
+        }
+        c
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU> {
+        let mut q = self.inner.quadratise(k, x, u);
+        if let Some(u) = u {
+            for i in 0..NU {
+                if u[i].abs() > self.limits[i] {
+                    q.h_mat[(i, i)] += self.stiffness;
+                    q.h_vec[i] += self.stiffness * self.limits[i] * u[i].signum();
+                }
+            }
+        }
+        q
+    }
+}

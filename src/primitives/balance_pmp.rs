@@ -1,0 +1,119 @@
+//! The PMP of the balancing task (paper section 4.2, appendix B.2, Table A5): N = 2
+//! phases, the second ending at T at the upright rest state (fixed).
+//!
+//! `θ = [d^[1], g^[1] (4 angles, 4 velocities), r^[1] (8), h^[1] (4), r^[2] (8), h^[2] (4)]`,
+//! 33 numbers (the paper's 32 and the via-point time). Angles of `g^[1]` are bounded by the
+//! valid joint ranges, its velocities by ±5 rad/s (our choice: the push gives at most about
+//! 2 rad/s); r and h are log10 precisions with the bounds of Table A5.
+
+use super::{Phase, ViaPointCost};
+use crate::planner::{self, AicoSettings, ControlLimited, Plan, PlanError};
+use crate::search::ParamSpace;
+use crate::tasks::balance::{BalanceTask, JOINTS};
+use nalgebra::{SVector, Vector4};
+
+/// A balancing PMP's parameters, in the order of [`BalancePmp::names`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct BalancePmp {
+    /// The 33 parameters.
+    pub theta: Vec<f64>,
+}
+
+/// The bound on the via-point's joint velocities (rad/s).
+pub const VIA_VELOCITY_BOUND: f64 = 5.0;
+
+impl BalancePmp {
+    /// The number of parameters.
+    pub const DIM: usize = 33;
+
+    /// Parameter names.
+    pub fn names() -> Vec<String> {
+        let mut n = vec!["d1".to_string()];
+        n.extend(JOINTS.iter().map(|j| format!("g1_{j}")));
+        n.extend(JOINTS.iter().map(|j| format!("g1_{j}_vel")));
+        for phase in 1..=2 {
+            n.extend(JOINTS.iter().map(|j| format!("log10_r{phase}_{j}")));
+            n.extend(JOINTS.iter().map(|j| format!("log10_r{phase}_{j}_vel")));
+            n.extend(JOINTS.iter().map(|j| format!("log10_h{phase}_{j}")));
+        }
+        n
+    }
+
+    /// The search box (Table A5, the task's valid ranges for the via-point's angles).
+    pub fn space(task: &BalanceTask) -> ParamSpace {
+        let names = Self::names();
+        let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
+        let mut lo = vec![0.1];
+        let mut hi = vec![4.6];
+        for v in &task.valid {
+            lo.push(v[0]);
+            hi.push(v[1]);
+        }
+        lo.extend([-VIA_VELOCITY_BOUND; 4]);
+        hi.extend([VIA_VELOCITY_BOUND; 4]);
+        for _ in 0..2 {
+            lo.extend([-2.0; 4]);
+            hi.extend([4.0; 4]);
+            lo.extend([-4.0; 4]);
+            hi.extend([2.0; 4]);
+            lo.extend([-9.0; 4]);
+            hi.extend([-3.0; 4]);
+        }
+        ParamSpace::new(&refs, &lo, &hi)
+    }
+
+    /// Before learning: the via-point is the start state (paper section 3.5), every
+    /// other parameter at the centre of its range.
+    pub fn initial(task: &BalanceTask) -> Self {
+        let mut theta = Self::space(task).centre();
+        let x1 = task.start_state();
+        for j in 0..8 {
+            theta[1 + j] = x1[j].clamp(-VIA_VELOCITY_BOUND, VIA_VELOCITY_BOUND);
+        }
+        Self { theta }
+    }
+
+    /// The intrinsic cost for `task`, with within-phase state weight `kappa`.
+    pub fn cost(&self, task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4> {
+        let t = &self.theta;
+        let p = |x: f64| 10f64.powf(x);
+        let vec8 = |o: usize| SVector::<f64, 8>::from_fn(|i, _| p(t[o + i]));
+        let vec4 = |o: usize| Vector4::from_fn(|i, _| p(t[o + i]));
+        let end = (t[0] / task.dt).clamp(1.0, (task.horizon - 2) as f64);
+        ViaPointCost {
+            phases: vec![
+                Phase {
+                    end,
+                    target: SVector::<f64, 8>::from_fn(|i, _| t[1 + i]),
+                    precision: vec8(9),
+                    control: vec4(17),
+                },
+                Phase {
+                    end: (task.horizon - 1) as f64,
+                    target: task.rest_state(),
+                    precision: vec8(21),
+                    control: vec4(29),
+                },
+            ],
+            kappa,
+        }
+    }
+
+    /// Parameters to controller: AICO with torque limits on the task's planning model.
+    pub fn plan(
+        &self,
+        task: &BalanceTask,
+        kappa: f64,
+        stiffness: f64,
+        settings: &AicoSettings,
+    ) -> Result<Plan<8, 4>, PlanError> {
+        let inner = self.cost(task, kappa);
+        let init = inner.straight_line(&task.start_state());
+        let cost = ControlLimited {
+            inner,
+            limits: Vector4::from(task.torque_limits),
+            stiffness,
+        };
+        planner::plan(&task.planning_model(), &cost, &init, settings)
+    }
+}

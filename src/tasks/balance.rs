@@ -1,0 +1,243 @@
+//! The balancing task (paper section 4.2; `shared/spec/balance.md`): the 4-link robot is
+//! pushed while standing upright and must keep its balance within torque limits.
+//!
+//! - The push: a horizontal impulse `F` at the torso's centre of mass sets the joint
+//!   velocities of the first state `x_1` (the spec explains why not at the shoulder).
+//! - The plant: RK4 with 4 sub-steps of 2.5 ms per 10 ms control step, the torque held
+//!   over the step; the applied torque is the command plus `N(0, σ²)` noise, then clipped
+//!   to the limits.
+//! - Falling: the robot has fallen when a joint leaves its valid range; `t_s` is the last
+//!   time index at which it has not, and the roll-out stops there.
+//! - The extrinsic cost (paper eq. 6):
+//!   `C = 20 (t_s - T)² + (x_{t_s} - x_r)' R_E (x_{t_s} - x_r) + Σ_{t ≤ t_s} u_t' H_E u_t`,
+//!   on the applied torques.
+
+use super::CostBreakdown;
+use crate::dynamics::{Dynamics, FourLink, Rk4, StepJacobian};
+use crate::rng::Rng;
+use nalgebra::{SVector, Vector4};
+use serde::{Deserialize, Serialize};
+
+/// The labels of the balancing cost's components.
+pub const COST_LABELS: [&str; 3] = ["falling", "final_state", "control"];
+/// Joint names in state order.
+pub const JOINTS: [&str; 4] = ["arm", "hip", "knee", "ankle"];
+
+/// The state of the robot: `[arm, hip, knee, ankle]` angles, then their velocities.
+pub type State = SVector<f64, 8>;
+/// The four joint torques.
+pub type Torques = Vector4<f64>;
+
+/// The balancing task's settings; the defaults are the paper's and the spec's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BalanceTask {
+    /// The robot.
+    pub robot: FourLink,
+    /// Control step (s).
+    pub dt: f64,
+    /// Number of states T.
+    pub horizon: usize,
+    /// RK4 sub-steps of the simulator per control step.
+    pub substeps: usize,
+    /// RK4 sub-steps of the planner's model per control step.
+    pub planner_substeps: usize,
+    /// The push (N s): positive pushes the body backwards (towards -x).
+    pub force: f64,
+    /// Where the push acts, along the torso from the hip (m): its centre of mass.
+    pub push_height: f64,
+    /// The arm's angle before the push.
+    pub arm_start: f64,
+    /// The arm's angle in the rest state `x_r` (the final target).
+    pub arm_target: f64,
+    /// Torque limits (N m), in state order.
+    pub torque_limits: [f64; 4],
+    /// Standard deviation of the torque noise (N m).
+    pub noise: f64,
+    /// Valid joint ranges (rad), in state order: leaving one is a fall.
+    pub valid: [[f64; 2]; 4],
+    /// Weight of the falling term (20).
+    pub w_fall: f64,
+    /// R_E on the angles (1e3).
+    pub r_angle: f64,
+    /// R_E on the velocities (10).
+    pub r_velocity: f64,
+    /// H_E (5e-6).
+    pub h_control: f64,
+}
+
+impl Default for BalanceTask {
+    fn default() -> Self {
+        Self {
+            robot: FourLink::default(),
+            dt: 0.01,
+            horizon: 500,
+            substeps: 4,
+            planner_substeps: 1,
+            force: 25.0,
+            push_height: 0.332,
+            arm_start: 0.0,
+            arm_target: 0.0,
+            torque_limits: [250.0, 500.0, 500.0, 70.0],
+            noise: 10.0,
+            // The spec's ranges (3.14 as written there, not π).
+            #[allow(clippy::approx_constant)]
+            valid: [[-3.14, 3.14], [-2.0, 2.0], [-2.0, 2.0], [-0.6, 0.6]],
+            w_fall: 20.0,
+            r_angle: 1e3,
+            r_velocity: 10.0,
+            h_control: 5e-6,
+        }
+    }
+}
+
+/// One roll-out of the balancing task.
+#[derive(Clone, Debug)]
+pub struct BalanceRollout {
+    /// States `x_1 .. x_{t_s}`.
+    pub states: Vec<State>,
+    /// Applied torques `u_1 .. u_{min(t_s, T-1)}`.
+    pub controls: Vec<Torques>,
+    /// Whether the robot fell.
+    pub fallen: bool,
+    /// The last time index at which it had not fallen.
+    pub t_s: usize,
+    /// The extrinsic cost.
+    pub cost: CostBreakdown<3>,
+}
+
+impl BalanceTask {
+    /// The simulator: RK4 with `substeps` sub-steps.
+    pub fn plant(&self) -> Rk4<FourLink> {
+        Rk4 {
+            plant: self.robot.clone(),
+            dt: self.dt,
+            substeps: self.substeps,
+            jacobian: StepJacobian::Exact,
+        }
+    }
+
+    /// The planner's model of the plant: RK4 with `planner_substeps` sub-steps and frozen
+    /// Jacobians (see [`StepJacobian::Frozen`]).
+    pub fn planning_model(&self) -> Rk4<FourLink> {
+        Rk4 {
+            plant: self.robot.clone(),
+            dt: self.dt,
+            substeps: self.planner_substeps,
+            jacobian: StepJacobian::Frozen,
+        }
+    }
+
+    /// Checks the settings, naming the first that is off.
+    pub fn validate(&self) -> Result<(), String> {
+        let [lo, hi] = self.valid[0];
+        for (name, a) in [
+            ("arm start", self.arm_start),
+            ("arm target", self.arm_target),
+        ] {
+            if !(a > lo && a < hi) {
+                return Err(format!(
+                    "{name} {a} is outside the arm's valid range ({lo}, {hi}): no posture reaches it"
+                ));
+            }
+        }
+        if !(self.noise >= 0.0 && self.noise.is_finite()) {
+            return Err(format!(
+                "noise must be a finite number >= 0, not {}",
+                self.noise
+            ));
+        }
+        if !self.force.is_finite() || self.force.abs() > 1e3 {
+            return Err(format!(
+                "force must be a finite number of at most 1000 N s, not {}",
+                self.force
+            ));
+        }
+        if self.horizon < 3 || self.substeps == 0 || self.planner_substeps == 0 {
+            return Err("horizon must be >= 3 and sub-steps >= 1".into());
+        }
+        Ok(())
+    }
+
+    /// The state right after the push, `x_1`.
+    pub fn start_state(&self) -> State {
+        let q = [self.arm_start, 0.0, 0.0, 0.0];
+        let qd = self
+            .robot
+            .impulse_response(&q, 2, self.push_height, self.force);
+        State::from([q[0], 0.0, 0.0, 0.0, qd[0], qd[1], qd[2], qd[3]])
+    }
+
+    /// The rest state `x_r`: upright, the arm at its target, no motion.
+    pub fn rest_state(&self) -> State {
+        State::from([self.arm_target, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    }
+
+    /// Whether a state is outside the valid ranges.
+    pub fn fallen(&self, x: &State) -> bool {
+        (0..4).any(|j| !(x[j] >= self.valid[j][0] && x[j] <= self.valid[j][1]))
+    }
+
+    /// Clips torques to the limits.
+    pub fn clip(&self, u: &Torques) -> Torques {
+        Torques::from_fn(|j, _| u[j].clamp(-self.torque_limits[j], self.torque_limits[j]))
+    }
+
+    /// The extrinsic cost of a (possibly truncated) trajectory.
+    pub fn cost(&self, states: &[State], applied: &[Torques], t_s: usize) -> CostBreakdown<3> {
+        let last = states[t_s - 1] - self.rest_state();
+        let falling = self.w_fall * (t_s as f64 - self.horizon as f64).powi(2);
+        let final_state: f64 = (0..4)
+            .map(|j| self.r_angle * last[j].powi(2) + self.r_velocity * last[4 + j].powi(2))
+            .sum();
+        let control = self.h_control
+            * applied
+                .iter()
+                .take(t_s)
+                .map(|u| u.norm_squared())
+                .sum::<f64>();
+        CostBreakdown {
+            labels: COST_LABELS,
+            values: [falling, final_state, control],
+        }
+    }
+
+    /// One roll-out: `command(k, x)` gives the commanded torque at control step `k`
+    /// (0-based); the noise is drawn from `rng`, four normals per step in time order.
+    pub fn rollout(
+        &self,
+        mut command: impl FnMut(usize, &State) -> Torques,
+        rng: &mut Rng,
+    ) -> BalanceRollout {
+        let plant = self.plant();
+        let mut x = self.start_state();
+        let mut states = Vec::with_capacity(self.horizon);
+        let mut controls = Vec::with_capacity(self.horizon - 1);
+        states.push(x);
+        let mut fallen = self.fallen(&x);
+        for k in 0..self.horizon - 1 {
+            if fallen {
+                break;
+            }
+            let noise = Torques::from_fn(|_, _| self.noise * rng.normal());
+            let u = self.clip(&(command(k, &x) + noise));
+            let next = plant.step(&x, &u);
+            controls.push(u);
+            if self.fallen(&next) || !next.iter().all(|v| v.is_finite()) {
+                fallen = true;
+                break;
+            }
+            x = next;
+            states.push(x);
+        }
+        let t_s = states.len();
+        let cost = self.cost(&states, &controls, t_s);
+        BalanceRollout {
+            states,
+            controls,
+            fallen,
+            t_s,
+            cost,
+        }
+    }
+}
