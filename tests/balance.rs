@@ -8,7 +8,12 @@ use pmp::tasks::BalanceTask;
 use std::process::Command;
 
 fn settings() -> AicoSettings {
-    AicoSettings { max_sweeps: 100, tolerance: 1e-3, linearise_on: LinearisationPoint::Rollout, ..Default::default() }
+    AicoSettings {
+        max_sweeps: 100,
+        tolerance: 1e-3,
+        linearise_on: LinearisationPoint::Rollout,
+        ..Default::default()
+    }
 }
 
 /// A PMP that asks to be upright at the end, with moderate control costs.
@@ -34,7 +39,11 @@ fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
     assert!(plan.converged, "not converged after {} sweeps", plan.sweeps);
     for u in &plan.controls {
         for j in 0..4 {
-            assert!(u[j].abs() <= 1.01 * task.torque_limits[j], "torque {j}: {}", u[j]);
+            assert!(
+                u[j].abs() <= 1.01 * task.torque_limits[j],
+                "torque {j}: {}",
+                u[j]
+            );
         }
     }
     // The controller's noise-free, clipped roll-out on the planning model is the plan.
@@ -48,13 +57,26 @@ fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
     }
     assert!(worst < 1e-2, "roll-out leaves the plan by {worst}");
     // Another sweep changes nothing: the plan is a fixed point of the planner.
-    let again = pmp.plan(&task, 0.0, 10.0, &AicoSettings { max_sweeps: plan.sweeps + 1, ..settings() }).unwrap();
+    let again = pmp
+        .plan(
+            &task,
+            0.0,
+            10.0,
+            &AicoSettings {
+                max_sweeps: plan.sweeps + 1,
+                ..settings()
+            },
+        )
+        .unwrap();
     assert!((again.cost - plan.cost).abs() <= 1e-6 * plan.cost.abs().max(1.0));
 }
 
 #[test]
 fn a_fall_ends_the_roll_out_and_costs_the_falling_term() {
-    let task = BalanceTask { noise: 0.0, ..BalanceTask::default() };
+    let task = BalanceTask {
+        noise: 0.0,
+        ..BalanceTask::default()
+    };
     let r = task.rollout(|_, _| nalgebra::Vector4::zeros(), &mut rng::stream(0, &[]));
     assert!(r.fallen && r.t_s < task.horizon);
     let last = r.states.last().unwrap();
@@ -64,7 +86,10 @@ fn a_fall_ends_the_roll_out_and_costs_the_falling_term() {
 }
 
 fn pmp_bin(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_pmp")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_pmp"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
@@ -72,10 +97,28 @@ fn simulate_with_zero_torques_gives_table_a6_and_refuses_bad_files() {
     let dir = std::env::temp_dir().join(format!("pmp-sim-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let out = dir.join("zero");
-    let o = pmp_bin(&["simulate", "--task", "balance", "--arm-start", "0", "--force", "25", "--controls", "zero", "--out", out.to_str().unwrap(), "--json"]);
+    let o = pmp_bin(&[
+        "simulate",
+        "--task",
+        "balance",
+        "--arm-start",
+        "0",
+        "--force",
+        "25",
+        "--controls",
+        "zero",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let v: Vec<f64> = s["initial_velocities_x100_over_F"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let v: Vec<f64> = s["initial_velocities_x100_over_F"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
     for (got, want) in v.iter().zip([-4.27, 5.09, -7.43, 1.24]) {
         assert!((got - want).abs() < 0.05, "{got} vs {want}");
     }
@@ -85,17 +128,27 @@ fn simulate_with_zero_torques_gives_table_a6_and_refuses_bad_files() {
 
     std::fs::create_dir_all(&dir).unwrap();
     let short = dir.join("short.csv");
-    std::fs::write(&short, "arm_torque,hip_torque,knee_torque,ankle_torque\n1,2,3,4\n").unwrap();
+    std::fs::write(
+        &short,
+        "arm_torque,hip_torque,knee_torque,ankle_torque\n1,2,3,4\n",
+    )
+    .unwrap();
     let bad_out = dir.join("bad");
     for (args, needle) in [
-        (vec!["simulate", "--controls", short.to_str().unwrap()], "rows"),
+        (
+            vec!["simulate", "--controls", short.to_str().unwrap()],
+            "rows",
+        ),
         (vec!["simulate", "--arm-start", "4"], "arm start"),
     ] {
         let mut a = args.clone();
         a.extend(["--out", bad_out.to_str().unwrap()]);
         let o = pmp_bin(&a);
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success() && err.contains(needle) && err.trim_end().lines().count() == 1, "{err}");
+        assert!(
+            !o.status.success() && err.contains(needle) && err.trim_end().lines().count() == 1,
+            "{err}"
+        );
         assert!(!bad_out.exists());
     }
 }
