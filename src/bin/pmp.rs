@@ -2,6 +2,7 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
+use pmp::experiments::balance::{self, BalanceSettings};
 use pmp::experiments::train::Algorithm;
 use pmp::experiments::{
     self, MethodKind, TaskKind, evaluate, generalize, plan, read_config, train,
@@ -111,9 +112,15 @@ struct GeneralizeArgs {
     /// New target positions φ_T.
     #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
     target: Option<Vec<f64>>,
-    /// Task noise σ, for the expected cost [default: 20].
+    /// Task noise σ (via-point: for the expected cost [default: 20]; balance [default: 10]).
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     noise: Option<f64>,
+    /// Balance: final arm angles to reach with the learned policy (Figure 10).
+    #[arg(long, value_name = "A", num_args = 1.., allow_negative_numbers = true)]
+    arm_target: Option<Vec<f64>>,
+    /// Balance: initial arm angles to start from and be pushed (Figure 11).
+    #[arg(long, value_name = "A", num_args = 1.., allow_negative_numbers = true)]
+    arm_start: Option<Vec<f64>>,
     #[command(flatten)]
     common: Common,
 }
@@ -142,9 +149,13 @@ struct TrainArgs {
     /// The policy-search algorithm (pi2: DMP weights only) [default: cma].
     #[arg(long, value_enum)]
     algorithm: Option<Algorithm>,
-    /// Task noise σ (via-point: on the commanded acceleration) [default: 20].
+    /// Task noise σ (via-point: on the commanded acceleration [default: 20]; balance: on
+    /// the torques, N m [default: 10]).
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     noise: Option<f64>,
+    /// Balance: the push, N s (negative: the other way, Figure 13) [default: 25].
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    force: Option<f64>,
     /// Independent learning runs [default: 15].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     runs: Option<usize>,
@@ -197,6 +208,12 @@ struct EvaluateArgs {
     /// Override the policy's within-phase state weight κ.
     #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
     kappa: Option<f64>,
+    /// Balance: the push (N s) [default: 25].
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    force: Option<f64>,
+    /// Balance: the arm's angle before the push [default: 0].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    arm_start: Option<f64>,
     #[command(flatten)]
     common: Common,
 }
@@ -239,7 +256,10 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         None => train::TrainSettings::default(),
     };
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
-    set!(task, method, algorithm, noise, runs, episodes, seed, kappa);
+    set!(task, method, algorithm, runs, episodes, seed, kappa, force);
+    if a.noise.is_some() {
+        s.noise = a.noise;
+    }
     if a.exploration.is_some() {
         s.exploration = a.exploration;
     }
@@ -258,7 +278,29 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     finish(summary, &a.common, &dir)
 }
 
+fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {
+    match config {
+        Some(p) => read_config(p),
+        None => Ok(BalanceSettings::default()),
+    }
+}
+
 fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
+    if a.task == Some(TaskKind::Balance) {
+        let mut s = balance_settings(&a.config)?;
+        macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
+        set!(method, policy, rollouts, noise, seed, force, arm_start);
+        experiments::require_available(TaskKind::Balance, s.method)?;
+        let e = balance::evaluate(&s)?;
+        let dir = OutDir::new(
+            a.common
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("results/evaluate-balance-pmp")),
+        );
+        let summary = balance::write_evaluation(&s, &e, &dir)?;
+        return finish(summary, &a.common, &dir);
+    }
     let mut s: evaluate::EvaluateSettings = match &a.config {
         Some(p) => read_config(p)?,
         None => evaluate::EvaluateSettings::default(),
@@ -278,6 +320,24 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
 }
 
 fn plan_cmd(a: PlanArgs) -> Result<()> {
+    if a.task == TaskKind::Balance {
+        let policy = if a.policy == "optimal" {
+            balance::DEFAULT_POLICY.to_string()
+        } else {
+            a.policy.clone()
+        };
+        let task = pmp::tasks::BalanceTask::default();
+        let (pmp, kappa) = balance::load_policy(&policy)?;
+        let plan = balance::plan(&pmp, a.kappa.unwrap_or(kappa), &task)?;
+        let dir = OutDir::new(
+            a.common
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("results/plan-balance")),
+        );
+        let summary = balance::write_plan(&task, &plan, &dir)?;
+        return finish(summary, &a.common, &dir);
+    }
     experiments::require_available(a.task, MethodKind::Pmp)?;
     let (p, task, source) = plan::run(&a.policy, a.kappa, a.noise)?;
     let dir = OutDir::new(
@@ -291,6 +351,27 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
 }
 
 fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
+    let balance_flags = a.arm_target.is_some() || a.arm_start.is_some();
+    if a.task == Some(TaskKind::Balance) || (a.task.is_none() && balance_flags) {
+        let mut s = balance_settings(&a.config)?;
+        macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
+        set!(method, policy, noise, arm_target);
+        if let Some(v) = a.arm_start.clone() {
+            s.arm_starts = v;
+        }
+        experiments::require_available(TaskKind::Balance, s.method)?;
+        let dir = OutDir::new(
+            a.common
+                .out
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("results/generalize-balance-pmp")),
+        );
+        let summary = balance::generalize(&s, &dir)?;
+        return finish(summary, &a.common, &dir);
+    }
+    if balance_flags {
+        anyhow::bail!("--arm-target and --arm-start belong to the balance task");
+    }
     let mut s: generalize::GeneralizeSettings = match &a.config {
         Some(p) => read_config(p)?,
         None => generalize::GeneralizeSettings::default(),

@@ -2,6 +2,7 @@
 //! (from flags or an `experiments/*.toml` config), a `run` that computes, and a `write`
 //! that puts the results in a folder; nothing is written until everything is computed.
 
+pub mod balance;
 pub mod evaluate;
 pub mod generalize;
 pub mod objective;
@@ -58,7 +59,7 @@ impl fmt::Display for MethodKind {
 /// Fails with a clear message for the combinations this version cannot run yet.
 pub fn require_available(task: TaskKind, method: MethodKind) -> Result<()> {
     match (task, method) {
-        (TaskKind::ViaPoint, _) => Ok(()),
+        (TaskKind::ViaPoint, _) | (TaskKind::Balance, MethodKind::Pmp) => Ok(()),
         (t, m) => bail!(
             "task '{t}' with method '{m}' is not available in this version of pmp (only the via-point task)"
         ),

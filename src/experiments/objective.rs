@@ -193,3 +193,97 @@ impl StepObjective for ViaPointDmpSteps<'_> {
         out
     }
 }
+
+/// The balancing task learned with a PMP (paper section 4.2).
+#[derive(Clone, Debug)]
+pub struct BalanceObjective {
+    /// The task (its noise and push included).
+    pub task: crate::tasks::BalanceTask,
+    /// The PMP's within-phase state weight κ.
+    pub kappa: f64,
+    /// Roll-outs averaged per evaluation.
+    pub rollouts: usize,
+    /// The CMA-ES exploration rate (0.1 in the paper).
+    pub exploration: f64,
+    /// The planner's settings.
+    pub aico: crate::planner::AicoSettings,
+    /// The stiffness of the planner's torque-limit penalty.
+    pub stiffness: f64,
+    space: ParamSpace,
+}
+
+impl BalanceObjective {
+    /// The planner settings for the balancing robot: roll-out line search, at most 50
+    /// sweeps, converged when the planned trajectory moves less than 1e-3.
+    pub fn planner_settings() -> crate::planner::AicoSettings {
+        crate::planner::AicoSettings {
+            max_sweeps: 50,
+            tolerance: 1e-3,
+            linearise_on: crate::planner::aico::LinearisationPoint::Rollout,
+            ..Default::default()
+        }
+    }
+
+    /// The torque-limit stiffness used by default.
+    pub const STIFFNESS: f64 = 10.0;
+
+    /// A new objective.
+    pub fn new(
+        task: crate::tasks::BalanceTask,
+        kappa: f64,
+        rollouts: usize,
+        exploration: f64,
+    ) -> Self {
+        let space = crate::primitives::BalancePmp::space(&task);
+        Self {
+            task,
+            kappa,
+            rollouts,
+            exploration,
+            aico: Self::planner_settings(),
+            stiffness: Self::STIFFNESS,
+            space,
+        }
+    }
+
+    /// The cost of an episode whose plan failed: a fall at the first step.
+    pub fn failure_cost(&self) -> f64 {
+        self.task.w_fall * ((self.task.horizon - 1) as f64).powi(2)
+    }
+}
+
+impl Objective for BalanceObjective {
+    fn space(&self) -> &ParamSpace {
+        &self.space
+    }
+
+    fn initial(&self) -> Vec<f64> {
+        crate::primitives::BalancePmp::initial(&self.task).theta
+    }
+
+    fn exploration(&self) -> f64 {
+        self.exploration
+    }
+
+    fn optimum(&self) -> Option<f64> {
+        None
+    }
+
+    fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64 {
+        let pmp = crate::primitives::BalancePmp {
+            theta: theta.to_vec(),
+        };
+        let Ok(plan) = pmp.plan(&self.task, self.kappa, self.stiffness, &self.aico) else {
+            return self.failure_cost();
+        };
+        let total: f64 = (0..self.rollouts)
+            .map(|i| {
+                self.task
+                    .rollout(|k, x| plan.controller.control(k, x), &mut noise(i))
+                    .cost
+                    .total()
+            })
+            .sum();
+        total / self.rollouts as f64
+    }
+}

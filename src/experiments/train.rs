@@ -14,7 +14,7 @@
 //! A run's learned policy is the final mean of its search distribution; the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
-use super::objective::{Objective, ViaPointDmpSteps, ViaPointObjective};
+use super::objective::{BalanceObjective, Objective, ViaPointDmpSteps, ViaPointObjective};
 use super::policy::PolicyFile;
 use super::{MethodKind, Provenance, TaskKind, require_available};
 use crate::output::{OutDir, mean_std, median, num, plot};
@@ -24,7 +24,7 @@ use crate::search::{
     CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer, Pi2Settings, learn,
     learn_pi2,
 };
-use crate::tasks::ViaPointTask;
+use crate::tasks::{BalanceTask, ViaPointTask};
 use anyhow::{Result, bail};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
@@ -62,8 +62,11 @@ pub struct TrainSettings {
     pub method: MethodKind,
     /// The policy-search algorithm.
     pub algorithm: Algorithm,
-    /// The task's noise σ (via-point: on the commanded acceleration).
-    pub noise: f64,
+    /// The task's noise σ (via-point: on the commanded acceleration, default 20;
+    /// balance: on the torques, default 10).
+    pub noise: Option<f64>,
+    /// Balance: the push (N s).
+    pub force: f64,
     /// Independent learning runs.
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
@@ -93,7 +96,8 @@ impl Default for TrainSettings {
             task: TaskKind::ViaPoint,
             method: MethodKind::Pmp,
             algorithm: Algorithm::Cma,
-            noise: 20.0,
+            noise: None,
+            force: 25.0,
             runs: 15,
             episodes: 2000,
             rollouts_per_eval: None,
@@ -111,14 +115,24 @@ impl Default for TrainSettings {
 impl TrainSettings {
     /// The roll-outs per evaluation in force.
     pub fn rollouts(&self) -> usize {
-        self.rollouts_per_eval
-            .unwrap_or(if self.noise > 0.0 { 20 } else { 1 })
+        self.rollouts_per_eval.unwrap_or(match self.task {
+            TaskKind::ViaPoint if self.noise() > 0.0 => 20,
+            _ => 1,
+        })
     }
 
     /// The output folder in force.
     pub fn out_dir(&self) -> PathBuf {
         self.out.clone().unwrap_or_else(|| {
             PathBuf::from(format!("results/train-{}-{}", self.task, self.label()))
+        })
+    }
+
+    /// The task noise in force.
+    pub fn noise(&self) -> f64 {
+        self.noise.unwrap_or(match self.task {
+            TaskKind::ViaPoint => 20.0,
+            TaskKind::Balance => 10.0,
         })
     }
 
@@ -150,8 +164,13 @@ impl TrainSettings {
         if self.threads == Some(0) {
             bail!("--threads must be at least 1");
         }
-        if !(self.noise >= 0.0 && self.noise.is_finite()) {
-            bail!("--noise must be a finite number >= 0, not {}", self.noise);
+        if !(self.noise() >= 0.0 && self.noise().is_finite()) {
+            bail!("--noise must be a finite number >= 0, not {}", self.noise());
+        }
+        if self.task == TaskKind::Balance && self.method != MethodKind::Pmp {
+            bail!(
+                "the balance task learns PMPs in this version (the DMP baseline on the robot is not built yet)"
+            );
         }
         if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
             bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
@@ -222,13 +241,29 @@ impl Observer for Progress<'_> {
 /// The objective `settings` describe.
 pub fn objective(settings: &TrainSettings) -> Result<ViaPointObjective> {
     let task = ViaPointTask {
-        noise: settings.noise,
+        noise: settings.noise(),
         ..ViaPointTask::default()
     };
     task.validate().map_err(anyhow::Error::msg)?;
     Ok(ViaPointObjective::new(
         task,
         settings.method,
+        settings.kappa,
+        settings.rollouts(),
+        settings.exploration(),
+    ))
+}
+
+/// The balancing objective `settings` describe.
+pub fn balance_objective(settings: &TrainSettings) -> Result<BalanceObjective> {
+    let task = BalanceTask {
+        noise: settings.noise(),
+        force: settings.force,
+        ..BalanceTask::default()
+    };
+    task.validate().map_err(anyhow::Error::msg)?;
+    Ok(BalanceObjective::new(
+        task,
         settings.kappa,
         settings.rollouts(),
         settings.exploration(),
@@ -346,7 +381,19 @@ pub fn run_one(
 /// Runs every learning run (in parallel over `threads`), with a progress bar.
 pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult> {
     settings.validate()?;
-    let obj = objective(settings)?;
+    let via_point = match settings.task {
+        TaskKind::ViaPoint => Some(objective(settings)?),
+        TaskKind::Balance => None,
+    };
+    let balance = match settings.task {
+        TaskKind::Balance => Some(balance_objective(settings)?),
+        TaskKind::ViaPoint => None,
+    };
+    let obj: &dyn Objective = match (&via_point, &balance) {
+        (Some(v), _) => v,
+        (_, Some(b)) => b,
+        _ => unreachable!("one objective per task"),
+    };
     let threads = settings
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -373,9 +420,10 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
                     if r >= settings.runs {
                         break;
                     }
-                    let res = match settings.algorithm {
-                        Algorithm::Cma => run_one(&obj, settings, r, &bar),
-                        Algorithm::Pi2 => run_pi2(&obj, settings, r, &bar),
+                    let res = match (settings.algorithm, &via_point) {
+                        // validate(): PI² runs on the via-point DMP only.
+                        (Algorithm::Pi2, Some(v)) => run_pi2(v, settings, r, &bar),
+                        _ => run_one(obj, settings, r, &bar),
                     };
                     results.lock().expect("no worker panics")[r] = Some(res);
                 }
@@ -555,7 +603,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
 
     // Table 1: the learned first via-point over runs (PMPs only).
     let handset = ViaPointPmp::handset_optimal().theta;
-    let paper = paper_table1(s.noise);
+    let paper = paper_table1(s.noise());
     if s.method == MethodKind::Pmp {
         dir.write_csv(
             "table1.csv",
@@ -611,7 +659,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
                     "{} {}: learning curve (σ = {}, {} roll-outs per evaluation)",
                     s.task,
                     s.method,
-                    s.noise,
+                    s.noise(),
                     s.rollouts()
                 ),
                 x_label: "episode".into(),
@@ -648,7 +696,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         "best_run": best_run,
         "best_policy_file": "best_policy.json",
         "runs": runs_json,
-        "paper": paper_reference(s.method, s.algorithm, s.noise),
+        "paper": paper_reference(s.method, s.algorithm, s.noise()),
         "settings": s,
         "rollouts_per_eval": s.rollouts(),
         "provenance": prov,

@@ -283,3 +283,84 @@ fn draw_panel<DB: DrawingBackend>(
     }
     Ok(())
 }
+
+/// One frame of the robot as a stick figure: the joints from the foot up (ankle, knee,
+/// hip, shoulder) and the arm's tip.
+pub type Stick = [(f64, f64); 5];
+
+fn draw_stick<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    frames: &[(Stick, f64)],
+) -> Result<()> {
+    let f = font();
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, (f, 16))
+        .margin(6)
+        .x_label_area_size(25)
+        .y_label_area_size(35)
+        .build_cartesian_2d(-1.4f64..1.4f64, -0.3f64..2.4f64)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .label_style((f, 11))
+        .disable_mesh()
+        .draw()
+        .map_err(err)?;
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            vec![(-0.3, 0.0), (0.3, 0.0)],
+            BLACK.stroke_width(3),
+        )))
+        .map_err(err)?;
+    for (stick, alpha) in frames {
+        let body = COLORS[0].mix(*alpha);
+        let arm = COLORS[1].mix(*alpha);
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                stick[..4].to_vec(),
+                body.stroke_width(4),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![stick[3], stick[4]],
+                arm.stroke_width(4),
+            )))
+            .map_err(err)?;
+        chart
+            .draw_series(
+                stick[..4]
+                    .iter()
+                    .map(|p| Circle::new(*p, 3, BLACK.mix(*alpha).filled())),
+            )
+            .map_err(err)?;
+    }
+    Ok(())
+}
+
+/// Snapshots of a movement as stick figures, one panel per snapshot (paper Figure 14).
+pub fn stick_figures(path: &Path, cols: usize, snapshots: &[(String, Stick)]) -> Result<()> {
+    let cols = cols.max(1);
+    let rows = snapshots.len().div_ceil(cols).max(1);
+    let root = BitMapBackend::new(path, (260 * cols as u32, 260 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    for (area, (label, stick)) in root.split_evenly((rows, cols)).iter().zip(snapshots) {
+        draw_stick(area, label, &[(*stick, 1.0)])?;
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+/// An animated GIF of a movement, one frame per stick figure, `delay_ms` apart.
+pub fn animation(path: &Path, frames: &[(String, Stick)], delay_ms: u32) -> Result<()> {
+    let root = BitMapBackend::gif(path, (360, 360), delay_ms)
+        .map_err(err)?
+        .into_drawing_area();
+    for (label, stick) in frames {
+        root.fill(&WHITE).map_err(err)?;
+        draw_stick(&root, label, &[(*stick, 1.0)])?;
+        root.present().map_err(err)?;
+    }
+    Ok(())
+}
