@@ -48,7 +48,7 @@ fn optimal_dmp_is_worse_than_the_optimal_pmp_and_its_variance_grows() {
 #[test]
 fn noise_free_learning_pmp_beats_dmp_cma_which_beats_pi2() {
     let base = TrainSettings {
-        noise: 0.0,
+        noise: Some(0.0),
         runs: 15,
         ..TrainSettings::default()
     };

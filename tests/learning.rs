@@ -10,7 +10,7 @@ use pmp::tasks::ViaPointTask;
 #[test]
 fn noise_free_learning_reaches_the_optimum() {
     let s = TrainSettings {
-        noise: 0.0,
+        noise: Some(0.0),
         runs: 15,
         episodes: 2000,
         ..TrainSettings::default()
@@ -30,7 +30,7 @@ fn noise_free_learning_reaches_the_optimum() {
 #[test]
 fn noisy_learning_finds_table_1_and_a_near_optimal_policy() {
     let s = TrainSettings {
-        noise: 20.0,
+        noise: Some(20.0),
         runs: 15,
         episodes: 2000,
         ..TrainSettings::default()
