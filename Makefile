@@ -2,7 +2,7 @@
 CARGO ?= cargo
 PMP = target/release/pmp
 
-.PHONY: all build run test lint figures figures-quick bench docs-images clean
+.PHONY: all build run test lint figures figures-quick figures-balance bench docs-images clean
 
 all: build
 
@@ -29,6 +29,15 @@ figures: build
 # The same pipeline, shortened (a check that it runs, not the figures).
 figures-quick: build
 	$(PMP) reproduce --quick --out results/quick
+
+# The balancing robot (section 4.2, PMP side): learning with both pushes, evaluation,
+# generalisation. Long: about 20 minutes of CPU per 10 runs on 2 cores.
+figures-balance: build
+	$(PMP) train --config experiments/balance_train.toml
+	$(PMP) train --config experiments/balance_train_negative_push.toml
+	$(PMP) evaluate --task balance --config experiments/balance_evaluate.toml
+	$(PMP) generalize --task balance --config experiments/balance_generalize_targets.toml
+	$(PMP) generalize --task balance --config experiments/balance_generalize_starts.toml
 
 bench:
 	$(CARGO) bench --bench engine

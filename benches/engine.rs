@@ -45,6 +45,36 @@ fn main() {
     median_time("via-point AICO plan (T = 50)", 20_000, || {
         black_box(pmp.plan(&task, 0.0, &settings).unwrap());
     });
+    // The balancing robot: one 500-step plan, one roll-out, one learning episode.
+    let btask = pmp::tasks::BalanceTask::default();
+    let bpmp = pmp::primitives::BalancePmp::upright_example(&btask);
+    let bset = pmp::experiments::objective::BalanceObjective::planner_settings();
+    let bplan = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
+    println!(
+        "balance plan: {} sweeps, converged {}",
+        bplan.sweeps, bplan.converged
+    );
+    median_time("balance AICO plan (T = 500, torque limits)", 20, || {
+        black_box(bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap());
+    });
+    let mut br = rng::stream(2, &[]);
+    median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
+        black_box(
+            btask
+                .rollout(|k, x| bplan.controller.control(k, x), &mut br)
+                .cost
+                .total(),
+        );
+    });
+    median_time("balance learning episode (plan + roll-out)", 20, || {
+        let p = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
+        black_box(
+            btask
+                .rollout(|k, x| p.controller.control(k, x), &mut br)
+                .cost
+                .total(),
+        );
+    });
     for n in [8usize, 48] {
         let mut es = CmaEs::new(
             DVector::from_element(n, 0.5),

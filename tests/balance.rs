@@ -16,25 +16,10 @@ fn settings() -> AicoSettings {
     }
 }
 
-/// A PMP that asks to be upright at the end, with moderate control costs.
-fn upright_pmp(task: &BalanceTask) -> BalancePmp {
-    let mut th = BalancePmp::initial(task).theta;
-    th[0] = 1.0;
-    for j in 0..4 {
-        th[9 + j] = -2.0;
-        th[13 + j] = -4.0;
-        th[17 + j] = -6.0;
-        th[21 + j] = 4.0;
-        th[25 + j] = 2.0;
-        th[29 + j] = -6.0;
-    }
-    BalancePmp { theta: th }
-}
-
 #[test]
 fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
     let task = BalanceTask::default();
-    let pmp = upright_pmp(&task);
+    let pmp = BalancePmp::upright_example(&task);
     let plan = pmp.plan(&task, 0.0, 10.0, &settings()).unwrap();
     assert!(plan.converged, "not converged after {} sweeps", plan.sweeps);
     for u in &plan.controls {
@@ -150,5 +135,117 @@ fn simulate_with_zero_torques_gives_table_a6_and_refuses_bad_files() {
             "{err}"
         );
         assert!(!bad_out.exists());
+    }
+}
+
+#[test]
+fn balance_train_evaluate_generalize_end_to_end() {
+    let dir = std::env::temp_dir().join(format!("pmp-bal-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let train = dir.join("train");
+    let o = pmp_bin(&[
+        "train",
+        "--task",
+        "balance",
+        "--runs",
+        "2",
+        "--episodes",
+        "20",
+        "--threads",
+        "2",
+        "--out",
+        train.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let policy = train.join("best_policy.json");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(train.join("summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(s["runs"].as_array().unwrap().len(), 2);
+
+    let eval = dir.join("eval");
+    let o = pmp_bin(&[
+        "evaluate",
+        "--task",
+        "balance",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--rollouts",
+        "3",
+        "--out",
+        eval.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["rollouts"].as_u64(), Some(3));
+    assert!(s["cost_mean"].as_f64().unwrap() > 0.0);
+    for f in [
+        "rollouts.csv",
+        "costs.csv",
+        "joint_angles.png",
+        "variance.png",
+        "torques.png",
+        "snapshots.png",
+        "movement.gif",
+    ] {
+        assert!(eval.join(f).exists(), "{f} missing");
+    }
+
+    let generalized = dir.join("gen");
+    let o = pmp_bin(&[
+        "generalize",
+        "--arm-target",
+        "2.0",
+        "0.5",
+        "--policy",
+        policy.to_str().unwrap(),
+        "--out",
+        generalized.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let settings = s["settings"].as_array().unwrap();
+    assert_eq!(settings.len(), 2);
+    assert_eq!(settings[0]["arm_target"].as_f64(), Some(2.0));
+    assert!(settings[0]["fallen"].is_boolean() && settings[0]["cost"].as_f64().is_some());
+
+    // Bad input: a via-point policy, an arm target no posture reaches.
+    let via = dir.join("via.json");
+    let f = pmp::experiments::policy::PolicyFile::handset_via_point_pmp();
+    std::fs::write(&via, serde_json::to_string(&f).unwrap()).unwrap();
+    let bad = dir.join("bad");
+    for (args, needle) in [
+        (
+            vec![
+                "evaluate",
+                "--task",
+                "balance",
+                "--policy",
+                via.to_str().unwrap(),
+            ],
+            "via-point",
+        ),
+        (
+            vec![
+                "generalize",
+                "--arm-target",
+                "4",
+                "--policy",
+                policy.to_str().unwrap(),
+            ],
+            "arm target",
+        ),
+    ] {
+        let mut a = args.clone();
+        a.extend(["--out", bad.to_str().unwrap()]);
+        let o = pmp_bin(&a);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains(needle) && err.trim_end().lines().count() == 1,
+            "{err}"
+        );
+        assert!(!bad.exists());
     }
 }

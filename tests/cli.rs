@@ -186,15 +186,7 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     std::fs::write(&malformed, "{ not json").unwrap();
     let other_task = dir.join("other.json");
     let out_of_range = dir.join("range.json");
-    let base = pmp::experiments::policy::PolicyFile::new(
-        pmp::experiments::TaskKind::ViaPoint,
-        pmp::experiments::MethodKind::Pmp,
-        &pmp::primitives::ViaPointPmp::space(),
-        &pmp::primitives::ViaPointPmp::handset_optimal().theta,
-        0.0,
-        None,
-        pmp::experiments::Provenance::new("test", 0),
-    );
+    let base = pmp::experiments::policy::PolicyFile::handset_via_point_pmp();
     let mut t = base.clone();
     t.task = pmp::experiments::TaskKind::Balance;
     std::fs::write(&other_task, serde_json::to_string(&t).unwrap()).unwrap();

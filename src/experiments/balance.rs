@@ -294,7 +294,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
                     spread: None,
                 },
                 plot::Band {
-                    label: String::new(),
+                    label: format!("-{lim}"),
                     x: vec![0.0, task.dt * task.horizon as f64],
                     y: vec![-lim, -lim],
                     spread: None,

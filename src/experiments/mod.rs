@@ -105,6 +105,9 @@ pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamS
         (TaskKind::ViaPoint, MethodKind::Dmp) => crate::primitives::ViaPointDmp::space(
             crate::primitives::DmpConstants::via_point().basis,
         ),
+        (TaskKind::Balance, MethodKind::Pmp) => {
+            crate::primitives::BalancePmp::space(&crate::tasks::BalanceTask::default())
+        }
         // Only reached after `require_available`, which refuses these.
         _ => crate::search::ParamSpace::new(&[], &[], &[]),
     }

@@ -60,6 +60,20 @@ impl PolicyFile {
         }
     }
 
+    /// The hand-set optimal via-point PMP (Table 1) as a policy file.
+    pub fn handset_via_point_pmp() -> Self {
+        let pmp = crate::primitives::ViaPointPmp::handset_optimal();
+        Self::new(
+            TaskKind::ViaPoint,
+            MethodKind::Pmp,
+            &crate::primitives::ViaPointPmp::space(),
+            &pmp.theta,
+            0.0,
+            None,
+            Provenance::new("handset", 0),
+        )
+    }
+
     /// Reads and checks a policy file for `task` and `method` in `space`; returns it and
     /// its parameter vector in `space`'s order.
     pub fn load(

@@ -73,6 +73,23 @@ impl BalancePmp {
         Self { theta }
     }
 
+    /// A hand-set example (a fixture for tests and benchmarks, not a learned policy): a
+    /// via-point at 1 s that barely matters, the upright state at the end with precisions
+    /// 1e4 (angles) and 1e2 (velocities), control costs 1e-6.
+    pub fn upright_example(task: &BalanceTask) -> Self {
+        let mut th = Self::initial(task).theta;
+        th[0] = 1.0;
+        for j in 0..4 {
+            th[9 + j] = -2.0;
+            th[13 + j] = -4.0;
+            th[17 + j] = -6.0;
+            th[21 + j] = 4.0;
+            th[25 + j] = 2.0;
+            th[29 + j] = -6.0;
+        }
+        Self { theta: th }
+    }
+
     /// The intrinsic cost for `task`, with within-phase state weight `kappa`.
     pub fn cost(&self, task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4> {
         let t = &self.theta;
