@@ -547,3 +547,30 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     root.write_json("report.json", &report)?;
     Ok(report)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn normal_tail_matches_known_values() {
+        // P(Z > 1.96) = 0.0249979, P(Z > 3.29) = 5.0e-4, P(Z > 0) = 0.5.
+        assert!((normal_tail(1.96) - 0.024_997_9).abs() < 1e-6);
+        assert!((normal_tail(3.290_527) - 5.0e-4).abs() < 1e-7);
+        assert!((normal_tail(0.0) - 0.5).abs() < 1e-7);
+        assert!((normal_tail(-1.0) - (1.0 - normal_tail(1.0))).abs() < 1e-12);
+    }
+
+    #[test]
+    fn paired_t_sees_a_shift_that_welch_misses_in_noise() {
+        let a: Vec<f64> = (0..200).map(|i| ((i * 7919) % 1000) as f64).collect();
+        let b: Vec<f64> = a
+            .iter()
+            .map(|x| x + 5.0 + ((*x as usize) % 3) as f64)
+            .collect();
+        let (tp, pp) = paired(&a, &b);
+        let (_, pw) = welch(&a, &b);
+        assert!(tp > 10.0 && pp < 1e-10, "{tp} {pp}");
+        assert!(pw > 0.01, "{pw}");
+    }
+}
