@@ -241,9 +241,19 @@ struct PlanArgs {
     common: Common,
 }
 
+/// Prints JSON on standard output; a reader that closed the pipe early is not an error.
+fn print_json(value: &serde_json::Value) -> Result<()> {
+    use std::io::Write;
+    let text = serde_json::to_string_pretty(value)?;
+    match writeln!(std::io::stdout().lock(), "{text}") {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
 fn finish(summary: serde_json::Value, common: &Common, dir: &OutDir) -> Result<()> {
     if common.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        print_json(&summary)?;
     } else {
         eprintln!("wrote {}", dir.root().display());
     }
@@ -401,7 +411,7 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
     };
     let report = experiments::reproduce::via_point(&s)?;
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        print_json(&report)?;
     } else {
         eprintln!("wrote {}", a.out.join("REPORT.md").display());
     }

@@ -178,8 +178,14 @@ where
         // Forward messages α_t = N(s_t, S_t); the start state is known: S_1 = 0.
         s_mean[0] = x1;
         s_cov[0] = zxx;
+        // On an unstable plant with cheap controls the forward covariances can overflow
+        // over a long horizon; only the belief-linearised variant needs them.
+        let mut forward_ok = true;
         for k in 0..steps {
-            let lu = Lu::new(&(id_x + s_cov[k] * r_hat[k])).ok_or(diverged(sweeps))?;
+            let Some(lu) = Lu::new(&(id_x + s_cov[k] * r_hat[k])) else {
+                forward_ok = false;
+                break;
+            };
             let m = lu.solve(&(s_mean[k] + s_cov[k] * r_lin[k]));
             let c = sym(lu.solve(&s_cov[k]));
             s_mean[k + 1] = a_mats[k] * m + a_bar[k];
@@ -218,22 +224,36 @@ where
         }
 
         // Beliefs b_t ∝ α_t β_t ρ_t.
+        let mut beliefs_ok = forward_ok;
         for k in 0..horizon {
+            if !beliefs_ok {
+                b_mean[k] = SVector::from_element(f64::NAN);
+                b_cov[k] = SMatrix::from_element(f64::NAN);
+                continue;
+            }
             let lam = v_prec[k] + r_hat[k];
             let info = v_info[k] + r_lin[k];
-            let lu = Lu::new(&(id_x + s_cov[k] * lam)).ok_or(diverged(sweeps))?;
+            let Some(lu) = Lu::new(&(id_x + s_cov[k] * lam)) else {
+                beliefs_ok = false;
+                continue;
+            };
             b_mean[k] = lu.solve(&(s_mean[k] + s_cov[k] * info));
             b_cov[k] = sym(lu.solve(&s_cov[k]));
             if k < steps {
                 b_u[k] = controller.control(k, &b_mean[k]);
             }
         }
+        beliefs_ok = beliefs_ok && b_mean.iter().all(|v| v.iter().all(|x| x.is_finite()));
+        let needs_beliefs =
+            settings.linearise_on == LinearisationPoint::Beliefs || model.is_linear();
+        if needs_beliefs && !beliefs_ok {
+            return Err(PlanError::Diverged { sweep: sweeps });
+        }
 
-        let finite = b_mean.iter().all(|v| v.iter().all(|x| x.is_finite()))
-            && controller
-                .gains
-                .iter()
-                .all(|g| g.iter().all(|x| x.is_finite()))
+        let finite = controller
+            .gains
+            .iter()
+            .all(|g| g.iter().all(|x| x.is_finite()))
             && controller
                 .offsets
                 .iter()

@@ -92,7 +92,8 @@ pub struct Plan<const NX: usize, const NU: usize> {
     pub controller: LinearFeedback<NX, NU>,
     /// The belief means `x_1 .. x_T`: the planned mean trajectory.
     pub mean: Vec<SVector<f64, NX>>,
-    /// The belief covariances `x_1 .. x_T`.
+    /// The belief covariances `x_1 .. x_T` (not finite where the forward messages
+    /// overflowed, which only the roll-out-linearised planner tolerates).
     pub covariance: Vec<SMatrix<f64, NX, NX>>,
     /// The nominal controls `u_t = O_t b_t + o_t` on the planned mean.
     pub controls: Vec<SVector<f64, NU>>,

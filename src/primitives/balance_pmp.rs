@@ -12,6 +12,21 @@ use crate::search::ParamSpace;
 use crate::tasks::balance::{BalanceTask, JOINTS};
 use nalgebra::{SVector, Vector4};
 
+/// The planner's first linearisation trajectory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum InitialGuess {
+    /// The straight line through the start state and the via-points (paper section 3.5),
+    /// velocities included.
+    StraightLine,
+    /// The start state (the robot as pushed) held over the horizon: the first sweep is
+    /// then an LQR about the pushed posture, and the roll-out line search (see
+    /// `LinearisationPoint::Rollout`) takes it from there. On this robot the straight line
+    /// interpolates the via-point's velocities over hundreds of steps, and linearising on
+    /// it diverges for most new arm targets (measured with a learned policy: the held
+    /// start plans every arm target of Figure 10, the straight line fails at 1, 2, 2.5).
+    HeldStart,
+}
+
 /// A balancing PMP's parameters, in the order of [`BalancePmp::names`].
 #[derive(Clone, Debug, PartialEq)]
 pub struct BalancePmp {
@@ -124,8 +139,24 @@ impl BalancePmp {
         stiffness: f64,
         settings: &AicoSettings,
     ) -> Result<Plan<8, 4>, PlanError> {
+        self.plan_from(task, kappa, stiffness, settings, InitialGuess::HeldStart)
+    }
+
+    /// [`BalancePmp::plan`] from a chosen first linearisation trajectory.
+    pub fn plan_from(
+        &self,
+        task: &BalanceTask,
+        kappa: f64,
+        stiffness: f64,
+        settings: &AicoSettings,
+        guess: InitialGuess,
+    ) -> Result<Plan<8, 4>, PlanError> {
         let inner = self.cost(task, kappa);
-        let init = inner.straight_line(&task.start_state());
+        let x1 = task.start_state();
+        let init = match guess {
+            InitialGuess::StraightLine => inner.straight_line(&x1),
+            InitialGuess::HeldStart => vec![x1; task.horizon],
+        };
         let cost = ControlLimited {
             inner,
             limits: Vector4::from(task.torque_limits),

@@ -55,4 +55,4 @@ impl ViaPointPolicy {
         }
     }
 }
-pub use balance_pmp::BalancePmp;
+pub use balance_pmp::{BalancePmp, InitialGuess};
