@@ -52,6 +52,13 @@ docs-images: figures
 	cp results/plan-optimal/trajectory.png docs/img/plan_trajectory.png
 	cp results/fig5_pmp_target/generalize.png docs/img/generalize_pmp_target.png
 	cp results/figure3.png results/figure4a.png results/figure4b.png results/figure5.png docs/img/
+	# The balancing robot's pictures, when make figures-balance has run.
+	-cp results/evaluate-balance-pmp/joint_angles.png docs/img/balance_joint_angles.png
+	-cp results/evaluate-balance-pmp/variance.png docs/img/balance_variance.png
+	-cp results/evaluate-balance-pmp/torques.png docs/img/balance_torques.png
+	-cp results/evaluate-balance-pmp/snapshots.png docs/img/balance_snapshots.png
+	-cp results/evaluate-balance-pmp/movement.gif docs/img/balance_movement.gif
+	-cp results/generalize-balance-arm-targets/generalize.png docs/img/balance_arm_targets.png
 
 clean:
 	$(CARGO) clean

@@ -306,6 +306,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
             a.common
                 .out
                 .clone()
+                .or(s.out.clone())
                 .unwrap_or_else(|| PathBuf::from("results/evaluate-balance-pmp")),
         );
         let summary = balance::write_evaluation(&s, &e, &dir)?;
@@ -374,6 +375,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
             a.common
                 .out
                 .clone()
+                .or(s.out.clone())
                 .unwrap_or_else(|| PathBuf::from("results/generalize-balance-pmp")),
         );
         let summary = balance::generalize(&s, &dir)?;
