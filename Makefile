@@ -31,7 +31,8 @@ figures-quick: build
 	$(PMP) reproduce --quick --out results/quick
 
 # The balancing robot (section 4.2, PMP side): learning with both pushes, evaluation,
-# generalisation. Long: about 20 minutes of CPU per 10 runs on 2 cores.
+# generalisation. Long: 10 runs of 2000 episodes took 25 minutes on 2 cores, so the
+# configs' 20 runs and both pushes take about 1 h 40 min.
 figures-balance: build
 	$(PMP) train --config experiments/balance_train.toml
 	$(PMP) train --config experiments/balance_train_negative_push.toml
