@@ -128,6 +128,22 @@ fn paper_reference(method: MethodKind, noise: f64, policy: &str) -> Value {
     }
 }
 
+/// The via-point and the target of the task, as plot markers (time index, position).
+pub fn task_markers(task: &ViaPointTask) -> Vec<plot::Marker> {
+    vec![
+        plot::Marker {
+            label: format!("via-point ({}, {})", task.via_index, task.via_point),
+            x: task.via_index as f64,
+            y: task.via_point,
+        },
+        plot::Marker {
+            label: format!("target ({}, {})", task.horizon, task.target),
+            x: task.horizon as f64,
+            y: task.target,
+        },
+    ]
+}
+
 /// Per-step mean and variance of the position over roll-outs.
 pub fn position_moments(rollouts: &[Rollout<2, 1, 3>]) -> (Vec<f64>, Vec<f64>) {
     let steps = rollouts[0].states.len();
@@ -167,18 +183,7 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
     )?;
 
     let t: Vec<f64> = (0..task.horizon).map(|k| (k + 1) as f64).collect();
-    let markers = vec![
-        plot::Marker {
-            label: format!("via-point ({}, {})", task.via_index, task.via_point),
-            x: task.via_index as f64,
-            y: task.via_point,
-        },
-        plot::Marker {
-            label: format!("target ({}, {})", task.horizon, task.target),
-            x: task.horizon as f64,
-            y: task.target,
-        },
-    ];
+    let markers = task_markers(task);
     let (mean, var) = position_moments(&result.rollouts);
     let shown: Vec<(Vec<f64>, Vec<f64>)> = result
         .rollouts

@@ -77,18 +77,7 @@ pub fn write(plan: &Plan<2, 1>, task: &ViaPointTask, source: &str, dir: &OutDir)
                 ),
             }],
             &[],
-            &[
-                plot::Marker {
-                    label: "via-point".into(),
-                    x: task.via_index as f64,
-                    y: task.via_point,
-                },
-                plot::Marker {
-                    label: "target".into(),
-                    x: task.horizon as f64,
-                    y: task.target,
-                },
-            ],
+            &super::evaluate::task_markers(task),
         )
     })?;
     let summary = json!({

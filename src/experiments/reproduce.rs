@@ -141,18 +141,7 @@ fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel
     let task = &r.task;
     let t: Vec<f64> = (1..=task.horizon).map(|k| k as f64).collect();
     let (mean, var) = evaluate::position_moments(&r.rollouts);
-    let markers = vec![
-        plot::Marker {
-            label: "via-point".into(),
-            x: task.via_index as f64,
-            y: task.via_point,
-        },
-        plot::Marker {
-            label: "target".into(),
-            x: task.horizon as f64,
-            y: task.target,
-        },
-    ];
+    let markers = evaluate::task_markers(task);
     let traj = plot::Panel {
         axes: plot::Axes {
             title: format!("{label}: 100 roll-outs"),
