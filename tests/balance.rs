@@ -249,3 +249,73 @@ fn balance_train_evaluate_generalize_end_to_end() {
         assert!(!bad.exists());
     }
 }
+
+/// The paper's first claim about the task (section 4.2; `shared/spec/balance.md`): a linear
+/// balance controller about the upright posture fails. It fails because of the torque
+/// limits: the same controller keeps the robot up when the limits are lifted.
+#[test]
+fn a_linear_balance_controller_needs_the_torques_the_limits_forbid() {
+    use pmp::experiments::balance::Baseline;
+    let falls = |task: &BalanceTask| {
+        let plan = Baseline::Linear.plan(task).unwrap();
+        (0..5u64)
+            .filter(|&i| {
+                task.rollout(
+                    |k, x| plan.controller.control(k, x),
+                    &mut rng::stream(7, &[i]),
+                )
+                .fallen
+            })
+            .count()
+    };
+    let unlimited = BalanceTask {
+        torque_limits: [1e6; 4],
+        ..BalanceTask::default()
+    };
+    assert_eq!(falls(&unlimited), 0);
+    assert_eq!(falls(&BalanceTask::default()), 5);
+}
+
+/// The second: AICO planning directly on the extrinsic cost (eq. 6 without the falling
+/// term), torque limits known, fails. Measured: without noise its plan keeps balance
+/// (cost 3.6, below the learned PMP's); with the task's noise σ = 10 N m most roll-outs
+/// fall (71 of 100), because the plan rides the torque limits and has nothing left to
+/// correct with. The learned intrinsic cost is what makes the movement robust.
+#[test]
+fn aico_on_the_extrinsic_cost_falls_under_the_task_noise() {
+    use pmp::experiments::balance::Baseline;
+    let task = BalanceTask::default();
+    let plan = Baseline::Extrinsic.plan(&task).unwrap();
+    let falls = (0..20u64)
+        .filter(|&i| {
+            task.rollout(
+                |k, x| plan.controller.control(k, x),
+                &mut rng::stream(3, &[i]),
+            )
+            .fallen
+        })
+        .count();
+    assert!(falls > 10, "only {falls} of 20 roll-outs fell");
+}
+
+/// A new arm start is not an equilibrium: the planner's first guess holds the posture
+/// with the gravity torques. The hand-set example then keeps balance (noise-free) from
+/// arm starts across Figure 11's range.
+#[test]
+fn the_planner_keeps_balance_from_new_arm_starts() {
+    for a in [0.5, -0.6] {
+        let task = BalanceTask {
+            arm_start: a,
+            noise: 0.0,
+            ..BalanceTask::default()
+        };
+        let plan = BalancePmp::upright_example(&task)
+            .plan(&task, 0.0, 10.0, &settings())
+            .unwrap();
+        let r = task.rollout(
+            |k, x| plan.controller.control(k, x),
+            &mut rng::stream(0, &[]),
+        );
+        assert!(!r.fallen, "arm start {a}: fell at t_s = {}", r.t_s);
+    }
+}

@@ -121,6 +121,15 @@ struct GeneralizeArgs {
     /// Balance: initial arm angles to start from and be pushed (Figure 11).
     #[arg(long, value_name = "A", num_args = 1.., allow_negative_numbers = true)]
     arm_start: Option<Vec<f64>>,
+    /// Balance: noisy roll-outs per setting [default: 100].
+    #[arg(long, value_name = "N")]
+    rollouts: Option<usize>,
+    /// Balance: the seed of the roll-out noise [default: 1].
+    #[arg(long, value_name = "S")]
+    seed: Option<u64>,
+    /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    ankle_range: Option<f64>,
     #[command(flatten)]
     common: Common,
 }
@@ -156,6 +165,9 @@ struct TrainArgs {
     /// Balance: the push, N s (negative: the other way, Figure 13) [default: 25].
     #[arg(long, value_name = "F", allow_negative_numbers = true)]
     force: Option<f64>,
+    /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    ankle_range: Option<f64>,
     /// Independent learning runs [default: 15].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     runs: Option<usize>,
@@ -211,6 +223,9 @@ struct EvaluateArgs {
     /// Balance: the push (N s) [default: 25].
     #[arg(long, value_name = "F", allow_negative_numbers = true)]
     force: Option<f64>,
+    /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    ankle_range: Option<f64>,
     /// Balance: the arm's angle before the push [default: 0].
     #[arg(long, value_name = "A", allow_negative_numbers = true)]
     arm_start: Option<f64>,
@@ -237,6 +252,33 @@ struct PlanArgs {
     /// Override the policy's within-phase state weight κ.
     #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
     kappa: Option<f64>,
+    /// Balance: the push (N s).
+    #[arg(
+        long,
+        value_name = "F",
+        default_value_t = 25.0,
+        allow_negative_numbers = true
+    )]
+    force: f64,
+    /// Balance: the arm's angle before the push.
+    #[arg(
+        long,
+        value_name = "A",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    arm_start: f64,
+    /// Balance: the arm's angle in the final (rest) via-point.
+    #[arg(
+        long,
+        value_name = "A",
+        default_value_t = 0.0,
+        allow_negative_numbers = true
+    )]
+    arm_target: f64,
+    /// Balance: the ankle's valid range is [-A, A] (rad).
+    #[arg(long, value_name = "A", default_value_t = pmp::tasks::BalanceTask::default().valid[3][1], allow_negative_numbers = true)]
+    ankle_range: f64,
     #[command(flatten)]
     common: Common,
 }
@@ -266,7 +308,17 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         None => train::TrainSettings::default(),
     };
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
-    set!(task, method, algorithm, runs, episodes, seed, kappa, force);
+    set!(
+        task,
+        method,
+        algorithm,
+        runs,
+        episodes,
+        seed,
+        kappa,
+        force,
+        ankle_range
+    );
     if a.noise.is_some() {
         s.noise = a.noise;
     }
@@ -295,11 +347,29 @@ fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {
     }
 }
 
+/// The task of a command: the flag, else the config file's `task` key.
+fn task_of(flag: Option<TaskKind>, config: &Option<PathBuf>) -> Result<Option<TaskKind>> {
+    match (flag, config) {
+        (Some(t), _) => Ok(Some(t)),
+        (None, Some(p)) => experiments::config_task(p),
+        (None, None) => Ok(None),
+    }
+}
+
 fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
-    if a.task == Some(TaskKind::Balance) {
+    if task_of(a.task, &a.config)? == Some(TaskKind::Balance) {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
-        set!(method, policy, rollouts, noise, seed, force, arm_start);
+        set!(
+            method,
+            policy,
+            rollouts,
+            noise,
+            seed,
+            force,
+            arm_start,
+            ankle_range
+        );
         experiments::require_available(TaskKind::Balance, s.method)?;
         let e = balance::evaluate(&s)?;
         let dir = OutDir::new(
@@ -337,8 +407,15 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         } else {
             a.policy.clone()
         };
-        let task = pmp::tasks::BalanceTask::default();
-        let (pmp, kappa) = balance::load_policy(&policy)?;
+        let task = pmp::tasks::BalanceTask {
+            force: a.force,
+            arm_start: a.arm_start,
+            arm_target: a.arm_target,
+            ..pmp::tasks::BalanceTask::default()
+        };
+        let task = task.with_ankle_range(a.ankle_range);
+        task.validate().map_err(anyhow::Error::msg)?;
+        let (pmp, kappa) = balance::load_policy(&policy, &task)?;
         let plan = balance::plan(&pmp, a.kappa.unwrap_or(kappa), &task)?;
         let dir = OutDir::new(
             a.common
@@ -363,10 +440,19 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
 
 fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     let balance_flags = a.arm_target.is_some() || a.arm_start.is_some();
-    if a.task == Some(TaskKind::Balance) || (a.task.is_none() && balance_flags) {
+    let task = task_of(a.task, &a.config)?;
+    if task == Some(TaskKind::Balance) || (task.is_none() && balance_flags) {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
-        set!(method, policy, noise, arm_target);
+        set!(
+            method,
+            policy,
+            noise,
+            arm_target,
+            ankle_range,
+            rollouts,
+            seed
+        );
         if let Some(v) = a.arm_start.clone() {
             s.arm_starts = v;
         }
@@ -381,8 +467,10 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
         let summary = balance::generalize(&s, &dir)?;
         return finish(summary, &a.common, &dir);
     }
-    if balance_flags {
-        anyhow::bail!("--arm-target and --arm-start belong to the balance task");
+    if balance_flags || a.rollouts.is_some() || a.seed.is_some() || a.ankle_range.is_some() {
+        anyhow::bail!(
+            "--arm-target, --arm-start, --rollouts, --seed and --ankle-range belong to the balance task"
+        );
     }
     let mut s: generalize::GeneralizeSettings = match &a.config {
         Some(p) => read_config(p)?,

@@ -171,6 +171,11 @@ impl FourLink {
         chain(x)
     }
 
+    /// The torques (paper order) that hold the posture `q` still against gravity.
+    pub fn gravity_torques(&self, q: &[f64; 4]) -> [f64; 4] {
+        chain(self.rnea(&chain(*q), &[0.0; 4], &[0.0; 4], self.gravity))
+    }
+
     /// The mass matrix in paper order.
     pub fn mass(&self, q: &[f64; 4]) -> SMatrix<f64, 4, 4> {
         let m = self.mass_matrix(&chain(*q));

@@ -36,6 +36,8 @@ pub struct BalanceSettings {
     pub force: f64,
     /// The arm's angle before the push.
     pub arm_start: f64,
+    /// The ankle's valid range is `[-ankle_range, ankle_range]` (rad).
+    pub ankle_range: f64,
     /// The seed of the roll-out noise.
     pub seed: u64,
     /// Generalisation: final arm angles (Figure 10).
@@ -56,6 +58,7 @@ impl Default for BalanceSettings {
             noise: 10.0,
             force: 25.0,
             arm_start: 0.0,
+            ankle_range: BalanceTask::default().valid[3][1],
             seed: 1,
             arm_target: vec![],
             arm_starts: vec![],
@@ -72,21 +75,22 @@ impl BalanceSettings {
             force: self.force,
             arm_start: self.arm_start,
             ..BalanceTask::default()
-        };
+        }
+        .with_ankle_range(self.ankle_range);
         t.validate().map_err(anyhow::Error::msg)?;
         Ok(t)
     }
 }
 
-/// Reads a balancing PMP policy file.
-pub fn load_policy(path: &str) -> Result<(BalancePmp, f64)> {
+/// Reads a balancing PMP policy file, checked against the parameter box of `task`.
+pub fn load_policy(path: &str, task: &BalanceTask) -> Result<(BalancePmp, f64)> {
     let p = Path::new(path);
     if path == DEFAULT_POLICY && !p.exists() {
         bail!(
             "no policy at {DEFAULT_POLICY}: run `pmp train --task balance` first, or give --policy FILE"
         );
     }
-    let space = BalancePmp::space(&BalanceTask::default());
+    let space = BalancePmp::space(task);
     let (file, theta) = PolicyFile::load(p, TaskKind::Balance, MethodKind::Pmp, &space)?;
     Ok((BalancePmp { theta }, file.kappa))
 }
@@ -101,12 +105,66 @@ pub fn plan(pmp: &BalancePmp, kappa: f64, task: &BalanceTask) -> Result<Plan<8, 
     )?)
 }
 
+/// The baselines of `shared/spec/balance.md`, which the paper says fail on this task.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Baseline {
+    /// `linear`: a linear balance controller about the upright posture, the (finite
+    /// horizon) LQR of the robot linearised there, with eq. 6's weights on every step
+    /// (`R_E`) and control (`H_E`). It knows nothing of the torque limits.
+    Linear,
+    /// `extrinsic`: AICO with torque limits planning directly on the extrinsic cost
+    /// (eq. 6 without the falling term), from the same first guess and with the same
+    /// settings as a PMP.
+    Extrinsic,
+}
+
+impl Baseline {
+    /// The baseline a `--policy` name stands for, if any.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "linear" => Some(Self::Linear),
+            "extrinsic" => Some(Self::Extrinsic),
+            _ => None,
+        }
+    }
+
+    /// Its controller on `task`.
+    pub fn plan(self, task: &BalanceTask) -> Result<Plan<8, 4>> {
+        let model = task.planning_model();
+        Ok(match self {
+            Self::Linear => {
+                // One sweep about the upright rest state is the LQR there; the first
+                // state must be the start state, which the first step is linearised at.
+                let mut init = vec![task.rest_state(); task.horizon];
+                init[0] = task.start_state();
+                let settings = crate::planner::AicoSettings {
+                    max_sweeps: 1,
+                    ..crate::planner::AicoSettings::default()
+                };
+                crate::planner::plan(&model, &task.extrinsic_stage_cost(1.0), &init, &settings)?
+            }
+            Self::Extrinsic => {
+                let cost =
+                    task.constrained(task.extrinsic_stage_cost(0.0), BalanceObjective::STIFFNESS);
+                let (init, controls) = crate::primitives::held_start(task);
+                crate::planner::plan_around(
+                    &model,
+                    &cost,
+                    &init,
+                    &controls,
+                    &BalanceObjective::planner_settings(),
+                )?
+            }
+        })
+    }
+}
+
 /// The roll-outs of one evaluation.
 pub struct BalanceEvaluation {
     /// The task.
     pub task: BalanceTask,
-    /// The policy.
-    pub pmp: BalancePmp,
+    /// The policy (none for a baseline).
+    pub pmp: Option<BalancePmp>,
     /// The plan.
     pub plan: Plan<8, 4>,
     /// The roll-outs.
@@ -119,8 +177,14 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
         bail!("--rollouts must be at least 1");
     }
     let task = s.task()?;
-    let (pmp, kappa) = load_policy(&s.policy)?;
-    let plan = plan(&pmp, kappa, &task)?;
+    let (pmp, plan) = match Baseline::from_name(&s.policy) {
+        Some(b) => (None, b.plan(&task)?),
+        None => {
+            let (pmp, kappa) = load_policy(&s.policy, &task)?;
+            let plan = plan(&pmp, kappa, &task)?;
+            (Some(pmp), plan)
+        }
+    };
     let rollouts = (0..s.rollouts)
         .map(|i| {
             task.rollout(
@@ -257,7 +321,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
                 spread: None,
             }],
             background,
-            markers: vec![via_marker(&e.pmp, task, j)],
+            markers: e.pmp.iter().map(|p| via_marker(p, task, j)).collect(),
         });
         let vmax = var.iter().copied().fold(0.0, f64::max);
         var_panels.push(plot::Panel {
@@ -269,11 +333,15 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
                 spread: None,
             }],
             background: vec![],
-            markers: vec![plot::Marker {
-                label: "via-point time".into(),
-                x: e.pmp.theta[0].round_to(task.dt),
-                y: 0.5 * vmax,
-            }],
+            markers: e
+                .pmp
+                .iter()
+                .map(|p| plot::Marker {
+                    label: "via-point time".into(),
+                    x: p.theta[0].round_to(task.dt),
+                    y: 0.5 * vmax,
+                })
+                .collect(),
         });
         let (um, uv) = moments(&e.rollouts, |r, k| r.controls.get(k).map(|u| u[j]));
         let tu = time_axis(um.len(), task.dt);
@@ -406,20 +474,58 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         .controls
         .iter()
         .all(|u| (0..4).all(|j| u[j].abs() <= 1.01 * task.torque_limits[j]));
+    // The controller on the plant itself (clipped, noise-free) against the planned mean.
+    let quiet = BalanceTask {
+        noise: 0.0,
+        ..task.clone()
+    };
+    let check = quiet.rollout(
+        |k, x| plan.controller.control(k, x),
+        &mut rng::stream(0, &[purpose::EVAL_NOISE]),
+    );
+    let deviation = check
+        .states
+        .iter()
+        .zip(&plan.mean)
+        .map(|(x, m)| (0..4).map(|j| (x[j] - m[j]).abs()).fold(0.0, f64::max))
+        .fold(0.0, f64::max);
     let summary = json!({
         "task": "balance",
+        "arm_start": task.arm_start,
+        "arm_target": task.arm_target,
+        "force": task.force,
         "sweeps": plan.sweeps,
         "converged": plan.converged,
         "intrinsic_cost": plan.cost,
         "planned_torques_within_limits": within,
+        "planned_mean_fallen": plan.mean.iter().any(|x| task.fallen(x)),
+        "noise_free_rollout": {
+            "fallen": check.fallen,
+            "t_s": check.t_s,
+            "cost": check.cost.total(),
+            "max_angle_deviation_from_plan": deviation,
+        },
         "provenance": Provenance::new("plan", 0),
     });
     dir.write_json("summary.json", &summary)?;
     Ok(summary)
 }
 
+/// One generalisation setting's outcome.
+struct GeneralizeRow {
+    falls: usize,
+    cost_mean: f64,
+    cost_std: f64,
+    noise_free_fallen: bool,
+    noise_free_t_s: usize,
+    noise_free_cost: f64,
+    planned: bool,
+}
+
 /// Generalisation (Figures 10 and 11): the policy unchanged, with the final via-point's
-/// arm angle set to each target, or the robot started with its arm at each angle.
+/// arm angle set to each target, or the robot started with its arm at each angle. Per
+/// setting: one plan, its noise-free roll-out (the trajectory written and drawn) and
+/// `rollouts` noisy ones; `fallen` means it fell in more than half of them.
 pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
     if s.arm_target.is_empty() && s.arm_starts.is_empty() {
         bail!("give new arm targets (--arm-target A ...) or new arm starts (--arm-start A ...)");
@@ -449,44 +555,97 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
     for (_, _, t) in &settings {
         t.validate().map_err(anyhow::Error::msg)?;
     }
-    let (pmp, kappa) = load_policy(&s.policy)?;
+    let (pmp, kappa) = load_policy(&s.policy, &base)?;
+    if s.rollouts == 0 {
+        bail!("--rollouts must be at least 1");
+    }
     let mut out = vec![];
+    let mut rows = vec![];
     let mut panels = vec![vec![]; 4];
     for (i, (key, value, t)) in settings.iter().enumerate() {
-        let (fallen, t_s, cost, r) = match plan(&pmp, kappa, t) {
+        let row = match plan(&pmp, kappa, t) {
             Ok(p) => {
-                let r = t.rollout(
-                    |k, x| p.controller.control(k, x),
-                    &mut rng::stream(s.seed, &[purpose::EVAL_NOISE, i as u64]),
-                );
-                (r.fallen, r.t_s, r.cost.total(), Some(r))
+                let command =
+                    |k: usize, x: &crate::tasks::balance::State| p.controller.control(k, x);
+                let quiet = BalanceTask {
+                    noise: 0.0,
+                    ..t.clone()
+                };
+                let clean =
+                    quiet.rollout(command, &mut rng::stream(s.seed, &[purpose::EVAL_NOISE]));
+                let noisy: Vec<BalanceRollout> = (0..s.rollouts)
+                    .map(|n| {
+                        t.rollout(
+                            command,
+                            &mut rng::stream(s.seed, &[purpose::EVAL_NOISE, i as u64, n as u64]),
+                        )
+                    })
+                    .collect();
+                write_trajectory(dir, &format!("trajectory_{key}_{value}.csv"), &clean)?;
+                for (j, panel) in panels.iter_mut().enumerate() {
+                    panel.push(plot::Band {
+                        label: format!(
+                            "{key} {value}{}",
+                            if clean.fallen { " (fell)" } else { "" }
+                        ),
+                        x: time_axis(clean.states.len(), t.dt),
+                        y: clean.states.iter().map(|x| x[j]).collect(),
+                        spread: None,
+                    });
+                }
+                let costs: Vec<f64> = noisy.iter().map(|r| r.cost.total()).collect();
+                let (m, sd) = mean_std(&costs);
+                GeneralizeRow {
+                    falls: noisy.iter().filter(|r| r.fallen).count(),
+                    cost_mean: m,
+                    cost_std: sd,
+                    noise_free_fallen: clean.fallen,
+                    noise_free_t_s: clean.t_s,
+                    noise_free_cost: clean.cost.total(),
+                    planned: true,
+                }
             }
-            Err(_) => (
-                true,
-                1,
-                BalanceObjective::new(t.clone(), kappa, 1, 0.1).failure_cost(),
-                None,
-            ),
+            Err(_) => {
+                let c = BalanceObjective::new(t.clone(), kappa, 1, 0.1).failure_cost();
+                GeneralizeRow {
+                    falls: s.rollouts,
+                    cost_mean: c,
+                    cost_std: 0.0,
+                    noise_free_fallen: true,
+                    noise_free_t_s: 1,
+                    noise_free_cost: c,
+                    planned: false,
+                }
+            }
         };
-        if let Some(r) = &r {
-            write_trajectory(dir, &format!("trajectory_{key}_{value}.csv"), r)?;
-            for (j, panel) in panels.iter_mut().enumerate() {
-                panel.push(plot::Band {
-                    label: format!("{key} {value}{}", if fallen { " (fell)" } else { "" }),
-                    x: time_axis(r.states.len(), t.dt),
-                    y: r.states.iter().map(|x| x[j]).collect(),
-                    spread: None,
-                });
-            }
-        }
-        out.push(json!({*key: value, "fallen": fallen, "t_s": t_s, "cost": cost}));
+        let fall_rate = row.falls as f64 / s.rollouts as f64;
+        out.push(json!({
+            *key: value,
+            "fallen": fall_rate > 0.5,
+            "fall_rate": fall_rate,
+            "cost": row.cost_mean,
+            "cost_std": row.cost_std,
+            "noise_free": {"fallen": row.noise_free_fallen, "t_s": row.noise_free_t_s, "cost": row.noise_free_cost},
+            "planned": row.planned,
+        }));
+        rows.push([
+            key.to_string(),
+            num(*value),
+            (fall_rate > 0.5).to_string(),
+            num(fall_rate),
+            num(row.cost_mean),
+            num(row.cost_std),
+            row.noise_free_fallen.to_string(),
+            row.noise_free_t_s.to_string(),
+            num(row.noise_free_cost),
+        ]);
     }
     let grid: Vec<plot::Panel> = panels
         .into_iter()
         .zip(JOINTS)
         .map(|(bands, name)| plot::Panel {
             axes: plot::Axes {
-                title: format!("{name} angle"),
+                title: format!("{name} angle (noise-free)"),
                 x_label: "time (s)".into(),
                 y_label: "rad".into(),
                 log_y: false,
@@ -500,21 +659,18 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
     dir.write_png("generalize.png", |p| plot::grid(p, 2, &grid))?;
     dir.write_csv(
         "generalize.csv",
-        &["setting", "value", "fallen", "t_s", "cost"],
-        out.iter().map(|v| {
-            let (k, val) = if v.get("arm_target").is_some() {
-                ("arm_target", &v["arm_target"])
-            } else {
-                ("arm_start", &v["arm_start"])
-            };
-            [
-                k.to_string(),
-                val.to_string(),
-                v["fallen"].to_string(),
-                v["t_s"].to_string(),
-                v["cost"].to_string(),
-            ]
-        }),
+        &[
+            "setting",
+            "value",
+            "fallen",
+            "fall_rate",
+            "cost_mean",
+            "cost_std",
+            "noise_free_fallen",
+            "noise_free_t_s",
+            "noise_free_cost",
+        ],
+        rows,
     )?;
     let summary = json!({
         "task": "balance",

@@ -98,6 +98,22 @@ pub fn read_config<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
     })
 }
 
+/// The task a config file names in its `task` key, if it names one (so that
+/// `--config experiments/balance_evaluate.toml` needs no `--task balance`).
+pub fn config_task(path: &Path) -> Result<Option<TaskKind>> {
+    let table: toml::Table = read_config(path)?;
+    match table.get("task") {
+        None => Ok(None),
+        Some(v) => v.clone().try_into().map(Some).map_err(|e| {
+            anyhow::anyhow!(
+                "malformed config file {}: task: {}",
+                path.display(),
+                e.message()
+            )
+        }),
+    }
+}
+
 /// The parameter box of a primitive on a task.
 pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamSpace {
     match (task, method) {

@@ -67,6 +67,8 @@ pub struct TrainSettings {
     pub noise: Option<f64>,
     /// Balance: the push (N s).
     pub force: f64,
+    /// Balance: the ankle's valid range is `[-ankle_range, ankle_range]` (rad).
+    pub ankle_range: f64,
     /// Independent learning runs.
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
@@ -98,6 +100,7 @@ impl Default for TrainSettings {
             algorithm: Algorithm::Cma,
             noise: None,
             force: 25.0,
+            ankle_range: BalanceTask::default().valid[3][1],
             runs: 15,
             episodes: 2000,
             rollouts_per_eval: None,
@@ -260,7 +263,8 @@ pub fn balance_objective(settings: &TrainSettings) -> Result<BalanceObjective> {
         noise: settings.noise(),
         force: settings.force,
         ..BalanceTask::default()
-    };
+    }
+    .with_ankle_range(settings.ankle_range);
     task.validate().map_err(anyhow::Error::msg)?;
     Ok(BalanceObjective::new(
         task,

@@ -82,7 +82,8 @@ fn sym<const N: usize>(m: SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
 }
 
 /// Plans with AICO: `model` the dynamics, `cost` the per-step cost, `init` the initial
-/// linearisation trajectory `x_1 .. x_T` (its first element is the start state).
+/// linearisation trajectory `x_1 .. x_T` (its first element is the start state), with
+/// zero nominal controls.
 pub fn plan<D, C, const NX: usize, const NU: usize>(
     model: &D,
     cost: &C,
@@ -93,10 +94,33 @@ where
     D: Dynamics<NX, NU> + ?Sized,
     C: StageCost<NX, NU> + ?Sized,
 {
+    let controls = vec![SVector::<f64, NU>::zeros(); init.len().saturating_sub(1)];
+    plan_around(model, cost, init, &controls, settings)
+}
+
+/// [`plan`] from a full first linearisation point: states `x_1 .. x_T` and nominal
+/// controls `u_1 .. u_{T-1}` (e.g. the torques that hold a posture against gravity).
+pub fn plan_around<D, C, const NX: usize, const NU: usize>(
+    model: &D,
+    cost: &C,
+    init: &[SVector<f64, NX>],
+    init_controls: &[SVector<f64, NU>],
+    settings: &AicoSettings,
+) -> Result<Plan<NX, NU>, PlanError>
+where
+    D: Dynamics<NX, NU> + ?Sized,
+    C: StageCost<NX, NU> + ?Sized,
+{
     let horizon = init.len();
     if horizon < 2 {
         return Err(PlanError::BadProblem(format!(
             "the horizon must hold at least 2 states, not {horizon}"
+        )));
+    }
+    if init_controls.len() != horizon - 1 {
+        return Err(PlanError::BadProblem(format!(
+            "{} initial controls for {horizon} states (need one fewer)",
+            init_controls.len()
         )));
     }
     if settings.transition_noise.is_nan()
@@ -117,7 +141,7 @@ where
     let zu = SVector::<f64, NU>::zeros();
     let zxx = SMatrix::<f64, NX, NX>::zeros();
     let mut xhat: Vec<SVector<f64, NX>> = init.to_vec();
-    let mut uhat: Vec<SVector<f64, NU>> = vec![zu; steps];
+    let mut uhat: Vec<SVector<f64, NU>> = init_controls.to_vec();
     let mut a_mats = vec![zxx; steps];
     let mut b_mats = vec![SMatrix::<f64, NX, NU>::zeros(); steps];
     let mut a_off = vec![zx; steps]; // a_t

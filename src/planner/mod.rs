@@ -8,8 +8,8 @@ pub mod aico;
 pub mod limits;
 pub mod linalg;
 
-pub use aico::{AicoSettings, plan};
-pub use limits::ControlLimited;
+pub use aico::{AicoSettings, plan, plan_around};
+pub use limits::{ControlLimited, StateLimited};
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;

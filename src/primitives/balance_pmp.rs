@@ -7,9 +7,9 @@
 //! 2 rad/s); r and h are log10 precisions with the bounds of Table A5.
 
 use super::{Phase, ViaPointCost};
-use crate::planner::{self, AicoSettings, ControlLimited, Plan, PlanError};
+use crate::planner::{self, AicoSettings, Plan, PlanError};
 use crate::search::ParamSpace;
-use crate::tasks::balance::{BalanceTask, JOINTS};
+use crate::tasks::balance::{BalanceTask, JOINTS, State, Torques};
 use nalgebra::{SVector, Vector4};
 
 /// The planner's first linearisation trajectory.
@@ -18,8 +18,10 @@ pub enum InitialGuess {
     /// The straight line through the start state and the via-points (paper section 3.5),
     /// velocities included.
     StraightLine,
-    /// The start state (the robot as pushed) held over the horizon: the first sweep is
-    /// then an LQR about the pushed posture, and the roll-out line search (see
+    /// The start posture held at rest over the horizon, with the torques that hold it
+    /// against gravity (zero for the upright robot; without them the first sweep diverged
+    /// for every arm start but 0 in Figure 11), see [`held_start`]: the first sweep is
+    /// then an LQR about the start posture, and the roll-out line search (see
     /// `LinearisationPoint::Rollout`) takes it from there. On this robot the straight line
     /// interpolates the via-point's velocities over hundreds of steps, and linearising on
     /// it diverges for most new arm targets (measured with a learned policy: the held
@@ -153,15 +155,31 @@ impl BalancePmp {
     ) -> Result<Plan<8, 4>, PlanError> {
         let inner = self.cost(task, kappa);
         let x1 = task.start_state();
-        let init = match guess {
-            InitialGuess::StraightLine => inner.straight_line(&x1),
-            InitialGuess::HeldStart => vec![x1; task.horizon],
+        let (init, controls) = match guess {
+            InitialGuess::StraightLine => (
+                inner.straight_line(&x1),
+                vec![Vector4::zeros(); task.horizon - 1],
+            ),
+            InitialGuess::HeldStart => held_start(task),
         };
-        let cost = ControlLimited {
-            inner,
-            limits: Vector4::from(task.torque_limits),
-            stiffness,
-        };
-        planner::plan(&task.planning_model(), &cost, &init, settings)
+        let cost = task.constrained(inner, stiffness);
+        planner::plan_around(&task.planning_model(), &cost, &init, &controls, settings)
     }
+}
+
+/// The [`InitialGuess::HeldStart`] linearisation point: the start state, then its posture
+/// standing still over the rest of the horizon, with the (clipped) torques that hold that
+/// posture against gravity. Measured with the hand-set [`BalancePmp::upright_example`]
+/// on Figure 11's arm starts (noise-free): holding the push's velocities too (a state the
+/// robot cannot keep) made the first sweep diverge from -0.2, -0.4 and -0.6; at rest it
+/// plans all seven and keeps balance from all but 1 (as the paper's PMP).
+pub fn held_start(task: &BalanceTask) -> (Vec<State>, Vec<Torques>) {
+    let x1 = task.start_state();
+    let q = [x1[0], x1[1], x1[2], x1[3]];
+    let hold = task.clip(&Torques::from(task.robot.gravity_torques(&q)));
+    let mut rest = x1;
+    rest.fixed_rows_mut::<4>(4).fill(0.0);
+    let mut xs = vec![rest; task.horizon];
+    xs[0] = x1;
+    (xs, vec![hold; task.horizon - 1])
 }

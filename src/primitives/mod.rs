@@ -55,4 +55,4 @@ impl ViaPointPolicy {
         }
     }
 }
-pub use balance_pmp::{BalancePmp, InitialGuess};
+pub use balance_pmp::{BalancePmp, InitialGuess, held_start};

@@ -14,6 +14,8 @@
 
 use super::CostBreakdown;
 use crate::dynamics::{Dynamics, FourLink, Rk4, StepJacobian};
+use crate::planner::{ControlLimited, StateLimited};
+use crate::primitives::{Phase, ViaPointCost};
 use crate::rng::Rng;
 use nalgebra::{SVector, Vector4};
 use serde::{Deserialize, Serialize};
@@ -22,6 +24,20 @@ use serde::{Deserialize, Serialize};
 pub const COST_LABELS: [&str; 3] = ["falling", "final_state", "control"];
 /// Joint names in state order.
 pub const JOINTS: [&str; 4] = ["arm", "hip", "knee", "ankle"];
+
+/// How far inside the valid ranges the planner keeps the joint angles (rad). Our choice:
+/// the plan should not graze a fall; small enough that the arm target 3 of Figure 10 stays
+/// inside the arm's bound 3.14.
+pub const JOINT_LIMIT_MARGIN: f64 = 0.05;
+/// The stiffness of the planner's pull back inside the joint ranges (per rad² and step).
+/// Measured on Figure 11's arm starts with the policy learned before the joint limits
+/// existed (noise-free roll-outs): 0 (no limits) plans through a fallen posture at 0.5;
+/// 1 keeps balance over [-0.6, 0.5]; 100, 1e4 and 1e6 fall or cost 20-1000x more at
+/// -0.6, where stiff pulls on the early sweeps' trajectories trap the line search.
+pub const JOINT_LIMIT_STIFFNESS: f64 = 1.0;
+
+/// A cost with the balancing task's known constraints.
+pub type Constrained<C> = StateLimited<ControlLimited<C, 4>, 8>;
 
 /// The state of the robot: `[arm, hip, knee, ankle]` angles, then their velocities.
 pub type State = SVector<f64, 8>;
@@ -153,6 +169,14 @@ impl BalanceTask {
                 self.force
             ));
         }
+        for (j, [lo, hi]) in self.valid.iter().enumerate() {
+            if !(lo.is_finite() && hi.is_finite() && *lo < 0.0 && *hi > 0.0) {
+                return Err(format!(
+                    "the {} joint's valid range [{lo}, {hi}] must contain the upright angle 0",
+                    JOINTS[j]
+                ));
+            }
+        }
         if self.horizon < 3 || self.substeps == 0 || self.planner_substeps == 0 {
             return Err("horizon must be >= 3 and sub-steps >= 1".into());
         }
@@ -171,6 +195,13 @@ impl BalanceTask {
     /// The rest state `x_r`: upright, the arm at its target, no motion.
     pub fn rest_state(&self) -> State {
         State::from([self.arm_target, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    }
+
+    /// The task with the ankle's valid range set to `[-a, a]` (the spec's knob for the
+    /// task's difficulty).
+    pub fn with_ankle_range(mut self, a: f64) -> Self {
+        self.valid[3] = [-a, a];
+        self
     }
 
     /// Whether a state is outside the valid ranges.
@@ -199,6 +230,61 @@ impl BalanceTask {
         CostBreakdown {
             labels: COST_LABELS,
             values: [falling, final_state, control],
+        }
+    }
+
+    /// The planner's bounds on the joint angles: the valid ranges, [`JOINT_LIMIT_MARGIN`]
+    /// inside them (velocities unbounded).
+    pub fn planner_joint_limits(&self) -> (State, State) {
+        let m = JOINT_LIMIT_MARGIN;
+        let lo = State::from_fn(|i, _| {
+            if i < 4 {
+                self.valid[i][0] + m
+            } else {
+                f64::NEG_INFINITY
+            }
+        });
+        let hi = State::from_fn(|i, _| {
+            if i < 4 {
+                self.valid[i][1] - m
+            } else {
+                f64::INFINITY
+            }
+        });
+        (lo, hi)
+    }
+
+    /// `inner` with the task's known constraints `c_p` (paper eq. 2): the torque limits
+    /// (stiffness `torque_stiffness`) and the valid joint ranges (see
+    /// [`Self::planner_joint_limits`], stiffness [`JOINT_LIMIT_STIFFNESS`]).
+    pub fn constrained<C>(&self, inner: C, torque_stiffness: f64) -> Constrained<C> {
+        let (lo, hi) = self.planner_joint_limits();
+        StateLimited {
+            inner: ControlLimited {
+                inner,
+                limits: Torques::from(self.torque_limits),
+                stiffness: torque_stiffness,
+            },
+            lo,
+            hi,
+            stiffness: JOINT_LIMIT_STIFFNESS,
+        }
+    }
+
+    /// The extrinsic cost of eq. 6 without its falling term (which has no gradient), as a
+    /// per-step cost: `(x_T - x_r)' R_E (x_T - x_r)` on the last state, `u' H_E u` on every
+    /// control, and `kappa` times the state term on every other step (`kappa = 1` is the
+    /// cost of a linear balance controller that keeps the robot upright at every step).
+    pub fn extrinsic_stage_cost(&self, kappa: f64) -> ViaPointCost<8, 4> {
+        let precision = State::from_fn(|i, _| if i < 4 { self.r_angle } else { self.r_velocity });
+        ViaPointCost {
+            phases: vec![Phase {
+                end: (self.horizon - 1) as f64,
+                target: self.rest_state(),
+                precision,
+                control: Torques::from_element(self.h_control),
+            }],
+            kappa,
         }
     }
 
