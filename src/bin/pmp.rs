@@ -165,6 +165,9 @@ struct TrainArgs {
     /// Balance: the push, N s (negative: the other way, Figure 13) [default: 25].
     #[arg(long, value_name = "F", allow_negative_numbers = true)]
     force: Option<f64>,
+    /// Balance: fix the first via-point's velocities at 0 instead of learning them.
+    #[arg(long)]
+    fix_via_velocities: bool,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_negative_numbers = true)]
     ankle_range: Option<f64>,
@@ -324,6 +327,9 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     }
     if a.exploration.is_some() {
         s.exploration = a.exploration;
+    }
+    if a.fix_via_velocities {
+        s.via_velocities = false;
     }
     if a.rollouts_per_eval.is_some() {
         s.rollouts_per_eval = a.rollouts_per_eval;

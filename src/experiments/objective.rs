@@ -246,6 +246,15 @@ impl BalanceObjective {
         }
     }
 
+    /// The objective with the first via-point's velocities fixed at 0 (not learned: 29
+    /// parameters instead of 33; `shared/spec/balance.md` asks which works better).
+    pub fn with_via_velocities_fixed(mut self) -> Self {
+        for j in crate::tasks::balance::JOINTS {
+            self.space = self.space.fix(&format!("g1_{j}_vel"), 0.0);
+        }
+        self
+    }
+
     /// The cost of an episode whose plan failed: a fall at the first step.
     pub fn failure_cost(&self) -> f64 {
         self.task.w_fall * ((self.task.horizon - 1) as f64).powi(2)
@@ -258,7 +267,14 @@ impl Objective for BalanceObjective {
     }
 
     fn initial(&self) -> Vec<f64> {
-        crate::primitives::BalancePmp::initial(&self.task).theta
+        let mut theta = crate::primitives::BalancePmp::initial(&self.task).theta;
+        // Fixed parameters keep their value.
+        for (i, v) in theta.iter_mut().enumerate() {
+            if self.space.lower[i] == self.space.upper[i] {
+                *v = self.space.lower[i];
+            }
+        }
+        theta
     }
 
     fn exploration(&self) -> f64 {

@@ -84,7 +84,7 @@ pub fn optimal_dmp(task: &ViaPointTask) -> ViaPointDmp {
     let start = imitation_dmp(task);
     let dmp = ViaPointDmp::dmp(task);
     let space = ViaPointDmp::space(dmp.constants.basis);
-    let n = space.dim();
+    let n = space.search_dim();
     let z = minimise(n, space.to_unit(&start.theta), 0.05, 30_000, |z| {
         noisy.expected_cost(
             &ViaPointDmp {

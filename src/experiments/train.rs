@@ -69,6 +69,8 @@ pub struct TrainSettings {
     pub force: f64,
     /// Balance: the ankle's valid range is `[-ankle_range, ankle_range]` (rad).
     pub ankle_range: f64,
+    /// Balance: learn the first via-point's velocities (else they are fixed at 0).
+    pub via_velocities: bool,
     /// Independent learning runs.
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
@@ -101,6 +103,7 @@ impl Default for TrainSettings {
             noise: None,
             force: 25.0,
             ankle_range: BalanceTask::default().valid[3][1],
+            via_velocities: true,
             runs: 15,
             episodes: 2000,
             rollouts_per_eval: None,
@@ -266,12 +269,17 @@ pub fn balance_objective(settings: &TrainSettings) -> Result<BalanceObjective> {
     }
     .with_ankle_range(settings.ankle_range);
     task.validate().map_err(anyhow::Error::msg)?;
-    Ok(BalanceObjective::new(
+    let obj = BalanceObjective::new(
         task,
         settings.kappa,
         settings.rollouts(),
         settings.exploration(),
-    ))
+    );
+    Ok(if settings.via_velocities {
+        obj
+    } else {
+        obj.with_via_velocities_fixed()
+    })
 }
 
 /// One learning run of PI² on the DMP's weights; the gains stay at their initial values
@@ -346,7 +354,7 @@ pub fn run_one(
     progress: &indicatif::ProgressBar,
 ) -> RunResult {
     let space = obj.space().clone();
-    let n = space.dim();
+    let n = space.search_dim();
     let bounds = (DVector::zeros(n), DVector::from_element(n, 1.0));
     let mut es = CmaEs::new(
         space.to_unit(&obj.initial()),

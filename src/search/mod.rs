@@ -11,7 +11,8 @@ pub use pi2::{Pi2Settings, StepObjective, learn_pi2};
 use nalgebra::DVector;
 
 /// A named box of parameters in natural units (seconds, positions, log10 precisions).
-/// Search algorithms work in the box normalised to `[0, 1]^n`.
+/// Search algorithms work in the box normalised to `[0, 1]^n`, over the free parameters
+/// only: a parameter whose bounds are equal is fixed at that value.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ParamSpace {
     /// Parameter names.
@@ -38,6 +39,25 @@ impl ParamSpace {
         self.names.len()
     }
 
+    /// The space with parameter `name` fixed at `value` (inside its box).
+    pub fn fix(mut self, name: &str, value: f64) -> Self {
+        if let Some(i) = self.names.iter().position(|n| n == name) {
+            self.lower[i] = value;
+            self.upper[i] = value;
+        }
+        self
+    }
+
+    /// The indices of the free parameters, the ones a search moves.
+    fn free(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..self.dim()).filter(|&i| self.upper[i] > self.lower[i])
+    }
+
+    /// The number of free parameters: the search space's dimension.
+    pub fn search_dim(&self) -> usize {
+        self.free().count()
+    }
+
     /// The centre of the box.
     pub fn centre(&self) -> Vec<f64> {
         self.lower
@@ -60,7 +80,7 @@ impl ParamSpace {
         for (i, &v) in theta.iter().enumerate() {
             let (l, u) = (self.lower[i], self.upper[i]);
             // A tiny tolerance for values written to text and read back.
-            let tol = 1e-9 * (u - l);
+            let tol = 1e-9 * (u - l).max(l.abs().max(1.0));
             if !(v.is_finite() && v >= l - tol && v <= u + tol) {
                 return Err(format!(
                     "parameter {} = {} is outside its range [{}, {}]",
@@ -71,19 +91,22 @@ impl ParamSpace {
         Ok(())
     }
 
-    /// Natural units to the unit box.
+    /// Natural units to the unit box of the free parameters.
     pub fn to_unit(&self, theta: &[f64]) -> DVector<f64> {
         DVector::from_iterator(
-            self.dim(),
-            (0..self.dim()).map(|i| (theta[i] - self.lower[i]) / (self.upper[i] - self.lower[i])),
+            self.search_dim(),
+            self.free()
+                .map(|i| (theta[i] - self.lower[i]) / (self.upper[i] - self.lower[i])),
         )
     }
 
-    /// The unit box to natural units.
+    /// The unit box of the free parameters to natural units (fixed ones at their value).
     pub fn from_unit(&self, z: &DVector<f64>) -> Vec<f64> {
-        (0..self.dim())
-            .map(|i| self.lower[i] + z[i] * (self.upper[i] - self.lower[i]))
-            .collect()
+        let mut theta = self.lower.clone();
+        for (k, i) in self.free().enumerate() {
+            theta[i] = self.lower[i] + z[k] * (self.upper[i] - self.lower[i]);
+        }
+        theta
     }
 }
 
@@ -168,5 +191,24 @@ pub fn learn<O, F>(
         if costs.len() == points.len() {
             optimizer.tell(&points, &costs);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fixed_parameters_leave_the_search_space_and_keep_their_value() {
+        let space = ParamSpace::new(&["a", "b", "c"], &[0.0, -1.0, 2.0], &[1.0, 1.0, 4.0])
+            .fix("b", 0.25);
+        assert_eq!((space.dim(), space.search_dim()), (3, 2));
+        let theta = [0.5, 0.25, 3.5];
+        let z = space.to_unit(&theta);
+        assert_eq!(z.as_slice(), &[0.5, 0.75]);
+        assert_eq!(space.from_unit(&z), theta.to_vec());
+        assert_eq!(space.from_unit(&DVector::from_element(2, 1.0))[1], 0.25);
+        assert!(space.check(&theta).is_ok());
+        assert!(space.check(&[0.5, 0.3, 3.5]).is_err());
     }
 }
