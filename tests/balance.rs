@@ -200,6 +200,8 @@ fn balance_train_evaluate_generalize_end_to_end() {
         "0.5",
         "--policy",
         policy.to_str().unwrap(),
+        "--rollouts",
+        "4",
         "--out",
         generalized.to_str().unwrap(),
         "--json",
@@ -210,6 +212,28 @@ fn balance_train_evaluate_generalize_end_to_end() {
     assert_eq!(settings.len(), 2);
     assert_eq!(settings[0]["arm_target"].as_f64(), Some(2.0));
     assert!(settings[0]["fallen"].is_boolean() && settings[0]["cost"].as_f64().is_some());
+    let rate = settings[0]["fall_rate"].as_f64().unwrap();
+    assert!((rate * 4.0).fract() == 0.0 && (0.0..=1.0).contains(&rate));
+    assert!(settings[0]["noise_free"]["fallen"].is_boolean());
+
+    // A config file names its task: no --task needed (the baseline configs).
+    let linear = dir.join("linear");
+    let o = pmp_bin(&[
+        "evaluate",
+        "--config",
+        "experiments/balance_baseline_linear.toml",
+        "--rollouts",
+        "2",
+        "--out",
+        linear.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        (s["method"].as_str(), s["fallen"].as_u64()),
+        (Some("baseline"), Some(2))
+    );
 
     // Bad input: a via-point policy, an arm target no posture reaches.
     let via = dir.join("via.json");
@@ -236,6 +260,18 @@ fn balance_train_evaluate_generalize_end_to_end() {
                 policy.to_str().unwrap(),
             ],
             "arm target",
+        ),
+        (
+            vec![
+                "evaluate",
+                "--task",
+                "balance",
+                "--ankle-range",
+                "0",
+                "--policy",
+                policy.to_str().unwrap(),
+            ],
+            "valid range",
         ),
     ] {
         let mut a = args.clone();

@@ -209,7 +209,9 @@ struct EvaluateArgs {
     method: Option<MethodKind>,
     /// `optimal` (PMP: the hand-set row of Table 1; DMP: the best DMP found from an
     /// imitation of the optimal PMP), `imitation` (DMP only) or a policy file [default: optimal].
-    #[arg(long, value_name = "optimal|imitation|FILE")]
+    /// Balance: a policy file [default: the trained one], or the baselines `linear` (LQR
+    /// about upright) and `extrinsic` (AICO on eq. 6).
+    #[arg(long, value_name = "optimal|imitation|linear|extrinsic|FILE")]
     policy: Option<String>,
     /// Number of roll-outs [default: 1000].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]

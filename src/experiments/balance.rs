@@ -419,9 +419,19 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
             )
         })
         .collect();
+    let (method, paper) = match e.pmp {
+        Some(_) => (
+            "pmp",
+            json!({"best_pmp_100_rollouts": 307.0, "pmp_after_learning": "451 +- 212", "source": "section 4.2.1-4.2.2"}),
+        ),
+        None => (
+            "baseline",
+            json!({"finding": "a linear balance controller and AICO on the extrinsic cost fail", "source": "section 4.2; shared/spec/balance.md"}),
+        ),
+    };
     let summary = json!({
         "task": "balance",
-        "method": "pmp",
+        "method": method,
         "policy": s.policy,
         "cost_mean": m,
         "cost_std": sd,
@@ -429,7 +439,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
         "fallen": e.rollouts.iter().filter(|r| r.fallen).count(),
         "components_mean": components,
         "planner": {"sweeps": e.plan.sweeps, "converged": e.plan.converged},
-        "paper": {"best_pmp_100_rollouts": 307.0, "pmp_after_learning": "451 +- 212", "source": "section 4.2.1-4.2.2"},
+        "paper": paper,
         "settings": s,
         "provenance": Provenance::new("evaluate", s.seed),
     });

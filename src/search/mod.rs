@@ -200,8 +200,8 @@ mod tests {
 
     #[test]
     fn fixed_parameters_leave_the_search_space_and_keep_their_value() {
-        let space = ParamSpace::new(&["a", "b", "c"], &[0.0, -1.0, 2.0], &[1.0, 1.0, 4.0])
-            .fix("b", 0.25);
+        let space =
+            ParamSpace::new(&["a", "b", "c"], &[0.0, -1.0, 2.0], &[1.0, 1.0, 4.0]).fix("b", 0.25);
         assert_eq!((space.dim(), space.search_dim()), (3, 2));
         let theta = [0.5, 0.25, 3.5];
         let z = space.to_unit(&theta);
