@@ -30,15 +30,19 @@ figures: build
 figures-quick: build
 	$(PMP) reproduce --quick --out results/quick
 
-# The balancing robot (section 4.2, PMP side): learning with both pushes, evaluation,
-# generalisation. Long: 10 runs of 2000 episodes took 25 minutes on 2 cores, so the
-# configs' 20 runs and both pushes take about 1 h 40 min.
+# The balancing robot (section 4.2, PMP side): the baselines that fail, learning with
+# both pushes and the spec's two variants, evaluation, generalisation. Long: about
+# 1 h 40 min on 2 cores (the 20 runs of 2000 episodes take about 50 minutes).
 figures-balance: build
+	$(PMP) evaluate --config experiments/balance_baseline_linear.toml
+	$(PMP) evaluate --config experiments/balance_baseline_extrinsic.toml
 	$(PMP) train --config experiments/balance_train.toml
 	$(PMP) train --config experiments/balance_train_negative_push.toml
-	$(PMP) evaluate --task balance --config experiments/balance_evaluate.toml
-	$(PMP) generalize --task balance --config experiments/balance_generalize_targets.toml
-	$(PMP) generalize --task balance --config experiments/balance_generalize_starts.toml
+	$(PMP) train --config experiments/balance_train_fixed_via_velocities.toml
+	$(PMP) train --config experiments/balance_train_kappa.toml
+	$(PMP) evaluate --config experiments/balance_evaluate.toml
+	$(PMP) generalize --config experiments/balance_generalize_targets.toml
+	$(PMP) generalize --config experiments/balance_generalize_starts.toml
 
 bench:
 	$(CARGO) bench --bench engine

@@ -23,6 +23,19 @@ pub trait Objective: Sync {
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
 }
 
+/// A policy's cost over many roll-outs, and how often the robot fell.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Assessment {
+    /// Mean extrinsic cost.
+    pub cost_mean: f64,
+    /// Its standard deviation over roll-outs.
+    pub cost_std: f64,
+    /// Roll-outs that fell.
+    pub falls: usize,
+    /// Roll-outs.
+    pub rollouts: usize,
+}
+
 /// The via-point task learned with a PMP or a DMP.
 #[derive(Clone, Debug)]
 pub struct ViaPointObjective {
@@ -253,6 +266,40 @@ impl BalanceObjective {
             self.space = self.space.fix(&format!("g1_{j}_vel"), 0.0);
         }
         self
+    }
+
+    /// A learned policy judged apart from learning: one plan, `rollouts` roll-outs on the
+    /// evaluation noise streams of `seed` (the streams `pmp evaluate` uses).
+    pub fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment {
+        use crate::rng::{purpose, stream};
+        let pmp = crate::primitives::BalancePmp {
+            theta: theta.to_vec(),
+        };
+        let Ok(plan) = pmp.plan(&self.task, self.kappa, self.stiffness, &self.aico) else {
+            return Assessment {
+                cost_mean: self.failure_cost(),
+                cost_std: 0.0,
+                falls: rollouts,
+                rollouts,
+            };
+        };
+        let runs: Vec<(f64, bool)> = (0..rollouts)
+            .map(|i| {
+                let r = self.task.rollout(
+                    |k, x| plan.controller.control(k, x),
+                    &mut stream(seed, &[purpose::EVAL_NOISE, i as u64]),
+                );
+                (r.cost.total(), r.fallen)
+            })
+            .collect();
+        let costs: Vec<f64> = runs.iter().map(|r| r.0).collect();
+        let (cost_mean, cost_std) = crate::output::mean_std(&costs);
+        Assessment {
+            cost_mean,
+            cost_std,
+            falls: runs.iter().filter(|r| r.1).count(),
+            rollouts,
+        }
     }
 
     /// The cost of an episode whose plan failed: a fall at the first step.

@@ -14,7 +14,9 @@
 //! A run's learned policy is the final mean of its search distribution; the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
-use super::objective::{BalanceObjective, Objective, ViaPointDmpSteps, ViaPointObjective};
+use super::objective::{
+    Assessment, BalanceObjective, Objective, ViaPointDmpSteps, ViaPointObjective,
+};
 use super::policy::PolicyFile;
 use super::{MethodKind, Provenance, TaskKind, require_available};
 use crate::output::{OutDir, mean_std, median, num, plot};
@@ -234,7 +236,13 @@ pub struct TrainResult {
     pub optimum: Option<f64>,
     /// Parameter names.
     pub names: Vec<String>,
+    /// Balance: each run's learned policy over [`ASSESS_ROLLOUTS`] roll-outs (the best
+    /// cost so far of a noisy task is an optimistic measure).
+    pub assessed: Option<Vec<Assessment>>,
 }
+
+/// Roll-outs per learned policy in a balancing training's assessment.
+pub const ASSESS_ROLLOUTS: usize = 100;
 
 struct Progress<'a>(&'a indicatif::ProgressBar);
 
@@ -443,17 +451,23 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         }
     });
     bar.finish_and_clear();
-    let runs = results
+    let runs: Vec<RunResult> = results
         .into_inner()
         .expect("no worker panics")
         .into_iter()
         .map(|r| r.expect("every run finished"))
         .collect();
+    let assessed = balance.as_ref().map(|b| {
+        runs.iter()
+            .map(|r| b.assess(&r.final_mean, ASSESS_ROLLOUTS, settings.seed))
+            .collect()
+    });
     Ok(TrainResult {
         settings: settings.clone(),
         runs,
         optimum: obj.optimum(),
         names: obj.space().names.clone(),
+        assessed,
     })
 }
 
@@ -583,6 +597,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         )?;
         runs_json.push(json!({
             "run": r,
+            "assessed": result.assessed.as_ref().map(|a| a[r]),
             "best_cost": run.best_cost,
             "episodes_to_1pct": run.episodes_to_1pct,
             "params_file": name,
@@ -592,12 +607,13 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
                 .collect::<serde_json::Map<String, Value>>(),
         }));
     }
+    // The best run: by its assessment where there is one, else by its best cost.
+    let score = |r: usize| match &result.assessed {
+        Some(a) => a[r].cost_mean,
+        None => result.runs[r].best_cost,
+    };
     let best_run = (0..result.runs.len())
-        .min_by(|&a, &b| {
-            result.runs[a]
-                .best_cost
-                .total_cmp(&result.runs[b].best_cost)
-        })
+        .min_by(|&a, &b| score(a).total_cmp(&score(b)))
         .expect("at least one run");
     let best = &result.runs[best_run];
     dir.write_json(
@@ -616,7 +632,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
     // Table 1: the learned first via-point over runs (PMPs only).
     let handset = ViaPointPmp::handset_optimal().theta;
     let paper = paper_table1(s.noise());
-    if s.method == MethodKind::Pmp {
+    if s.method == MethodKind::Pmp && s.task == TaskKind::ViaPoint {
         dir.write_csv(
             "table1.csv",
             &[
@@ -705,10 +721,27 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         "episodes_to_1pct_median": median(&e1),
         "episodes_to_5pct_of_final_median": median(&e5),
         "runs_within_1pct": e1.len(),
+        "learned_policies": result.assessed.as_ref().map(|a| {
+            let m: Vec<f64> = a.iter().map(|x| x.cost_mean).collect();
+            let (mm, msd) = mean_std(&m);
+            json!({
+                "rollouts_each": ASSESS_ROLLOUTS,
+                "cost_mean_over_runs": mm,
+                "cost_std_over_runs": msd,
+                "runs_with_a_fall": a.iter().filter(|x| x.falls > 0).count(),
+                "runs_falling_in_most_rollouts": a.iter().filter(|x| 2 * x.falls > x.rollouts).count(),
+                "best_run_cost_mean": score(best_run),
+            })
+        }),
         "best_run": best_run,
         "best_policy_file": "best_policy.json",
         "runs": runs_json,
-        "paper": paper_reference(s.method, s.algorithm, s.noise()),
+        "paper": match s.task {
+            TaskKind::Balance if s.force < 0.0 => json!({"cost_after_learning": "227 +- 112", "source": "section 4.2.2, Figure 13"}),
+            TaskKind::Balance => json!({"cost_after_learning": "451 +- 212 (20 runs)", "best_policy_100_rollouts": 307.0,
+                                         "source": "section 4.2.2, Figures 7 and 9"}),
+            TaskKind::ViaPoint => paper_reference(s.method, s.algorithm, s.noise()),
+        },
         "settings": s,
         "rollouts_per_eval": s.rollouts(),
         "provenance": prov,
