@@ -29,20 +29,15 @@ figures: build
 # The same pipeline, shortened (a check that it runs, not the figures).
 figures-quick: build
 	$(PMP) reproduce --quick --out results/quick
+	$(PMP) reproduce --task balance --quick --out results/quick
 
-# The balancing robot (section 4.2, PMP side): the baselines that fail, learning with
-# both pushes and the spec's two variants, evaluation, generalisation. Long: about
-# 1 h 40 min on 2 cores (the 20 runs of 2000 episodes take about 50 minutes).
+# The balancing robot (section 4.2, PMP side), from the configs experiments/balance_*.toml:
+# the baselines that fail, learning with both pushes and the spec's two variants,
+# evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
+# ours. Long: about 1 h 20 min on 2 cores (the 20 runs of 2000 episodes take about 50
+# minutes). `pmp reproduce --task balance --reuse` keeps trainings already done.
 figures-balance: build
-	$(PMP) evaluate --config experiments/balance_baseline_linear.toml
-	$(PMP) evaluate --config experiments/balance_baseline_extrinsic.toml
-	$(PMP) train --config experiments/balance_train.toml
-	$(PMP) train --config experiments/balance_train_negative_push.toml
-	$(PMP) train --config experiments/balance_train_fixed_via_velocities.toml
-	$(PMP) train --config experiments/balance_train_kappa.toml
-	$(PMP) evaluate --config experiments/balance_evaluate.toml
-	$(PMP) generalize --config experiments/balance_generalize_targets.toml
-	$(PMP) generalize --config experiments/balance_generalize_starts.toml
+	$(PMP) reproduce --task balance --experiments experiments --out results
 
 bench:
 	$(CARGO) bench --bench engine

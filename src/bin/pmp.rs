@@ -34,8 +34,9 @@ enum Command {
     /// Apply a policy, unchanged, to new starts or targets (mean trajectories, via-point
     /// error, cost).
     Generalize(GeneralizeArgs),
-    /// Regenerate every figure and table of the paper's via-point study (Figures 3-5,
-    /// Table 1) from experiments/*.toml, with the paper's numbers beside ours in REPORT.md.
+    /// Regenerate every figure and table of a study from experiments/*.toml, with the
+    /// paper's numbers beside ours: the via-point study (Figures 3-5, Table 1) in REPORT.md,
+    /// the balancing robot (Figures 7-11, 13) in REPORT-balance.md.
     Reproduce(ReproduceArgs),
     /// Balancing task: replay open-loop torques after the push (trajectory, fall, cost).
     Simulate(SimulateArgs),
@@ -87,6 +88,9 @@ struct ReproduceArgs {
     /// Worker threads for training; results do not depend on it [default: all cores].
     #[arg(long, value_name = "N")]
     threads: Option<usize>,
+    /// Balance: keep trainings whose summary.json is already in the results folder.
+    #[arg(long)]
+    reuse: bool,
     /// Print the report as JSON on standard output.
     #[arg(long)]
     json: bool,
@@ -507,11 +511,17 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
         threads: a.threads,
         progress: std::io::stderr().is_terminal(),
     };
-    let report = experiments::reproduce::via_point(&s)?;
+    let (report, file) = match a.task {
+        TaskKind::ViaPoint => (experiments::reproduce::via_point(&s)?, "REPORT.md"),
+        TaskKind::Balance => (
+            experiments::reproduce_balance::balance_study(&s, a.reuse)?,
+            "REPORT-balance.md",
+        ),
+    };
     if a.json {
         print_json(&report)?;
     } else {
-        eprintln!("wrote {}", a.out.join("REPORT.md").display());
+        eprintln!("wrote {}", a.out.join(file).display());
     }
     Ok(())
 }

@@ -291,8 +291,17 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
     let mut angle_panels = vec![];
     let mut var_panels = vec![];
     let mut torque_panels = vec![];
+    let mut dips = serde_json::Map::new();
     for (j, name) in JOINTS.iter().enumerate() {
         let (mean, var) = moments(&e.rollouts, |r, k| r.states.get(k).map(|x| x[j]));
+        // Figure 7D: the variance at the via-point's step over its largest value before it.
+        if let Some(p) = &e.pmp {
+            let k = (p.theta[0] / task.dt).round() as usize;
+            if k < var.len() && k > 0 {
+                let peak = var[..k].iter().copied().fold(0.0, f64::max);
+                dips.insert(name.to_string(), json!(var[k] / peak));
+            }
+        }
         let t = time_axis(mean.len(), task.dt);
         let background = e
             .rollouts
@@ -439,6 +448,8 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
         "fallen": e.rollouts.iter().filter(|r| r.fallen).count(),
         "components_mean": components,
         "planner": {"sweeps": e.plan.sweeps, "converged": e.plan.converged},
+        "via_point_time": e.pmp.as_ref().map(|p| p.theta[0]),
+        "variance_at_via_point_over_peak_before": dips,
         "paper": paper,
         "settings": s,
         "provenance": Provenance::new("evaluate", s.seed),

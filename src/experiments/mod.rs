@@ -10,6 +10,7 @@ pub mod optimal;
 pub mod plan;
 pub mod policy;
 pub mod reproduce;
+pub mod reproduce_balance;
 pub mod simulate;
 pub mod train;
 

@@ -1,0 +1,253 @@
+//! `pmp reproduce --task balance`: the balancing robot's study (paper section 4.2, PMP
+//! side) from the `balance_*` configs in `experiments/`, with the paper's figures beside
+//! ours in `REPORT-balance.md`.
+//!
+//! Each step writes the folder its config names (with `results/` replaced by `--out`),
+//! exactly as the single command would, so `make figures-balance` and the commands in the
+//! configs' headers give the same files. `--reuse` keeps a training whose `summary.json`
+//! is already there (the trainings take most of the time); `--quick` cuts every step
+//! down to check the pipeline, not the figures.
+
+use super::balance::{self, BalanceSettings};
+use super::reproduce::ReproduceSettings;
+use super::train::{self, TrainSettings};
+use super::{Provenance, read_config};
+use crate::output::OutDir;
+use anyhow::{Context, Result};
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The trainings of the study, by config name.
+const TRAININGS: [&str; 4] = [
+    "balance_train",
+    "balance_train_negative_push",
+    "balance_train_fixed_via_velocities",
+    "balance_train_kappa",
+];
+
+/// Rewrites a config's `results/...` path into the chosen results folder.
+fn retarget(path: &Path, root: &Path) -> PathBuf {
+    match path.strip_prefix("results") {
+        Ok(rest) => root.join(rest),
+        Err(_) => path.to_path_buf(),
+    }
+}
+
+fn read_json(path: &Path) -> Result<Value> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))
+}
+
+/// Runs (or, with `reuse`, reads) one training; returns its summary.
+fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<Value> {
+    let mut t: TrainSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
+    let out = retarget(&t.out_dir(), &s.out);
+    if reuse && out.join("summary.json").exists() {
+        return read_json(&out.join("summary.json"));
+    }
+    t.out = Some(out.clone());
+    t.threads = s.threads.or(t.threads);
+    if s.quick {
+        t.runs = t.runs.min(2);
+        t.episodes = t.episodes.min(30);
+    }
+    if s.progress {
+        eprintln!("{name}: {} runs x {} episodes", t.runs, t.episodes);
+    }
+    let r = train::run(&t, s.progress)?;
+    train::write(&r, &OutDir::new(out))
+}
+
+/// Reads a balance config with its paths moved into the results folder.
+fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, OutDir)> {
+    let mut b: BalanceSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
+    if balance::Baseline::from_name(&b.policy).is_none() {
+        b.policy = retarget(Path::new(&b.policy), &s.out)
+            .to_string_lossy()
+            .to_string();
+    }
+    let out = retarget(
+        &b.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("results/{name}"))),
+        &s.out,
+    );
+    if s.quick {
+        b.rollouts = b.rollouts.min(5);
+    }
+    b.out = Some(out.clone());
+    Ok((b, OutDir::new(out)))
+}
+
+fn evaluation(s: &ReproduceSettings, name: &str) -> Result<Value> {
+    let (b, dir) = settings(s, name)?;
+    let e = balance::evaluate(&b)?;
+    balance::write_evaluation(&b, &e, &dir)
+}
+
+fn generalization(s: &ReproduceSettings, name: &str) -> Result<Value> {
+    let (b, dir) = settings(s, name)?;
+    balance::generalize(&b, &dir)
+}
+
+fn f(v: &Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for p in path {
+        x = &x[*p];
+    }
+    x.as_f64().unwrap_or(f64::NAN)
+}
+
+/// One training's row: its learned policies over 100 roll-outs each, and the episodes.
+fn learned(v: &Value) -> String {
+    let lp = &v["learned_policies"];
+    let runs = v["runs"].as_array().map_or(0, |r| r.len());
+    format!(
+        "{:.1} ± {:.1} over {runs} runs ({} with a fall in 100 roll-outs; best run {:.1}); best so far {:.1} ± {:.1}; median {} episodes to within 5 %",
+        f(lp, &["cost_mean_over_runs"]),
+        f(lp, &["cost_std_over_runs"]),
+        lp["runs_with_a_fall"],
+        f(lp, &["best_run_cost_mean"]),
+        f(v, &["final_cost_mean"]),
+        f(v, &["final_cost_std"]),
+        v["episodes_to_5pct_of_final_median"],
+    )
+}
+
+fn evaluated(v: &Value) -> String {
+    format!(
+        "{:.1} ± {:.1}, {} of {} fell",
+        f(v, &["cost_mean"]),
+        f(v, &["cost_std"]),
+        v["fallen"],
+        v["rollouts"]
+    )
+}
+
+/// The settings of a generalisation that kept balance (noise-free, and in most noisy
+/// roll-outs), and the noisy fall rates.
+fn kept(v: &Value, key: &str) -> String {
+    let mut clean = vec![];
+    let mut rates = vec![];
+    for x in v["settings"].as_array().into_iter().flatten() {
+        let a = f(x, &[key]);
+        if x["noise_free"]["fallen"] == json!(false) {
+            clean.push(format!("{a}"));
+        }
+        rates.push(format!("{a}: {:.0} %", 100.0 * f(x, &["fall_rate"])));
+    }
+    format!(
+        "noise-free kept balance at {{{}}}; falls under σ = 10: {}",
+        clean.join(", "),
+        rates.join(", ")
+    )
+}
+
+/// The whole study; `reuse` keeps trainings already done.
+pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
+    let linear = evaluation(s, "balance_baseline_linear")?;
+    let extrinsic = evaluation(s, "balance_baseline_extrinsic")?;
+    let mut trained = vec![];
+    for name in TRAININGS {
+        trained.push(training(s, name, reuse)?);
+    }
+    let best = evaluation(s, "balance_evaluate")?;
+    let targets = generalization(s, "balance_generalize_targets")?;
+    let starts = generalization(s, "balance_generalize_starts")?;
+
+    let dips = best["variance_at_via_point_over_peak_before"]
+        .as_object()
+        .map(|m| {
+            m.iter()
+                .map(|(k, v)| format!("{k} {:.3}", v.as_f64().unwrap_or(f64::NAN)))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .unwrap_or_default();
+    let rows: Vec<[String; 3]> = vec![
+        [
+            "linear balance controller (LQR about upright)".into(),
+            "fails".into(),
+            evaluated(&linear),
+        ],
+        [
+            "AICO on the extrinsic cost (torque and joint limits known)".into(),
+            "fails".into(),
+            evaluated(&extrinsic),
+        ],
+        [
+            "PMP-CMA, F = 25 N s, σ = 10 N m (Fig. 9)".into(),
+            "451 ± 212 (20 runs)".into(),
+            learned(&trained[0]),
+        ],
+        [
+            "PMP-CMA, F = −25 N s (Fig. 13)".into(),
+            "227 ± 112".into(),
+            learned(&trained[1]),
+        ],
+        [
+            "variant: first via-point's velocities fixed at 0".into(),
+            "(the spec asks which is better)".into(),
+            learned(&trained[2]),
+        ],
+        [
+            "variant: within-phase weight κ = 0.01".into(),
+            "(the spec asks)".into(),
+            learned(&trained[3]),
+        ],
+        [
+            "best learned PMP (Fig. 7, 8)".into(),
+            "307".into(),
+            evaluated(&best),
+        ],
+        [
+            format!(
+                "variance at the via-point (t = {:.2} s) over its peak before (Fig. 7D)",
+                f(&best, &["via_point_time"])
+            ),
+            "dips".into(),
+            dips,
+        ],
+        [
+            "arm targets (Fig. 10)".into(),
+            "all of {3, 2.5, 2, 1.5, 1, 0.5, 0, −0.2, −0.4, −0.6}".into(),
+            kept(&targets, "arm_target"),
+        ],
+        [
+            "arm starts (Fig. 11)".into(),
+            "[−0.6, 0.5]".into(),
+            kept(&starts, "arm_start"),
+        ],
+    ];
+    let mut md = String::new();
+    let _ = writeln!(
+        md,
+        "# pmp: the balancing robot (paper section 4.2, PMP side)\n"
+    );
+    if s.quick {
+        let _ = writeln!(
+            md,
+            "**Quick run** (2 runs of 30 episodes, 5 roll-outs): a pipeline check, not the paper's figures.\n"
+        );
+    }
+    let _ = writeln!(
+        md,
+        "Made by pmp {} with `pmp reproduce --task balance`; every experiment's settings and seed are in its folder's `summary.json`.\n",
+        env!("CARGO_PKG_VERSION")
+    );
+    let _ = writeln!(md, "| experiment | paper | pmp |\n|---|---|---|");
+    for r in &rows {
+        let _ = writeln!(md, "| {} | {} | {} |", r[0], r[1], r[2]);
+    }
+    let root = OutDir::new(&s.out);
+    root.write_bytes("REPORT-balance.md", md.as_bytes())?;
+    let report = json!({
+        "rows": rows.iter().map(|r| json!({"experiment": r[0], "paper": r[1], "pmp": r[2]})).collect::<Vec<_>>(),
+        "quick": s.quick,
+        "provenance": Provenance::new("reproduce --task balance", 1),
+    });
+    root.write_json("report-balance.json", &report)?;
+    Ok(report)
+}
