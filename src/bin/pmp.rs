@@ -42,12 +42,10 @@ enum Command {
     Simulate(SimulateArgs),
 }
 
+/// The balancing task's start: the arm's angle and the push.
 #[derive(Args, Debug)]
-struct SimulateArgs {
-    /// The task (only balance has a simulator to replay).
-    #[arg(long, value_enum, default_value_t = TaskKind::Balance)]
-    task: TaskKind,
-    /// The arm's angle before the push (rad).
+struct PushArgs {
+    /// Balance: the arm's angle before the push (rad).
     #[arg(
         long,
         value_name = "A",
@@ -55,7 +53,7 @@ struct SimulateArgs {
         allow_negative_numbers = true
     )]
     arm_start: f64,
-    /// The push (N s); negative pushes the other way (Figure 13).
+    /// Balance: the push (N s); negative pushes the other way (Figure 13).
     #[arg(
         long,
         value_name = "F",
@@ -63,6 +61,15 @@ struct SimulateArgs {
         allow_negative_numbers = true
     )]
     force: f64,
+}
+
+#[derive(Args, Debug)]
+struct SimulateArgs {
+    /// The task (only balance has a simulator to replay).
+    #[arg(long, value_enum, default_value_t = TaskKind::Balance)]
+    task: TaskKind,
+    #[command(flatten)]
+    push: PushArgs,
     /// `zero` or a CSV of torques, one row per control step (T - 1 = 499), one column per
     /// joint (arm, hip, knee, ankle), optionally after a `t` column.
     #[arg(long, value_name = "FILE|zero", default_value = "zero")]
@@ -261,22 +268,8 @@ struct PlanArgs {
     /// Override the policy's within-phase state weight κ.
     #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
     kappa: Option<f64>,
-    /// Balance: the push (N s).
-    #[arg(
-        long,
-        value_name = "F",
-        default_value_t = 25.0,
-        allow_negative_numbers = true
-    )]
-    force: f64,
-    /// Balance: the arm's angle before the push.
-    #[arg(
-        long,
-        value_name = "A",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    arm_start: f64,
+    #[command(flatten)]
+    push: PushArgs,
     /// Balance: the arm's angle in the final (rest) via-point.
     #[arg(
         long,
@@ -420,8 +413,8 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
             a.policy.clone()
         };
         let task = pmp::tasks::BalanceTask {
-            force: a.force,
-            arm_start: a.arm_start,
+            force: a.push.force,
+            arm_start: a.push.arm_start,
             arm_target: a.arm_target,
             ..pmp::tasks::BalanceTask::default()
         };
@@ -536,8 +529,8 @@ fn simulate_cmd(a: SimulateArgs) -> Result<()> {
         );
     }
     let task = BalanceTask {
-        arm_start: a.arm_start,
-        force: a.force,
+        arm_start: a.push.arm_start,
+        force: a.push.force,
         ..BalanceTask::default()
     };
     task.validate().map_err(anyhow::Error::msg)?;

@@ -505,35 +505,63 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
             format!("{:.3} / {:.3}", max_err(&gds), max_err(&gdt)),
         ],
     ];
+    write_report(
+        &root,
+        "REPORT.md",
+        "# pmp: the via-point study (paper section 4.1)",
+        s.quick
+            .then_some("3 runs, a tenth of the episodes, 200 roll-outs"),
+        "pmp reproduce",
+        &rows,
+        "Figures: `figure3.png`, `figure4a.png`, `figure4b.png`, `figure5.png`; Table 1: `table1.csv`.",
+        json!({"t_test": {"welch_t": tw, "welch_p": pw, "paired_t": tp, "paired_p": pp}}),
+    )
+}
+
+/// Writes a study's `REPORT*.md` (a table of experiment, paper, pmp) and the same rows as
+/// JSON beside it (`report*.json`, with `extra`'s keys), and returns that JSON.
+#[allow(clippy::too_many_arguments)]
+pub fn write_report(
+    root: &OutDir,
+    file: &str,
+    title: &str,
+    quick: Option<&str>,
+    command: &str,
+    rows: &[[String; 3]],
+    footer: &str,
+    extra: Value,
+) -> Result<Value> {
     let mut md = String::new();
-    let _ = writeln!(md, "# pmp: the via-point study (paper section 4.1)\n");
-    if s.quick {
+    let _ = writeln!(md, "{title}\n");
+    if let Some(q) = quick {
         let _ = writeln!(
             md,
-            "**Quick run** (3 runs, a tenth of the episodes, 200 roll-outs): a pipeline check, not the paper's figures.\n"
+            "**Quick run** ({q}): a pipeline check, not the paper's figures.\n"
         );
     }
     let _ = writeln!(
         md,
-        "Made by pmp {} with `pmp reproduce`; every experiment's settings and seed are in its folder's `summary.json`.\n",
+        "Made by pmp {} with `{command}`; every experiment's settings and seed are in its folder's `summary.json`.\n",
         env!("CARGO_PKG_VERSION")
     );
     let _ = writeln!(md, "| experiment | paper | pmp |\n|---|---|---|");
-    for r in &rows {
+    for r in rows {
         let _ = writeln!(md, "| {} | {} | {} |", r[0], r[1], r[2]);
     }
-    let _ = writeln!(
-        md,
-        "\nFigures: `figure3.png`, `figure4a.png`, `figure4b.png`, `figure5.png`; Table 1: `table1.csv`."
-    );
-    root.write_bytes("REPORT.md", md.as_bytes())?;
-    let report = json!({
+    if !footer.is_empty() {
+        let _ = writeln!(md, "\n{footer}");
+    }
+    root.write_bytes(file, md.as_bytes())?;
+    let mut report = json!({
         "rows": rows.iter().map(|r| json!({"experiment": r[0], "paper": r[1], "pmp": r[2]})).collect::<Vec<_>>(),
-        "quick": s.quick,
-        "t_test": {"welch_t": tw, "welch_p": pw, "paired_t": tp, "paired_p": pp},
-        "provenance": Provenance::new("reproduce", 1),
+        "quick": quick.is_some(),
+        "provenance": Provenance::new(command, 1),
     });
-    root.write_json("report.json", &report)?;
+    if let (Some(m), Value::Object(e)) = (report.as_object_mut(), extra) {
+        m.extend(e);
+    }
+    let json_file = file.replace("REPORT", "report").replace(".md", ".json");
+    root.write_json(&json_file, &report)?;
     Ok(report)
 }
 

@@ -9,13 +9,12 @@
 //! down to check the pipeline, not the figures.
 
 use super::balance::{self, BalanceSettings};
-use super::reproduce::ReproduceSettings;
+use super::read_config;
+use super::reproduce::{ReproduceSettings, write_report};
 use super::train::{self, TrainSettings};
-use super::{Provenance, read_config};
 use crate::output::OutDir;
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The trainings of the study, by config name.
@@ -221,33 +220,14 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             kept(&starts, "arm_start"),
         ],
     ];
-    let mut md = String::new();
-    let _ = writeln!(
-        md,
-        "# pmp: the balancing robot (paper section 4.2, PMP side)\n"
-    );
-    if s.quick {
-        let _ = writeln!(
-            md,
-            "**Quick run** (2 runs of 30 episodes, 5 roll-outs): a pipeline check, not the paper's figures.\n"
-        );
-    }
-    let _ = writeln!(
-        md,
-        "Made by pmp {} with `pmp reproduce --task balance`; every experiment's settings and seed are in its folder's `summary.json`.\n",
-        env!("CARGO_PKG_VERSION")
-    );
-    let _ = writeln!(md, "| experiment | paper | pmp |\n|---|---|---|");
-    for r in &rows {
-        let _ = writeln!(md, "| {} | {} | {} |", r[0], r[1], r[2]);
-    }
-    let root = OutDir::new(&s.out);
-    root.write_bytes("REPORT-balance.md", md.as_bytes())?;
-    let report = json!({
-        "rows": rows.iter().map(|r| json!({"experiment": r[0], "paper": r[1], "pmp": r[2]})).collect::<Vec<_>>(),
-        "quick": s.quick,
-        "provenance": Provenance::new("reproduce --task balance", 1),
-    });
-    root.write_json("report-balance.json", &report)?;
-    Ok(report)
+    write_report(
+        &OutDir::new(&s.out),
+        "REPORT-balance.md",
+        "# pmp: the balancing robot (paper section 4.2, PMP side)",
+        s.quick.then_some("2 runs of 30 episodes, 5 roll-outs"),
+        "pmp reproduce --task balance",
+        &rows,
+        "Pictures: each experiment's folder (joint_angles.png, variance.png, torques.png, snapshots.png, movement.gif, learning_curve.png, generalize.png).",
+        json!({}),
+    )
 }
