@@ -12,7 +12,7 @@ use super::balance::{self, BalanceSettings};
 use super::read_config;
 use super::reproduce::{ReproduceSettings, write_report};
 use super::train::{self, TrainSettings};
-use crate::output::OutDir;
+use crate::output::{OutDir, plot};
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -144,6 +144,74 @@ fn kept(v: &Value, key: &str) -> String {
     )
 }
 
+/// A training's learning curve (mean and std over runs of the best cost so far) from its
+/// `learning_curve_summary.csv`, thinned to about 400 points evenly in log(episode).
+fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
+    let path = dir.join("learning_curve_summary.csv");
+    let mut rows =
+        csv::Reader::from_path(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut all = vec![];
+    for r in rows.records() {
+        let r = r.with_context(|| format!("malformed {}", path.display()))?;
+        let v = |i: usize| {
+            r.get(i)
+                .and_then(|x| x.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        };
+        all.push((v(0), v(1), v(2)));
+    }
+    let n = all.len().max(1);
+    let mut idx: Vec<usize> = (0..400)
+        .map(|i| ((n as f64).powf(i as f64 / 399.0) as usize).clamp(1, n) - 1)
+        .collect();
+    idx.dedup();
+    let pick: Vec<&(f64, f64, f64)> = idx.iter().filter_map(|&i| all.get(i)).collect();
+    Ok(plot::Band {
+        label: label.into(),
+        x: pick.iter().map(|p| p.0).collect(),
+        y: pick.iter().map(|p| p.1).collect(),
+        spread: Some(pick.iter().map(|p| p.2).collect()),
+    })
+}
+
+/// Figures 9 and 13 (PMP curves) side by side, with the spec's two variants.
+fn learning_figure(s: &ReproduceSettings, trained: &[Value]) -> Result<()> {
+    let labels = [
+        "PMP-CMA, F = 25",
+        "PMP-CMA, F = -25",
+        "via-point velocities fixed at 0",
+        "kappa = 0.01",
+    ];
+    let mut bands = vec![];
+    for (name, label) in TRAININGS.iter().zip(labels) {
+        let t: TrainSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
+        bands.push(curve(&retarget(&t.out_dir(), &s.out), label)?);
+    }
+    let runs = trained
+        .first()
+        .and_then(|v| v["runs"].as_array())
+        .map_or(0, |r| r.len());
+    let panel = |title: String, bands: Vec<plot::Band>| plot::Panel {
+        axes: plot::Axes {
+            title,
+            x_label: "episode (log scale)".into(),
+            y_label: "best cost so far (log scale)".into(),
+            log_y: true,
+            log_x: true,
+        },
+        bands,
+        background: vec![],
+        markers: vec![],
+    };
+    let f25 = vec![bands[0].clone(), bands[2].clone(), bands[3].clone()];
+    let panels = [
+        panel(format!("Figure 9: F = 25 N s ({runs} runs)"), f25),
+        panel("Figure 13: F = -25 N s".into(), vec![bands[1].clone()]),
+    ];
+    OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
+    Ok(())
+}
+
 /// The whole study; `reuse` keeps trainings already done.
 pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     let linear = evaluation(s, "balance_baseline_linear")?;
@@ -152,6 +220,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     for name in TRAININGS {
         trained.push(training(s, name, reuse)?);
     }
+    learning_figure(s, &trained)?;
     let best = evaluation(s, "balance_evaluate")?;
     let targets = generalization(s, "balance_generalize_targets")?;
     let starts = generalization(s, "balance_generalize_starts")?;
@@ -227,7 +296,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         s.quick.then_some("2 runs of 30 episodes, 5 roll-outs"),
         "pmp reproduce --task balance",
         &rows,
-        "Pictures: each experiment's folder (joint_angles.png, variance.png, torques.png, snapshots.png, movement.gif, learning_curve.png, generalize.png).",
+        "Learning curves: `figure9.png`. Pictures: each experiment's folder (joint_angles.png, variance.png, torques.png, snapshots.png, movement.gif, learning_curve.png, generalize.png).",
         json!({}),
     )
 }
