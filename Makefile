@@ -34,7 +34,7 @@ figures-quick: build
 # The balancing robot (section 4.2, PMP side), from the configs experiments/balance_*.toml:
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
-# ours. Long: about 1 h 20 min on 2 cores (the 20 runs of 2000 episodes take about 50
+# ours. Long: about 1 h 20 min on 2 cores (the 20 runs of 2000 episodes take about 55
 # minutes). `pmp reproduce --task balance --reuse` keeps trainings already done.
 figures-balance: build
 	$(PMP) reproduce --task balance --experiments experiments --out results
