@@ -335,14 +335,16 @@ fn aico_on_the_extrinsic_cost_falls_under_the_task_noise() {
 }
 
 /// A new arm start is not an equilibrium: the planner's first guess holds the posture
-/// with the gravity torques. The hand-set example then keeps balance (noise-free) from
-/// arm starts across Figure 11's range.
+/// with the gravity torques. With the joint ranges known to it as well (eq. 2's `c_p`),
+/// the hand-set example keeps balance (noise-free) from arm starts across Figure 11's
+/// range; without them it plans through a fall at 0.5.
 #[test]
 fn the_planner_keeps_balance_from_new_arm_starts() {
     for a in [0.5, -0.6] {
         let task = BalanceTask {
             arm_start: a,
             noise: 0.0,
+            joint_limit_stiffness: pmp::tasks::balance::JOINT_LIMIT_STIFFNESS,
             ..BalanceTask::default()
         };
         let plan = BalancePmp::upright_example(&task)

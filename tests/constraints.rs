@@ -48,7 +48,10 @@ fn check_model<C: StageCost<8, 4>>(cost: &C, k: usize, x: &State, u: &Vector4<f6
 
 #[test]
 fn the_constrained_cost_hands_the_planner_its_own_derivatives() {
-    let task = BalanceTask::default();
+    let task = BalanceTask {
+        joint_limit_stiffness: pmp::tasks::balance::JOINT_LIMIT_STIFFNESS,
+        ..BalanceTask::default()
+    };
     let pmp = BalancePmp::upright_example(&task);
     let cost = task.constrained(pmp.cost(&task, 0.0), 10.0);
     // Inside every limit, on a via-point step and on an ordinary one.

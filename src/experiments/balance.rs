@@ -38,6 +38,8 @@ pub struct BalanceSettings {
     pub arm_start: f64,
     /// The ankle's valid range is `[-ankle_range, ankle_range]` (rad).
     pub ankle_range: f64,
+    /// The planner's joint-limit stiffness (0: off; see `BalanceTask`).
+    pub joint_limit_stiffness: f64,
     /// The seed of the roll-out noise.
     pub seed: u64,
     /// Generalisation: final arm angles (Figure 10).
@@ -59,6 +61,7 @@ impl Default for BalanceSettings {
             force: 25.0,
             arm_start: 0.0,
             ankle_range: BalanceTask::default().valid[3][1],
+            joint_limit_stiffness: 0.0,
             seed: 1,
             arm_target: vec![],
             arm_starts: vec![],
@@ -74,6 +77,7 @@ impl BalanceSettings {
             noise: self.noise,
             force: self.force,
             arm_start: self.arm_start,
+            joint_limit_stiffness: self.joint_limit_stiffness,
             ..BalanceTask::default()
         }
         .with_ankle_range(self.ankle_range);

@@ -241,7 +241,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             evaluated(&linear),
         ],
         [
-            "AICO on the extrinsic cost (torque and joint limits known)".into(),
+            "AICO on the extrinsic cost (torque limits known)".into(),
             "fails".into(),
             evaluated(&extrinsic),
         ],

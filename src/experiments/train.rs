@@ -73,6 +73,8 @@ pub struct TrainSettings {
     pub ankle_range: f64,
     /// Balance: learn the first via-point's velocities (else they are fixed at 0).
     pub via_velocities: bool,
+    /// Balance: the planner's joint-limit stiffness (0: off; see `BalanceTask`).
+    pub joint_limit_stiffness: f64,
     /// Independent learning runs.
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
@@ -106,6 +108,7 @@ impl Default for TrainSettings {
             force: 25.0,
             ankle_range: BalanceTask::default().valid[3][1],
             via_velocities: true,
+            joint_limit_stiffness: 0.0,
             runs: 15,
             episodes: 2000,
             rollouts_per_eval: None,
@@ -273,6 +276,7 @@ pub fn balance_objective(settings: &TrainSettings) -> Result<BalanceObjective> {
     let task = BalanceTask {
         noise: settings.noise(),
         force: settings.force,
+        joint_limit_stiffness: settings.joint_limit_stiffness,
         ..BalanceTask::default()
     }
     .with_ankle_range(settings.ankle_range);

@@ -29,11 +29,12 @@ pub const JOINTS: [&str; 4] = ["arm", "hip", "knee", "ankle"];
 /// the plan should not graze a fall; small enough that the arm target 3 of Figure 10 stays
 /// inside the arm's bound 3.14.
 pub const JOINT_LIMIT_MARGIN: f64 = 0.05;
-/// The stiffness of the planner's pull back inside the joint ranges (per rad² and step).
-/// Measured on Figure 11's arm starts with the policy learned before the joint limits
-/// existed (noise-free roll-outs): 0 (no limits) plans through a fallen posture at 0.5;
-/// 1 keeps balance over [-0.6, 0.5]; 100, 1e4 and 1e6 fall or cost 20-1000x more at
-/// -0.6, where stiff pulls on the early sweeps' trajectories trap the line search.
+/// A stiffness of the planner's pull back inside the joint ranges (per rad² and step) that
+/// works when it is switched on ([`BalanceTask::joint_limit_stiffness`]). Measured on
+/// Figure 11's arm starts with a policy learned without it (noise-free roll-outs): 0 plans
+/// through a fallen posture at 0.5; 1 keeps balance over [-0.6, 0.5]; 100, 1e4 and 1e6
+/// fall or cost 20-1000x more at -0.6, where stiff pulls on the early sweeps' trajectories
+/// trap the line search.
 pub const JOINT_LIMIT_STIFFNESS: f64 = 1.0;
 
 /// A cost with the balancing task's known constraints.
@@ -80,6 +81,13 @@ pub struct BalanceTask {
     pub r_velocity: f64,
     /// H_E (5e-6).
     pub h_control: f64,
+    /// The stiffness of the planner's joint-limit pull (see [`Self::constrained`]); 0, the
+    /// default, leaves the joint ranges to learning. Measured (20 runs of 2000 episodes,
+    /// seed 1): with [`JOINT_LIMIT_STIFFNESS`] CMA-ES learns plans that swing the arm up to
+    /// the planner's bound just inside -3.14, and the noise carries it over: every run's
+    /// learned policy fell in 1-38 % of 100 noisy roll-outs (mean cost 3.6e5), where
+    /// without the pull the learned policies keep balance.
+    pub joint_limit_stiffness: f64,
 }
 
 impl Default for BalanceTask {
@@ -103,6 +111,7 @@ impl Default for BalanceTask {
             r_angle: 1e3,
             r_velocity: 10.0,
             h_control: 5e-6,
+            joint_limit_stiffness: 0.0,
         }
     }
 }
@@ -256,7 +265,7 @@ impl BalanceTask {
 
     /// `inner` with the task's known constraints `c_p` (paper eq. 2): the torque limits
     /// (stiffness `torque_stiffness`) and the valid joint ranges (see
-    /// [`Self::planner_joint_limits`], stiffness [`JOINT_LIMIT_STIFFNESS`]).
+    /// [`Self::planner_joint_limits`], stiffness [`Self::joint_limit_stiffness`]).
     pub fn constrained<C>(&self, inner: C, torque_stiffness: f64) -> Constrained<C> {
         let (lo, hi) = self.planner_joint_limits();
         StateLimited {
@@ -267,7 +276,7 @@ impl BalanceTask {
             },
             lo,
             hi,
-            stiffness: JOINT_LIMIT_STIFFNESS,
+            stiffness: self.joint_limit_stiffness,
         }
     }
 
