@@ -34,6 +34,8 @@ pub struct Assessment {
     pub falls: usize,
     /// Roll-outs.
     pub rollouts: usize,
+    /// Which candidate of a run this is.
+    pub source: &'static str,
 }
 
 /// The via-point task learned with a PMP or a DMP.
@@ -281,6 +283,7 @@ impl BalanceObjective {
                 cost_std: 0.0,
                 falls: rollouts,
                 rollouts,
+                source: "search mean",
             };
         };
         let runs: Vec<(f64, bool)> = (0..rollouts)
@@ -299,6 +302,7 @@ impl BalanceObjective {
             cost_std,
             falls: runs.iter().filter(|r| r.1).count(),
             rollouts,
+            source: "search mean",
         }
     }
 
