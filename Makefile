@@ -34,8 +34,8 @@ figures-quick: build
 # The balancing robot (section 4.2, PMP side), from the configs experiments/balance_*.toml:
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
-# ours. Long: about 1 h 20 min on 2 cores (the 20 runs of 2000 episodes take about 55
-# minutes). `pmp reproduce --task balance --reuse` keeps trainings already done.
+# ours. Long: about 35 minutes on 2 cores (the 10 runs of 1000 episodes, 10 roll-outs per
+# evaluation, take 15). `pmp reproduce --task balance --reuse` keeps trainings already done.
 figures-balance: build
 	$(PMP) reproduce --task balance --experiments experiments --out results
 
@@ -59,6 +59,8 @@ docs-images: figures
 	-cp results/evaluate-balance-pmp/snapshots.png docs/img/balance_snapshots.png
 	-cp results/evaluate-balance-pmp/movement.gif docs/img/balance_movement.gif
 	-cp results/generalize-balance-arm-targets/generalize.png docs/img/balance_arm_targets.png
+	-cp results/generalize-balance-arm-starts/generalize.png docs/img/balance_arm_starts.png
+	-cp results/figure9.png docs/img/balance_figure9.png
 
 clean:
 	$(CARGO) clean

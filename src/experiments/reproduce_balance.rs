@@ -101,13 +101,21 @@ fn f(v: &Value, path: &[&str]) -> f64 {
 
 /// One training's row: its learned policies over 100 roll-outs each, and the episodes.
 fn learned(v: &Value) -> String {
+    let runs = v["runs"].as_array().cloned().unwrap_or_default();
+    let costs: Vec<f64> = runs
+        .iter()
+        .map(|r| f(r, &["assessed", "cost_mean"]))
+        .collect();
+    let median = crate::output::median(&costs).unwrap_or(f64::NAN);
+    let sound = runs
+        .iter()
+        .filter(|r| r["assessed"]["falls"] == json!(0))
+        .count();
     let lp = &v["learned_policies"];
-    let runs = v["runs"].as_array().map_or(0, |r| r.len());
     format!(
-        "{:.1} ± {:.1} over {runs} runs ({} with a fall in 100 roll-outs; best run {:.1}); best so far {:.1} ± {:.1}; median {} episodes to within 5 %",
+        "learned policies (100 roll-outs each): median {median:.1} over {} runs, {sound} never fell, mean {:.3e}; best run {:.1}. Best so far {:.1} ± {:.1}; median {} episodes to within 5 %",
+        runs.len(),
         f(lp, &["cost_mean_over_runs"]),
-        f(lp, &["cost_std_over_runs"]),
-        lp["runs_with_a_fall"],
         f(lp, &["best_run_cost_mean"]),
         f(v, &["final_cost_mean"]),
         f(v, &["final_cost_std"]),
