@@ -66,15 +66,21 @@ fn main() {
                 .total(),
         );
     });
-    median_time("balance learning episode (plan + roll-out)", 20, || {
-        let p = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
-        black_box(
-            btask
-                .rollout(|k, x| p.controller.control(k, x), &mut br)
-                .cost
-                .total(),
-        );
-    });
+    median_time(
+        "balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)",
+        20,
+        || {
+            let p = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
+            for _ in 0..10 {
+                black_box(
+                    btask
+                        .rollout(|k, x| p.controller.control(k, x), &mut br)
+                        .cost
+                        .total(),
+                );
+            }
+        },
+    );
     for n in [8usize, 48] {
         let mut es = CmaEs::new(
             DVector::from_element(n, 0.5),
