@@ -195,11 +195,7 @@ fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>)
             .collect();
         let n = r.settings.episodes;
         max_ep = max_ep.max(n as f64);
-        // Thin the curve to at most 400 points, evenly in log(episode).
-        let mut idx: Vec<usize> = (0..400)
-            .map(|i| ((n as f64).powf(i as f64 / 399.0) as usize).clamp(1, n) - 1)
-            .collect();
-        idx.dedup();
+        let idx = log_thinned(n);
         let (ys, sds): (Vec<f64>, Vec<f64>) = idx
             .iter()
             .map(|&e| mean_std(&bests.iter().map(|b| b[e]).collect::<Vec<_>>()))
@@ -219,6 +215,11 @@ fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>)
             spread: None,
         });
     }
+    learning_panel(title, bands)
+}
+
+/// A learning-curve panel: best cost so far against episodes, both on log scales.
+pub fn learning_panel(title: &str, bands: Vec<plot::Band>) -> plot::Panel {
     plot::Panel {
         axes: plot::Axes {
             title: title.into(),
@@ -231,6 +232,16 @@ fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>)
         background: vec![],
         markers: vec![],
     }
+}
+
+/// About 400 of the indices `0..n`, evenly in log(index + 1): a learning curve thinned.
+pub fn log_thinned(n: usize) -> Vec<usize> {
+    let n = n.max(1);
+    let mut idx: Vec<usize> = (0..400)
+        .map(|i| ((n as f64).powf(i as f64 / 399.0) as usize).clamp(1, n) - 1)
+        .collect();
+    idx.dedup();
+    idx
 }
 
 fn generalize_panel(r: &[SettingResult], title: &str) -> plot::Panel {

@@ -10,7 +10,7 @@
 
 use super::balance::{self, BalanceSettings};
 use super::read_config;
-use super::reproduce::{ReproduceSettings, write_report};
+use super::reproduce::{ReproduceSettings, learning_panel, log_thinned, write_report};
 use super::train::{self, TrainSettings};
 use crate::output::{OutDir, plot};
 use anyhow::{Context, Result};
@@ -168,12 +168,10 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
         };
         all.push((v(0), v(1), v(2)));
     }
-    let n = all.len().max(1);
-    let mut idx: Vec<usize> = (0..400)
-        .map(|i| ((n as f64).powf(i as f64 / 399.0) as usize).clamp(1, n) - 1)
+    let pick: Vec<&(f64, f64, f64)> = log_thinned(all.len())
+        .iter()
+        .filter_map(|&i| all.get(i))
         .collect();
-    idx.dedup();
-    let pick: Vec<&(f64, f64, f64)> = idx.iter().filter_map(|&i| all.get(i)).collect();
     Ok(plot::Band {
         label: label.into(),
         x: pick.iter().map(|p| p.0).collect(),
@@ -199,22 +197,10 @@ fn learning_figure(s: &ReproduceSettings, trained: &[Value]) -> Result<()> {
         .first()
         .and_then(|v| v["runs"].as_array())
         .map_or(0, |r| r.len());
-    let panel = |title: String, bands: Vec<plot::Band>| plot::Panel {
-        axes: plot::Axes {
-            title,
-            x_label: "episode (log scale)".into(),
-            y_label: "best cost so far (log scale)".into(),
-            log_y: true,
-            log_x: true,
-        },
-        bands,
-        background: vec![],
-        markers: vec![],
-    };
     let f25 = vec![bands[0].clone(), bands[2].clone(), bands[3].clone()];
     let panels = [
-        panel(format!("Figure 9: F = 25 N s ({runs} runs)"), f25),
-        panel("Figure 13: F = -25 N s".into(), vec![bands[1].clone()]),
+        learning_panel(&format!("Figure 9: F = 25 N s ({runs} runs)"), f25),
+        learning_panel("Figure 13: F = -25 N s", vec![bands[1].clone()]),
     ];
     OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
     Ok(())
