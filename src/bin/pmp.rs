@@ -188,7 +188,7 @@ struct TrainArgs {
     /// Episodes (evaluated parameter vectors) per run [default: 2000].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     episodes: Option<usize>,
-    /// Roll-outs averaged per evaluation [default: 20 with noise, 1 without].
+    /// Roll-outs averaged per evaluation [default: via-point 20 with noise, 1 without; balance 10].
     #[arg(long, value_name = "K", allow_negative_numbers = true)]
     rollouts_per_eval: Option<usize>,
     /// Seed of every random stream [default: 1].

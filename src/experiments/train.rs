@@ -79,7 +79,8 @@ pub struct TrainSettings {
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
     pub episodes: usize,
-    /// Roll-outs averaged per evaluation; `None`: 20 with noise, 1 without (the paper's).
+    /// Roll-outs averaged per evaluation; `None`: via-point 20 with noise, 1 without (the
+    /// paper's); balance 10 (with 1, CMA-ES learns policies on the edge of falling).
     pub rollouts_per_eval: Option<usize>,
     /// The seed of every random stream.
     pub seed: u64,
@@ -128,7 +129,8 @@ impl TrainSettings {
     pub fn rollouts(&self) -> usize {
         self.rollouts_per_eval.unwrap_or(match self.task {
             TaskKind::ViaPoint if self.noise() > 0.0 => 20,
-            _ => 1,
+            TaskKind::ViaPoint => 1,
+            TaskKind::Balance => 10,
         })
     }
 
