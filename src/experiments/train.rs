@@ -458,7 +458,7 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         }
     });
     bar.finish_and_clear();
-    let runs: Vec<RunResult> = results
+    let mut runs: Vec<RunResult> = results
         .into_inner()
         .expect("no worker panics")
         .into_iter()
@@ -468,7 +468,6 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     // final mean and its best evaluated point. Measured (10 runs of 1000 episodes, one
     // roll-out per evaluation): the final mean fell in most roll-outs in 6 runs and the
     // best point in 2 of those (and 5-43 % in the other 4), so neither alone is the run's result.
-    let mut runs = runs;
     let assessed = balance.as_ref().map(|b| {
         runs.iter_mut()
             .map(|r| {
