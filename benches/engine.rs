@@ -8,7 +8,7 @@ use pmp::planner::AicoSettings;
 use pmp::primitives::ViaPointPmp;
 use pmp::rng;
 use pmp::search::{CmaEs, CmaSettings, Optimizer};
-use pmp::tasks::ViaPointTask;
+use pmp::tasks::{Task, ViaPointTask};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -48,7 +48,7 @@ fn main() {
     // The balancing robot: one 500-step plan, one roll-out, one learning episode.
     let btask = pmp::tasks::BalanceTask::default();
     let bpmp = pmp::primitives::BalancePmp::upright_example(&btask);
-    let bset = pmp::experiments::objective::BalanceObjective::planner_settings();
+    let bset = pmp::primitives::BalancePmpPrimitive::planner_settings();
     let bplan = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
     println!(
         "balance plan: {} sweeps, converged {}",
@@ -59,12 +59,7 @@ fn main() {
     });
     let mut br = rng::stream(2, &[]);
     median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
-        black_box(
-            btask
-                .rollout(|k, x| bplan.controller.control(k, x), &mut br)
-                .cost
-                .total(),
-        );
+        black_box(btask.rollout(&bplan.controller, &mut br).cost.total());
     });
     median_time(
         "balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)",
@@ -72,15 +67,23 @@ fn main() {
         || {
             let p = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
             for _ in 0..10 {
-                black_box(
-                    btask
-                        .rollout(|k, x| p.controller.control(k, x), &mut br)
-                        .cost
-                        .total(),
-                );
+                black_box(btask.rollout(&p.controller, &mut br).cost.total());
             }
         },
     );
+    // The balancing DMP: a learning episode is 10 roll-outs of the tracked trajectory
+    // (torque-limited inverse dynamics at every step), no plan.
+    {
+        use pmp::primitives::{BalanceDmp, Primitive};
+        let dmp = BalanceDmp::new(&btask);
+        let theta = dmp.initial(&btask);
+        median_time("balance DMP learning episode (10 roll-outs)", 20, || {
+            let c = dmp.controller(&theta, &btask).unwrap();
+            for _ in 0..10 {
+                black_box(btask.rollout(&*c, &mut br).cost.total());
+            }
+        });
+    }
     for n in [8usize, 48] {
         let mut es = CmaEs::new(
             DVector::from_element(n, 0.5),

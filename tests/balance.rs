@@ -4,7 +4,7 @@ use pmp::planner::AicoSettings;
 use pmp::planner::aico::LinearisationPoint;
 use pmp::primitives::BalancePmp;
 use pmp::rng;
-use pmp::tasks::BalanceTask;
+use pmp::tasks::{BalanceTask, Task};
 use std::process::Command;
 
 fn settings() -> AicoSettings {
@@ -62,7 +62,10 @@ fn a_fall_ends_the_roll_out_and_costs_the_falling_term() {
         noise: 0.0,
         ..BalanceTask::default()
     };
-    let r = task.rollout(|_, _| nalgebra::Vector4::zeros(), &mut rng::stream(0, &[]));
+    let r = task.rollout(
+        &|_: usize, _: &pmp::tasks::balance::State| nalgebra::Vector4::zeros(),
+        &mut rng::stream(0, &[]),
+    );
     assert!(r.fallen && r.t_s < task.horizon);
     let last = r.states.last().unwrap();
     assert!(!task.fallen(last));
@@ -296,11 +299,8 @@ fn a_linear_balance_controller_needs_the_torques_the_limits_forbid() {
         let plan = Baseline::Linear.plan(task).unwrap();
         (0..5u64)
             .filter(|&i| {
-                task.rollout(
-                    |k, x| plan.controller.control(k, x),
-                    &mut rng::stream(7, &[i]),
-                )
-                .fallen
+                task.rollout(&plan.controller, &mut rng::stream(7, &[i]))
+                    .fallen
             })
             .count()
     };
@@ -324,11 +324,8 @@ fn aico_on_the_extrinsic_cost_falls_under_the_task_noise() {
     let plan = Baseline::Extrinsic.plan(&task).unwrap();
     let falls = (0..20u64)
         .filter(|&i| {
-            task.rollout(
-                |k, x| plan.controller.control(k, x),
-                &mut rng::stream(3, &[i]),
-            )
-            .fallen
+            task.rollout(&plan.controller, &mut rng::stream(3, &[i]))
+                .fallen
         })
         .count();
     assert!(falls > 10, "only {falls} of 20 roll-outs fell");
@@ -344,16 +341,13 @@ fn the_planner_keeps_balance_from_new_arm_starts() {
         let task = BalanceTask {
             arm_start: a,
             noise: 0.0,
-            joint_limit_stiffness: pmp::tasks::balance::JOINT_LIMIT_STIFFNESS,
+            joint_limit_stiffness: pmp::primitives::balance_pmp::JOINT_LIMIT_STIFFNESS,
             ..BalanceTask::default()
         };
         let plan = BalancePmp::upright_example(&task)
             .plan(&task, 0.0, 10.0, &settings())
             .unwrap();
-        let r = task.rollout(
-            |k, x| plan.controller.control(k, x),
-            &mut rng::stream(0, &[]),
-        );
+        let r = task.rollout(&plan.controller, &mut rng::stream(0, &[]));
         assert!(!r.fallen, "arm start {a}: fell at t_s = {}", r.t_s);
     }
 }

@@ -49,11 +49,11 @@ fn check_model<C: StageCost<8, 4>>(cost: &C, k: usize, x: &State, u: &Vector4<f6
 #[test]
 fn the_constrained_cost_hands_the_planner_its_own_derivatives() {
     let task = BalanceTask {
-        joint_limit_stiffness: pmp::tasks::balance::JOINT_LIMIT_STIFFNESS,
+        joint_limit_stiffness: pmp::primitives::balance_pmp::JOINT_LIMIT_STIFFNESS,
         ..BalanceTask::default()
     };
     let pmp = BalancePmp::upright_example(&task);
-    let cost = task.constrained(pmp.cost(&task, 0.0), 10.0);
+    let cost = pmp::primitives::balance_pmp::constrained(&task, pmp.cost(&task, 0.0), 10.0);
     // Inside every limit, on a via-point step and on an ordinary one.
     let inside = State::from([0.3, -0.4, 0.5, 0.1, 1.0, -2.0, 0.5, 0.2]);
     let u_in = Vector4::new(30.0, -100.0, 80.0, 20.0);
@@ -75,9 +75,9 @@ fn the_constrained_cost_hands_the_planner_its_own_derivatives() {
     );
     assert_eq!(a, b);
     // Outside they add exactly k (x - bound)² and k (|u| - L)².
-    let (lo, hi) = task.planner_joint_limits();
+    let (lo, hi) = pmp::primitives::balance_pmp::planner_joint_limits(&task);
     let want = inner.cost(3, &outside, Some(&u_out))
-        + pmp::tasks::balance::JOINT_LIMIT_STIFFNESS
+        + pmp::primitives::balance_pmp::JOINT_LIMIT_STIFFNESS
             * ((2.5 - hi[1]).powi(2) + (-0.9 - lo[3]).powi(2))
         + 10.0 * ((300.0f64 - 250.0).powi(2) + (95.0f64 - 70.0).powi(2));
     let got = cost.cost(3, &outside, Some(&u_out));

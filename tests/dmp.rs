@@ -7,7 +7,7 @@ use pmp::experiments::train::{self, Algorithm, TrainSettings, best_so_far, episo
 use pmp::output::mean_std;
 use pmp::primitives::{ViaPointPmp, ViaPointPolicy};
 use pmp::rng::{self, purpose};
-use pmp::tasks::ViaPointTask;
+use pmp::tasks::{Task, ViaPointTask};
 
 fn costs(policy: &ViaPointPolicy, task: &ViaPointTask) -> Vec<f64> {
     let c = policy.controller(task).unwrap();

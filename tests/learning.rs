@@ -5,7 +5,7 @@ use pmp::output::median;
 use pmp::planner::AicoSettings;
 use pmp::primitives::ViaPointPmp;
 use pmp::rng::{self, purpose};
-use pmp::tasks::ViaPointTask;
+use pmp::tasks::{Task, ViaPointTask};
 
 #[test]
 fn noise_free_learning_reaches_the_optimum() {

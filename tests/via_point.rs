@@ -3,7 +3,7 @@
 use pmp::planner::AicoSettings;
 use pmp::primitives::ViaPointPmp;
 use pmp::rng;
-use pmp::tasks::ViaPointTask;
+use pmp::tasks::{Task, ViaPointTask};
 
 fn noise_free() -> ViaPointTask {
     ViaPointTask {
@@ -14,13 +14,13 @@ fn noise_free() -> ViaPointTask {
 
 #[test]
 fn exact_optimum_is_the_papers() {
-    let (_, c0) = noise_free().optimum().unwrap();
+    let (_, c0) = pmp::experiments::optimal::optimum(&noise_free()).unwrap();
     assert!((c0 - 639.6).abs() < 0.05, "noise-free optimum {c0}");
     // With noise the spec's 1164 +- 571 is a mean over 1000 roll-outs (standard error
     // about 18); the exact expectation computed here must lie within two of them, and no
     // other controller (the hand-set PMP among them) may beat it.
     let task = ViaPointTask::default();
-    let (_, c20) = task.optimum().unwrap();
+    let (_, c20) = pmp::experiments::optimal::optimum(&task).unwrap();
     assert!(
         (c20 - 1164.0).abs() < 2.0 * 571.0 / 1000f64.sqrt(),
         "sigma = 20 optimum {c20}"

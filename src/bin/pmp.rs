@@ -182,10 +182,11 @@ struct TrainArgs {
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_negative_numbers = true)]
     ankle_range: Option<f64>,
-    /// Independent learning runs [default: 15].
+    /// Independent learning runs [default: via-point 15, balance 10].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     runs: Option<usize>,
-    /// Episodes (evaluated parameter vectors) per run [default: 2000].
+    /// Episodes (evaluated parameter vectors) per run [default: via-point 2000, balance
+    /// 1000; a balance PMP episode takes about 0.1 s, so 10 x 1000 about 8 min on 2 cores].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     episodes: Option<usize>,
     /// Roll-outs averaged per evaluation [default: via-point 20 with noise, 1 without; balance 10].
@@ -305,9 +306,9 @@ fn finish(summary: serde_json::Value, common: &Common, dir: &OutDir) -> Result<(
 }
 
 fn train_cmd(a: TrainArgs) -> Result<()> {
-    let mut s: train::TrainSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => train::TrainSettings::default(),
+    let mut s = match &a.config {
+        Some(p) => train::TrainSettings::from_config(p, a.task)?,
+        None => train::TrainSettings::for_task(a.task.unwrap_or(TaskKind::ViaPoint)),
     };
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
     set!(
@@ -375,14 +376,26 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
             arm_start,
             ankle_range
         );
-        experiments::require_available(TaskKind::Balance, s.method)?;
+        if a.kappa.is_some() {
+            anyhow::bail!(
+                "--kappa applies to the via-point task; a balance policy file carries its own κ"
+            );
+        }
+        if a.policy.is_none() && a.config.is_none() {
+            s.policy = balance::default_policy(s.method).to_string();
+        }
         let e = balance::evaluate(&s)?;
+        // One rule: results/evaluate-balance-<method>, a baseline under its own name.
+        let label = match balance::Baseline::from_name(&s.policy) {
+            Some(_) => s.policy.clone(),
+            None => s.method.to_string(),
+        };
         let dir = OutDir::new(
             a.common
                 .out
                 .clone()
                 .or(s.out.clone())
-                .unwrap_or_else(|| PathBuf::from("results/evaluate-balance-pmp")),
+                .unwrap_or_else(|| PathBuf::from(format!("results/evaluate-balance-{label}"))),
         );
         let summary = balance::write_evaluation(&s, &e, &dir)?;
         return finish(summary, &a.common, &dir);
@@ -461,14 +474,18 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
         if let Some(v) = a.arm_start.clone() {
             s.arm_starts = v;
         }
-        experiments::require_available(TaskKind::Balance, s.method)?;
-        let dir = OutDir::new(
-            a.common
-                .out
-                .clone()
-                .or(s.out.clone())
-                .unwrap_or_else(|| PathBuf::from("results/generalize-balance-pmp")),
-        );
+        if a.start.is_some() || a.target.is_some() {
+            anyhow::bail!(
+                "--start and --target belong to the via-point task; the robot takes --arm-start and --arm-target"
+            );
+        }
+        if a.policy.is_none() && a.config.is_none() {
+            s.policy = balance::default_policy(s.method).to_string();
+        }
+        let dir =
+            OutDir::new(a.common.out.clone().or(s.out.clone()).unwrap_or_else(|| {
+                PathBuf::from(format!("results/generalize-balance-{}", s.method))
+            }));
         let summary = balance::generalize(&s, &dir)?;
         return finish(summary, &a.common, &dir);
     }

@@ -176,6 +176,12 @@ impl FourLink {
         chain(self.rnea(&chain(*q), &[0.0; 4], &[0.0; 4], self.gravity))
     }
 
+    /// The bias torques `C(q, q̇) q̇ + g(q)` (paper order): what the joints need for zero
+    /// acceleration, so that `M q̈ = τ - bias`.
+    pub fn bias_torques(&self, q: &[f64; 4], qd: &[f64; 4]) -> [f64; 4] {
+        chain(self.rnea(&chain(*q), &chain(*qd), &[0.0; 4], self.gravity))
+    }
+
     /// The mass matrix in paper order.
     pub fn mass(&self, q: &[f64; 4]) -> SMatrix<f64, 4, 4> {
         let m = self.mass_matrix(&chain(*q));

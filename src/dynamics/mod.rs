@@ -47,6 +47,58 @@ pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
     }
 }
 
+/// A policy on a plant: the command `u = π(k, x)` at control step `k` (0-based) in state
+/// `x`. The planner's time-varying feedback (paper eq. 5) is one; a DMP tracked by
+/// inverse dynamics is another; any closure `Fn(usize, &x) -> u` is one too.
+pub trait Controller<const NX: usize, const NU: usize>: Sync {
+    /// The command at step `k` in state `x`.
+    fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU>;
+}
+
+impl<F, const NX: usize, const NU: usize> Controller<NX, NU> for F
+where
+    F: Fn(usize, &SVector<f64, NX>) -> SVector<f64, NU> + Sync,
+{
+    #[inline]
+    fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        self(k, x)
+    }
+}
+
+/// A time-varying linear feedback controller `u_t = O_t x_t + o_t` (paper eq. 5).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinearFeedback<const NX: usize, const NU: usize> {
+    /// `O_t` for t = 1 .. T-1.
+    pub gains: Vec<SMatrix<f64, NU, NX>>,
+    /// `o_t` for t = 1 .. T-1.
+    pub offsets: Vec<SVector<f64, NU>>,
+}
+
+impl<const NX: usize, const NU: usize> Controller<NX, NU> for LinearFeedback<NX, NU> {
+    #[inline]
+    fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        LinearFeedback::control(self, k, x)
+    }
+}
+
+impl<const NX: usize, const NU: usize> LinearFeedback<NX, NU> {
+    /// The control at step `k` (0-based) for state `x`.
+    #[inline]
+    pub fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
+        self.gains[k] * x + self.offsets[k]
+    }
+
+    /// The number of control steps, T - 1.
+    pub fn len(&self) -> usize {
+        self.gains.len()
+    }
+
+    /// True when there is no control step.
+    pub fn is_empty(&self) -> bool {
+        self.gains.is_empty()
+    }
+}
+
 /// Continuous dynamics `xdot = F(x, u)` with analytic Jacobians.
 pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
     /// The state derivative.

@@ -1,22 +1,97 @@
 //! The balancing task's experiments (paper section 4.2): `evaluate`, `plan` and
 //! `generalize` for a learned PMP, with the pictures of Figures 7, 8, 10, 11 and 14.
 
-use super::objective::BalanceObjective;
 use super::policy::PolicyFile;
 use super::simulate::write_trajectory;
 use super::{MethodKind, Provenance, TaskKind};
+use crate::dynamics::Controller;
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::planner::Plan;
-use crate::primitives::BalancePmp;
+use crate::primitives::balance_pmp::{constrained, extrinsic_stage_cost};
+use crate::primitives::{BalanceDmp, BalancePmp, BalancePmpPrimitive, Primitive};
 use crate::rng::{self, purpose};
+use crate::tasks::Task;
 use crate::tasks::balance::{BalanceRollout, BalanceTask, COST_LABELS, JOINTS};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
-/// Where `train --task balance` leaves its best policy, the default policy elsewhere.
+/// Where `train --task balance` leaves its best PMP, the default policy elsewhere.
 pub const DEFAULT_POLICY: &str = "results/train-balance-pmp-cma/best_policy.json";
+/// Where `train --task balance --method dmp` leaves its best DMP.
+pub const DEFAULT_DMP_POLICY: &str = "results/train-balance-dmp-cma/best_policy.json";
+
+/// The default policy file of a method.
+pub fn default_policy(method: MethodKind) -> &'static str {
+    match method {
+        MethodKind::Pmp => DEFAULT_POLICY,
+        MethodKind::Dmp => DEFAULT_DMP_POLICY,
+    }
+}
+
+/// A learned balancing policy of either primitive.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BalancePolicy {
+    /// A PMP and its within-phase weight κ.
+    Pmp {
+        /// The parameters.
+        pmp: BalancePmp,
+        /// κ.
+        kappa: f64,
+    },
+    /// A DMP's 48 parameters.
+    Dmp {
+        /// The parameters.
+        theta: Vec<f64>,
+    },
+}
+
+impl BalancePolicy {
+    /// Reads a policy file of `method`, checked against its parameter box on `task`.
+    pub fn load(method: MethodKind, path: &str, task: &BalanceTask) -> Result<Self> {
+        let p = Path::new(path);
+        if path == default_policy(method) && !p.exists() {
+            bail!(
+                "no policy at {path}: run `pmp train --task balance --method {method}` first, or give --policy FILE"
+            );
+        }
+        Ok(match method {
+            MethodKind::Pmp => {
+                let (pmp, kappa) = load_policy(path, task)?;
+                Self::Pmp { pmp, kappa }
+            }
+            MethodKind::Dmp => {
+                let space = BalanceDmp::new(task).space(task);
+                let (_, theta) = PolicyFile::load(p, TaskKind::Balance, MethodKind::Dmp, &space)?;
+                Self::Dmp { theta }
+            }
+        })
+    }
+
+    /// Parameters to controller on `task` (a new start or target re-plans the PMP and
+    /// moves the DMP's start or goal); the PMP's plan beside it.
+    pub fn controller(
+        &self,
+        task: &BalanceTask,
+    ) -> Result<(Box<dyn Controller<8, 4>>, Option<Plan<8, 4>>)> {
+        Ok(match self {
+            Self::Pmp { pmp, kappa } => {
+                let p = plan(pmp, *kappa, task)?;
+                (Box::new(p.controller.clone()), Some(p))
+            }
+            Self::Dmp { theta } => (BalanceDmp::new(task).controller(theta, task)?, None),
+        })
+    }
+
+    /// The PMP, if this is one.
+    pub fn pmp(&self) -> Option<&BalancePmp> {
+        match self {
+            Self::Pmp { pmp, .. } => Some(pmp),
+            Self::Dmp { .. } => None,
+        }
+    }
+}
 
 /// Settings shared by the balancing experiments.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -101,12 +176,7 @@ pub fn load_policy(path: &str, task: &BalanceTask) -> Result<(BalancePmp, f64)> 
 
 /// Plans a policy for a task with the training's planner settings.
 pub fn plan(pmp: &BalancePmp, kappa: f64, task: &BalanceTask) -> Result<Plan<8, 4>> {
-    Ok(pmp.plan(
-        task,
-        kappa,
-        BalanceObjective::STIFFNESS,
-        &BalanceObjective::planner_settings(),
-    )?)
+    Ok(BalancePmpPrimitive::new(kappa).plan(&pmp.theta, task)?)
 }
 
 /// The baselines of `shared/spec/balance.md`, which the paper says fail on this task.
@@ -145,18 +215,21 @@ impl Baseline {
                     max_sweeps: 1,
                     ..crate::planner::AicoSettings::default()
                 };
-                crate::planner::plan(&model, &task.extrinsic_stage_cost(1.0), &init, &settings)?
+                crate::planner::plan(&model, &extrinsic_stage_cost(task, 1.0), &init, &settings)?
             }
             Self::Extrinsic => {
-                let cost =
-                    task.constrained(task.extrinsic_stage_cost(0.0), BalanceObjective::STIFFNESS);
+                let cost = constrained(
+                    task,
+                    extrinsic_stage_cost(task, 0.0),
+                    BalancePmpPrimitive::STIFFNESS,
+                );
                 let (init, controls) = crate::primitives::held_start(task);
                 crate::planner::plan_around(
                     &model,
                     &cost,
                     &init,
                     &controls,
-                    &BalanceObjective::planner_settings(),
+                    &BalancePmpPrimitive::planner_settings(),
                 )?
             }
         })
@@ -168,9 +241,9 @@ pub struct BalanceEvaluation {
     /// The task.
     pub task: BalanceTask,
     /// The policy (none for a baseline).
-    pub pmp: Option<BalancePmp>,
-    /// The plan.
-    pub plan: Plan<8, 4>,
+    pub policy: Option<BalancePolicy>,
+    /// The plan (a PMP's or a baseline's; none for a DMP).
+    pub plan: Option<Plan<8, 4>>,
     /// The roll-outs.
     pub rollouts: Vec<BalanceRollout>,
 }
@@ -181,25 +254,29 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
         bail!("--rollouts must be at least 1");
     }
     let task = s.task()?;
-    let (pmp, plan) = match Baseline::from_name(&s.policy) {
-        Some(b) => (None, b.plan(&task)?),
-        None => {
-            let (pmp, kappa) = load_policy(&s.policy, &task)?;
-            let plan = plan(&pmp, kappa, &task)?;
-            (Some(pmp), plan)
-        }
-    };
+    let (policy, controller, plan): (_, Box<dyn Controller<8, 4>>, _) =
+        match Baseline::from_name(&s.policy) {
+            Some(b) => {
+                let p = b.plan(&task)?;
+                (None, Box::new(p.controller.clone()), Some(p))
+            }
+            None => {
+                let policy = BalancePolicy::load(s.method, &s.policy, &task)?;
+                let (c, p) = policy.controller(&task)?;
+                (Some(policy), c, p)
+            }
+        };
     let rollouts = (0..s.rollouts)
         .map(|i| {
             task.rollout(
-                |k, x| plan.controller.control(k, x),
+                &*controller,
                 &mut rng::stream(s.seed, &[purpose::EVAL_NOISE, i as u64]),
             )
         })
         .collect();
     Ok(BalanceEvaluation {
         task,
-        pmp,
+        policy,
         plan,
         rollouts,
     })
@@ -299,7 +376,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
     for (j, name) in JOINTS.iter().enumerate() {
         let (mean, var) = moments(&e.rollouts, |r, k| r.states.get(k).map(|x| x[j]));
         // Figure 7D: the variance at the via-point's step over its largest value before it.
-        if let Some(p) = &e.pmp {
+        if let Some(p) = e.policy.as_ref().and_then(|p| p.pmp()) {
             let k = (p.theta[0] / task.dt).round() as usize;
             if k < var.len() && k > 0 {
                 let peak = var[..k].iter().copied().fold(0.0, f64::max);
@@ -334,7 +411,12 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
                 spread: None,
             }],
             background,
-            markers: e.pmp.iter().map(|p| via_marker(p, task, j)).collect(),
+            markers: e
+                .policy
+                .iter()
+                .filter_map(|p| p.pmp())
+                .map(|p| via_marker(p, task, j))
+                .collect(),
         });
         let vmax = var.iter().copied().fold(0.0, f64::max);
         var_panels.push(plot::Panel {
@@ -347,8 +429,9 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
             }],
             background: vec![],
             markers: e
-                .pmp
+                .policy
                 .iter()
+                .filter_map(|p| p.pmp())
                 .map(|p| plot::Marker {
                     label: "via-point time".into(),
                     x: p.theta[0].round_to(task.dt),
@@ -432,10 +515,14 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
             )
         })
         .collect();
-    let (method, paper) = match e.pmp {
-        Some(_) => (
+    let (method, paper) = match &e.policy {
+        Some(BalancePolicy::Pmp { .. }) => (
             "pmp",
             json!({"best_pmp_100_rollouts": 307.0, "pmp_after_learning": "451 +- 212", "source": "section 4.2.1-4.2.2"}),
+        ),
+        Some(BalancePolicy::Dmp { .. }) => (
+            "dmp",
+            json!({"best_dmp_100_rollouts": 568.0, "dmp_after_learning": "993 +- 449", "source": "section 4.2.1-4.2.2"}),
         ),
         None => (
             "baseline",
@@ -451,8 +538,8 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
         "rollouts": costs.len(),
         "fallen": e.rollouts.iter().filter(|r| r.fallen).count(),
         "components_mean": components,
-        "planner": {"sweeps": e.plan.sweeps, "converged": e.plan.converged},
-        "via_point_time": e.pmp.as_ref().map(|p| p.theta[0]),
+        "planner": e.plan.as_ref().map(|p| json!({"sweeps": p.sweeps, "converged": p.converged})),
+        "via_point_time": e.policy.as_ref().and_then(|p| p.pmp()).map(|p| p.theta[0]),
         "variance_at_via_point_over_peak_before": dips,
         "paper": paper,
         "settings": s,
@@ -505,7 +592,7 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         ..task.clone()
     };
     let check = quiet.rollout(
-        |k, x| plan.controller.control(k, x),
+        &plan.controller,
         &mut rng::stream(0, &[purpose::EVAL_NOISE]),
     );
     let deviation = check
@@ -580,7 +667,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
     for (_, _, t) in &settings {
         t.validate().map_err(anyhow::Error::msg)?;
     }
-    let (pmp, kappa) = load_policy(&s.policy, &base)?;
+    let policy = BalancePolicy::load(s.method, &s.policy, &base)?;
     if s.rollouts == 0 {
         bail!("--rollouts must be at least 1");
     }
@@ -588,10 +675,9 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
     let mut rows = vec![];
     let mut panels = vec![vec![]; 4];
     for (i, (key, value, t)) in settings.iter().enumerate() {
-        let row = match plan(&pmp, kappa, t) {
-            Ok(p) => {
-                let command =
-                    |k: usize, x: &crate::tasks::balance::State| p.controller.control(k, x);
+        let row = match policy.controller(t) {
+            Ok((command, _)) => {
+                let command = &*command;
                 let quiet = BalanceTask {
                     noise: 0.0,
                     ..t.clone()
@@ -631,7 +717,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
                 }
             }
             Err(_) => {
-                let c = BalanceObjective::new(t.clone(), kappa, 1, 0.1).failure_cost();
+                let c = t.failure_cost();
                 GeneralizeRow {
                     falls: s.rollouts,
                     cost_mean: c,
@@ -699,7 +785,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
     )?;
     let summary = json!({
         "task": "balance",
-        "method": "pmp",
+        "method": s.method,
         "policy": s.policy,
         "settings": out,
         "paper": {"arm_targets": "PMP kept balance for all of {3, 2.5, 2, 1.5, 1, 0.5, 0, -0.2, -0.4, -0.6}",

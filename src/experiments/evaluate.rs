@@ -6,7 +6,7 @@
 use super::{MethodKind, Provenance, TaskKind, load_via_point_policy, require_available};
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::rng::{self, purpose};
-use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
+use crate::tasks::{Rollout, Task, ViaPointTask, via_point::COST_LABELS};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -65,7 +65,7 @@ pub struct EvaluateResult {
     /// Where the policy came from.
     pub source: String,
     /// The roll-outs.
-    pub rollouts: Vec<Rollout<2, 1, 3>>,
+    pub rollouts: Vec<Rollout<2, 1>>,
     /// The exact expected cost of the controller.
     pub expected_cost: f64,
     /// The exact position variance of the closed loop at every step.
@@ -145,7 +145,7 @@ pub fn task_markers(task: &ViaPointTask) -> Vec<plot::Marker> {
 }
 
 /// Per-step mean and variance of the position over roll-outs.
-pub fn position_moments(rollouts: &[Rollout<2, 1, 3>]) -> (Vec<f64>, Vec<f64>) {
+pub fn position_moments(rollouts: &[Rollout<2, 1>]) -> (Vec<f64>, Vec<f64>) {
     let steps = rollouts[0].states.len();
     (0..steps)
         .map(|k| {

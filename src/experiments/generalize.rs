@@ -9,7 +9,7 @@
 use super::{MethodKind, Provenance, TaskKind, load_via_point_policy, require_available};
 use crate::output::{OutDir, num, plot};
 use crate::rng;
-use crate::tasks::ViaPointTask;
+use crate::tasks::{Task, ViaPointTask};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};

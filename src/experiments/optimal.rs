@@ -14,12 +14,13 @@
 //! closed loop is linear, so it is computed, not sampled); CMA-ES runs from a fixed seed.
 
 use super::MethodKind;
-use crate::planner::AicoSettings;
+use crate::planner::{self, AicoSettings, LinearFeedback, Phase, PlanError, ViaPointCost};
 use crate::primitives::{ViaPointDmp, ViaPointPmp};
 use crate::rng;
 use crate::search::{CmaEs, CmaSettings, CurveRecorder, Optimizer, learn};
 use crate::tasks::ViaPointTask;
 use nalgebra::DVector;
+use nalgebra::{Vector1, Vector2};
 
 /// The noise level the optimal policies are made for (the paper's σ).
 pub const DESIGN_NOISE: f64 = 20.0;
@@ -104,4 +105,42 @@ pub fn named_policies(method: MethodKind) -> &'static [&'static str] {
         MethodKind::Pmp => &["optimal"],
         MethodKind::Dmp => &["optimal", "imitation"],
     }
+}
+
+/// The extrinsic cost written as a per-step quadratic cost (possible on this task): the
+/// via-point term on position only, the target terms, the control term.
+pub fn extrinsic_stage_cost(task: &ViaPointTask) -> ViaPointCost<2, 1> {
+    let control = Vector1::new(task.w_control);
+    ViaPointCost {
+        phases: vec![
+            Phase {
+                end: (task.via_index - 1) as f64,
+                target: Vector2::new(task.via_point, 0.0),
+                precision: Vector2::new(task.w_via_point, 0.0),
+                control,
+            },
+            Phase {
+                end: (task.horizon - 1) as f64,
+                target: Vector2::new(task.target, 0.0),
+                precision: Vector2::new(task.w_target_position, task.w_target_velocity),
+                control,
+            },
+        ],
+        kappa: 0.0,
+    }
+}
+
+/// The exact optimum of the task: the LQG-optimal controller (planned on the extrinsic
+/// cost itself) and its expected cost under the task's noise (`shared/spec`: 639.6
+/// without noise, about 1164 with σ = 20).
+pub fn optimum(task: &ViaPointTask) -> Result<(LinearFeedback<2, 1>, f64), PlanError> {
+    let cost = extrinsic_stage_cost(task);
+    let plan = planner::plan(
+        &task.plant(),
+        &cost,
+        &cost.straight_line(&task.start_state()),
+        &AicoSettings::default(),
+    )?;
+    let c = task.expected_cost(&plan.controller);
+    Ok((plan.controller, c))
 }

@@ -41,7 +41,7 @@ fn read_json(path: &Path) -> Result<Value> {
 
 /// Runs (or, with `reuse`, reads) one training; returns its summary.
 fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<Value> {
-    let mut t: TrainSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
+    let mut t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
     let out = retarget(&t.out_dir(), &s.out);
     if reuse && out.join("summary.json").exists() {
         return read_json(&out.join("summary.json"));
@@ -190,7 +190,7 @@ fn learning_figure(s: &ReproduceSettings, trained: &[Value]) -> Result<()> {
     ];
     let mut bands = vec![];
     for (name, label) in TRAININGS.iter().zip(labels) {
-        let t: TrainSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
+        let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
         bands.push(curve(&retarget(&t.out_dir(), &s.out), label)?);
     }
     let runs = trained

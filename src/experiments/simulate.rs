@@ -5,6 +5,7 @@
 use super::Provenance;
 use crate::output::{OutDir, num};
 use crate::rng;
+use crate::tasks::Task;
 use crate::tasks::balance::{BalanceRollout, BalanceTask, COST_LABELS, JOINTS, Torques};
 use anyhow::{Context, Result, bail};
 use serde_json::{Value, json};
@@ -69,7 +70,7 @@ pub fn run(task: &BalanceTask, torques: Option<&[Torques]>) -> Result<BalanceRol
         ..task.clone()
     };
     Ok(quiet.rollout(
-        |k, _| torques.map_or(Torques::zeros(), |t| t[k]),
+        &|k: usize, _: &crate::tasks::balance::State| torques.map_or(Torques::zeros(), |t| t[k]),
         &mut rng::stream(0, &[]),
     ))
 }
@@ -97,7 +98,7 @@ pub fn write(task: &BalanceTask, r: &BalanceRollout, source: &str, dir: &OutDir)
     write_trajectory(dir, "trajectory.csv", r)?;
     let components: serde_json::Map<String, Value> = COST_LABELS
         .iter()
-        .zip(r.cost.values)
+        .zip(&r.cost.values)
         .map(|(l, v)| (l.to_string(), json!(v)))
         .collect();
     let summary = json!({

@@ -14,11 +14,9 @@
 //! A run's learned policy is the final mean of its search distribution; the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
-use super::objective::{
-    Assessment, BalanceObjective, Objective, ViaPointDmpSteps, ViaPointObjective,
-};
+use super::objective::{Assessment, Objective};
 use super::policy::PolicyFile;
-use super::{MethodKind, Provenance, TaskKind, require_available};
+use super::{Learner, MethodKind, Provenance, TaskKind, require_available};
 use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
 use crate::rng::{self, purpose};
@@ -26,7 +24,7 @@ use crate::search::{
     CmaEs, CmaSettings, CurveRecorder, Evaluation, Observer, Optimizer, Pi2Settings, learn,
     learn_pi2,
 };
-use crate::tasks::{BalanceTask, ViaPointTask};
+use crate::tasks::BalanceTask;
 use anyhow::{Result, bail};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
@@ -125,6 +123,30 @@ impl Default for TrainSettings {
 }
 
 impl TrainSettings {
+    /// The defaults of `task`: the via-point study's 15 runs of 2000 episodes; on the
+    /// balancing robot 10 runs of 1000 (about 8 minutes on 2 cores for the PMP, the size
+    /// of `experiments/balance_train.toml`).
+    pub fn for_task(task: TaskKind) -> Self {
+        match task {
+            TaskKind::ViaPoint => Self::default(),
+            TaskKind::Balance => Self {
+                task,
+                runs: 10,
+                episodes: 1000,
+                ..Self::default()
+            },
+        }
+    }
+
+    /// Settings from a TOML config: its keys over the defaults of the task it names
+    /// (`task`, else `task` when the config names none).
+    pub fn from_config(path: &std::path::Path, task: Option<TaskKind>) -> Result<Self> {
+        let task = super::config_task(path)?
+            .or(task)
+            .unwrap_or(TaskKind::ViaPoint);
+        super::read_config_over(&Self::for_task(task), path)
+    }
+
     /// The roll-outs per evaluation in force.
     pub fn rollouts(&self) -> usize {
         self.rollouts_per_eval.unwrap_or(match self.task {
@@ -151,9 +173,11 @@ impl TrainSettings {
 
     /// The exploration rate in force.
     pub fn exploration(&self) -> f64 {
-        self.exploration.unwrap_or(match self.method {
-            MethodKind::Pmp => 0.1,
-            MethodKind::Dmp => 0.05,
+        // Appendix B: 0.05 was the best for DMPs on the via-point task; 0.1 for PMPs and
+        // for both primitives on the balancing task.
+        self.exploration.unwrap_or(match (self.task, self.method) {
+            (TaskKind::ViaPoint, MethodKind::Dmp) => 0.05,
+            _ => 0.1,
         })
     }
 
@@ -180,10 +204,30 @@ impl TrainSettings {
         if !(self.noise() >= 0.0 && self.noise().is_finite()) {
             bail!("--noise must be a finite number >= 0, not {}", self.noise());
         }
-        if self.task == TaskKind::Balance && self.method != MethodKind::Pmp {
-            bail!(
-                "the balance task learns PMPs in this version (the DMP baseline on the robot is not built yet)"
-            );
+        if self.method == MethodKind::Dmp && self.kappa != 0.0 {
+            bail!("--kappa is a PMP setting; a DMP has none");
+        }
+        if self.method == MethodKind::Dmp && !self.via_velocities {
+            bail!("--fix-via-velocities is a PMP setting; a DMP has no via-point");
+        }
+        if self.task == TaskKind::ViaPoint {
+            let d = TrainSettings::default();
+            for (name, off) in [
+                ("--force", self.force != d.force),
+                ("--ankle-range", self.ankle_range != d.ankle_range),
+                (
+                    "--fix-via-velocities",
+                    self.via_velocities != d.via_velocities,
+                ),
+                (
+                    "joint_limit_stiffness",
+                    self.joint_limit_stiffness != d.joint_limit_stiffness,
+                ),
+            ] {
+                if off {
+                    bail!("{name} is a balance setting; the via-point task has none");
+                }
+            }
         }
         if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
             bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
@@ -242,6 +286,8 @@ pub struct TrainResult {
     pub optimum: Option<f64>,
     /// Parameter names.
     pub names: Vec<String>,
+    /// The parameter box.
+    pub space: crate::search::ParamSpace,
     /// Balance: each run's learned policy over [`ASSESS_ROLLOUTS`] roll-outs (the best
     /// cost so far of a noisy task is an optimistic measure).
     pub assessed: Option<Vec<Assessment>>,
@@ -258,64 +304,26 @@ impl Observer for Progress<'_> {
     }
 }
 
-/// The objective `settings` describe.
-pub fn objective(settings: &TrainSettings) -> Result<ViaPointObjective> {
-    let task = ViaPointTask {
-        noise: settings.noise(),
-        ..ViaPointTask::default()
-    };
-    task.validate().map_err(anyhow::Error::msg)?;
-    Ok(ViaPointObjective::new(
-        task,
-        settings.method,
-        settings.kappa,
-        settings.rollouts(),
-        settings.exploration(),
-    ))
-}
-
-/// The balancing objective `settings` describe.
-pub fn balance_objective(settings: &TrainSettings) -> Result<BalanceObjective> {
-    let task = BalanceTask {
-        noise: settings.noise(),
-        force: settings.force,
-        joint_limit_stiffness: settings.joint_limit_stiffness,
-        ..BalanceTask::default()
-    }
-    .with_ankle_range(settings.ankle_range);
-    task.validate().map_err(anyhow::Error::msg)?;
-    let obj = BalanceObjective::new(
-        task,
-        settings.kappa,
-        settings.rollouts(),
-        settings.exploration(),
-    );
-    Ok(if settings.via_velocities {
-        obj
-    } else {
-        obj.with_via_velocities_fixed()
-    })
-}
-
-/// One learning run of PI² on the DMP's weights; the gains stay at their initial values
+/// One learning run of PI² on a DMP's weights; the gains stay at their initial values
 /// (the centre of their range, where DMP-CMA starts too).
 fn run_pi2(
-    obj: &ViaPointObjective,
+    learner: &Learner,
     settings: &TrainSettings,
     run: usize,
     progress: &indicatif::ProgressBar,
 ) -> RunResult {
+    let obj = learner.objective.as_ref();
+    let steps = learner
+        .steps
+        .as_deref()
+        .expect("validate(): PI² only with a step-based objective");
     let init = obj.initial();
-    let k = obj.dmp().constants.basis;
-    let steps = ViaPointDmpSteps {
-        objective: obj,
-        gains: (init[k], init[k + 1]),
-    };
+    let k = steps.dim();
     let mut rec = CurveRecorder::default();
     let mut bar = Progress(progress);
     let seed = settings.seed;
     let weights = learn_pi2(
-        &steps,
+        steps,
         init[..k].to_vec(),
         &settings.pi2,
         &mut rng::stream(seed, &[purpose::SEARCH, run as u64]),
@@ -329,7 +337,7 @@ fn run_pi2(
         &mut [&mut rec, &mut bar],
     );
     let mut final_mean = weights;
-    final_mean.extend([init[k], init[k + 1]]);
+    final_mean.extend_from_slice(&init[k..]);
     finish_run(obj, rec, final_mean, |z| z.iter().copied().collect())
 }
 
@@ -408,19 +416,8 @@ pub fn run_one(
 /// Runs every learning run (in parallel over `threads`), with a progress bar.
 pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult> {
     settings.validate()?;
-    let via_point = match settings.task {
-        TaskKind::ViaPoint => Some(objective(settings)?),
-        TaskKind::Balance => None,
-    };
-    let balance = match settings.task {
-        TaskKind::Balance => Some(balance_objective(settings)?),
-        TaskKind::ViaPoint => None,
-    };
-    let obj: &dyn Objective = match (&via_point, &balance) {
-        (Some(v), _) => v,
-        (_, Some(b)) => b,
-        _ => unreachable!("one objective per task"),
-    };
+    let learner = super::learner(settings)?;
+    let obj = learner.objective.as_ref();
     let threads = settings
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
@@ -447,10 +444,9 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
                     if r >= settings.runs {
                         break;
                     }
-                    let res = match (settings.algorithm, &via_point) {
-                        // validate(): PI² runs on the via-point DMP only.
-                        (Algorithm::Pi2, Some(v)) => run_pi2(v, settings, r, &bar),
-                        _ => run_one(obj, settings, r, &bar),
+                    let res = match settings.algorithm {
+                        Algorithm::Pi2 => run_pi2(&learner, settings, r, &bar),
+                        Algorithm::Cma => run_one(obj, settings, r, &bar),
                     };
                     results.lock().expect("no worker panics")[r] = Some(res);
                 }
@@ -468,7 +464,8 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     // final mean and its best evaluated point. Measured (10 runs of 1000 episodes, one
     // roll-out per evaluation): the final mean fell in most roll-outs in 6 runs and the
     // best point in 2 of those (and 5-43 % in the other 4), so neither alone is the run's result.
-    let assessed = balance.as_ref().map(|b| {
+    let assessed = (settings.task == TaskKind::Balance).then(|| {
+        let b = obj;
         runs.iter_mut()
             .map(|r| {
                 let mean = b.assess(&r.final_mean, ASSESS_ROLLOUTS, settings.seed);
@@ -490,6 +487,7 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         runs,
         optimum: obj.optimum(),
         names: obj.space().names.clone(),
+        space: obj.space().clone(),
         assessed,
     })
 }
@@ -611,7 +609,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
             &PolicyFile::new(
                 s.task,
                 s.method,
-                &super::policy_space(s.task, s.method),
+                &result.space,
                 &run.final_mean,
                 s.kappa,
                 Some(run.best_cost),
@@ -644,7 +642,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         &PolicyFile::new(
             s.task,
             s.method,
-            &super::policy_space(s.task, s.method),
+            &result.space,
             &best.final_mean,
             s.kappa,
             Some(best.best_cost),
@@ -760,9 +758,15 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
         "best_policy_file": "best_policy.json",
         "runs": runs_json,
         "paper": match s.task {
-            TaskKind::Balance if s.force < 0.0 => json!({"cost_after_learning": "227 +- 112", "source": "section 4.2.2, Figure 13"}),
-            TaskKind::Balance => json!({"cost_after_learning": "451 +- 212 (20 runs)", "best_policy_100_rollouts": 307.0,
-                                         "source": "section 4.2.2, Figures 7 and 9"}),
+            TaskKind::Balance => match (s.method, s.algorithm) {
+                (_, Algorithm::Pi2) => json!({"finding": "PI2 always fell", "source": "section 4.2.2, Figures 9 and 13"}),
+                (MethodKind::Pmp, _) if s.force < 0.0 => json!({"cost_after_learning": "227 +- 112", "source": "section 4.2.2, Figure 13"}),
+                (MethodKind::Dmp, _) if s.force < 0.0 => json!({"cost_after_learning": "720 +- 323", "source": "section 4.2.2, Figure 13"}),
+                (MethodKind::Pmp, _) => json!({"cost_after_learning": "451 +- 212 (20 runs)", "best_policy_100_rollouts": 307.0,
+                                               "source": "section 4.2.2, Figures 7 and 9"}),
+                (MethodKind::Dmp, _) => json!({"cost_after_learning": "993 +- 449 (20 runs)", "best_policy_100_rollouts": 568.0,
+                                               "source": "section 4.2.2, Figures 7 and 9"}),
+            },
             TaskKind::ViaPoint => paper_reference(s.method, s.algorithm, s.noise()),
         },
         "settings": s,

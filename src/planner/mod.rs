@@ -7,9 +7,12 @@
 pub mod aico;
 pub mod limits;
 pub mod linalg;
+pub mod phase_cost;
 
+pub use crate::dynamics::LinearFeedback;
 pub use aico::{AicoSettings, plan, plan_around};
 pub use limits::{ControlLimited, StateLimited};
+pub use phase_cost::{Phase, ViaPointCost};
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;
@@ -56,33 +59,6 @@ pub trait StageCost<const NX: usize, const NU: usize> {
         x: &SVector<f64, NX>,
         u: Option<&SVector<f64, NU>>,
     ) -> StageQuad<NX, NU>;
-}
-
-/// A time-varying linear feedback controller `u_t = O_t x_t + o_t` (paper eq. 5).
-#[derive(Clone, Debug, PartialEq)]
-pub struct LinearFeedback<const NX: usize, const NU: usize> {
-    /// `O_t` for t = 1 .. T-1.
-    pub gains: Vec<SMatrix<f64, NU, NX>>,
-    /// `o_t` for t = 1 .. T-1.
-    pub offsets: Vec<SVector<f64, NU>>,
-}
-
-impl<const NX: usize, const NU: usize> LinearFeedback<NX, NU> {
-    /// The control at step `k` (0-based) for state `x`.
-    #[inline]
-    pub fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
-        self.gains[k] * x + self.offsets[k]
-    }
-
-    /// The number of control steps, T - 1.
-    pub fn len(&self) -> usize {
-        self.gains.len()
-    }
-
-    /// True when there is no control step.
-    pub fn is_empty(&self) -> bool {
-        self.gains.is_empty()
-    }
 }
 
 /// What a planner returns.

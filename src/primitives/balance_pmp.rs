@@ -6,8 +6,11 @@
 //! valid joint ranges, its velocities by ±5 rad/s (our choice: the push gives at most about
 //! 2 rad/s); r and h are log10 precisions with the bounds of Table A5.
 
-use super::{Phase, ViaPointCost};
-use crate::planner::{self, AicoSettings, Plan, PlanError};
+use super::Primitive;
+use crate::dynamics::Controller;
+use crate::planner::{
+    self, AicoSettings, ControlLimited, Phase, Plan, PlanError, StateLimited, ViaPointCost,
+};
 use crate::search::ParamSpace;
 use crate::tasks::balance::{BalanceTask, JOINTS, State, Torques};
 use nalgebra::{SVector, Vector4};
@@ -162,8 +165,93 @@ impl BalancePmp {
             ),
             InitialGuess::HeldStart => held_start(task),
         };
-        let cost = task.constrained(inner, stiffness);
+        let cost = constrained(task, inner, stiffness);
         planner::plan_around(&task.planning_model(), &cost, &init, &controls, settings)
+    }
+}
+
+/// The balancing PMP as a primitive: AICO with the torque limits (stiffness
+/// `stiffness`) on the task's planning model, within-phase state weight `kappa`, and,
+/// with `fixed_via_velocities`, the first via-point's velocities fixed at 0 (29 learned
+/// parameters instead of 33; `shared/spec/balance.md` asks which works better).
+#[derive(Clone, Debug, PartialEq)]
+pub struct BalancePmpPrimitive {
+    /// κ.
+    pub kappa: f64,
+    /// The stiffness of the planner's torque-limit pull.
+    pub stiffness: f64,
+    /// The planner's settings.
+    pub aico: AicoSettings,
+    /// Fix the first via-point's velocities at 0.
+    pub fixed_via_velocities: bool,
+}
+
+impl BalancePmpPrimitive {
+    /// The torque-limit stiffness used by default.
+    pub const STIFFNESS: f64 = 10.0;
+
+    /// The planner settings for the balancing robot: roll-out line search, at most 50
+    /// sweeps, converged when the planned trajectory moves less than 1e-3.
+    pub fn planner_settings() -> AicoSettings {
+        AicoSettings {
+            max_sweeps: 50,
+            tolerance: 1e-3,
+            linearise_on: planner::aico::LinearisationPoint::Rollout,
+            ..Default::default()
+        }
+    }
+
+    /// The primitive with within-phase weight `kappa` and the default planner.
+    pub fn new(kappa: f64) -> Self {
+        Self {
+            kappa,
+            stiffness: Self::STIFFNESS,
+            aico: Self::planner_settings(),
+            fixed_via_velocities: false,
+        }
+    }
+
+    /// The plan of parameters `theta` on `task`.
+    pub fn plan(&self, theta: &[f64], task: &BalanceTask) -> Result<Plan<8, 4>, PlanError> {
+        BalancePmp {
+            theta: theta.to_vec(),
+        }
+        .plan(task, self.kappa, self.stiffness, &self.aico)
+    }
+}
+
+impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
+    fn name(&self) -> &'static str {
+        "pmp"
+    }
+
+    fn space(&self, task: &BalanceTask) -> ParamSpace {
+        let mut space = BalancePmp::space(task);
+        if self.fixed_via_velocities {
+            for j in JOINTS {
+                space = space.fix(&format!("g1_{j}_vel"), 0.0);
+            }
+        }
+        space
+    }
+
+    fn initial(&self, task: &BalanceTask) -> Vec<f64> {
+        let space = self.space(task);
+        let mut theta = BalancePmp::initial(task).theta;
+        for (i, v) in theta.iter_mut().enumerate() {
+            if space.lower[i] == space.upper[i] {
+                *v = space.lower[i];
+            }
+        }
+        theta
+    }
+
+    fn controller(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+    ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
+        Ok(Box::new(self.plan(theta, task)?.controller))
     }
 }
 
@@ -182,4 +270,74 @@ pub fn held_start(task: &BalanceTask) -> (Vec<State>, Vec<Torques>) {
     let mut xs = vec![rest; task.horizon];
     xs[0] = x1;
     (xs, vec![hold; task.horizon - 1])
+}
+
+/// How far inside the valid ranges the planner keeps the joint angles (rad). Our choice:
+/// the plan should not graze a fall; small enough that the arm target 3 of Figure 10 stays
+/// inside the arm's bound 3.14.
+pub const JOINT_LIMIT_MARGIN: f64 = 0.05;
+/// A stiffness of the planner's pull back inside the joint ranges (per rad² and step) that
+/// works when it is switched on ([`BalanceTask::joint_limit_stiffness`]). Measured on
+/// Figure 11's arm starts with a policy learned without it (noise-free roll-outs): 0 plans
+/// through a fallen posture at 0.5; 1 keeps balance over [-0.6, 0.5]; 100, 1e4 and 1e6
+/// fall or cost 20-1000x more at -0.6, where stiff pulls on the early sweeps' trajectories
+/// trap the line search.
+pub const JOINT_LIMIT_STIFFNESS: f64 = 1.0;
+
+/// A cost with the balancing task's known constraints.
+pub type Constrained<C> = StateLimited<ControlLimited<C, 4>, 8>;
+
+/// The planner's bounds on the joint angles: the valid ranges, [`JOINT_LIMIT_MARGIN`]
+/// inside them (velocities unbounded).
+pub fn planner_joint_limits(task: &BalanceTask) -> (State, State) {
+    let m = JOINT_LIMIT_MARGIN;
+    let lo = State::from_fn(|i, _| {
+        if i < 4 {
+            task.valid[i][0] + m
+        } else {
+            f64::NEG_INFINITY
+        }
+    });
+    let hi = State::from_fn(|i, _| {
+        if i < 4 {
+            task.valid[i][1] - m
+        } else {
+            f64::INFINITY
+        }
+    });
+    (lo, hi)
+}
+
+/// `inner` with the task's known constraints `c_p` (paper eq. 2): the torque limits
+/// (stiffness `torque_stiffness`) and the valid joint ranges (see
+/// [`planner_joint_limits`], stiffness [`BalanceTask::joint_limit_stiffness`]).
+pub fn constrained<C>(task: &BalanceTask, inner: C, torque_stiffness: f64) -> Constrained<C> {
+    let (lo, hi) = planner_joint_limits(task);
+    StateLimited {
+        inner: ControlLimited {
+            inner,
+            limits: Torques::from(task.torque_limits),
+            stiffness: torque_stiffness,
+        },
+        lo,
+        hi,
+        stiffness: task.joint_limit_stiffness,
+    }
+}
+
+/// The extrinsic cost of eq. 6 without its falling term (which has no gradient), as a
+/// per-step cost: `(x_T - x_r)' R_E (x_T - x_r)` on the last state, `u' H_E u` on every
+/// control, and `kappa` times the state term on every other step (`kappa = 1` is the
+/// cost of a linear balance controller that keeps the robot upright at every step).
+pub fn extrinsic_stage_cost(task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4> {
+    let precision = State::from_fn(|i, _| if i < 4 { task.r_angle } else { task.r_velocity });
+    ViaPointCost {
+        phases: vec![Phase {
+            end: (task.horizon - 1) as f64,
+            target: task.rest_state(),
+            precision,
+            control: Torques::from_element(task.h_control),
+        }],
+        kappa,
+    }
 }

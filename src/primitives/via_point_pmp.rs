@@ -1,7 +1,7 @@
 //! The PMP of the via-point task: N = 2 phases, 8 parameters (paper section 4.1, Table A3).
 
-use super::{Phase, ViaPointCost};
 use crate::planner::{self, AicoSettings, Plan, PlanError};
+use crate::planner::{Phase, ViaPointCost};
 use crate::search::ParamSpace;
 use crate::tasks::ViaPointTask;
 use nalgebra::{Vector1, Vector2};

@@ -49,7 +49,9 @@ pub trait StepObjective: Sync {
     fn dim(&self) -> usize;
     /// Number of control steps N.
     fn steps(&self) -> usize;
-    /// The features `g_t` of step t (the forcing term is `g_t'θ`).
+    /// The features `g_t` of step t, of a length K that divides [`Self::dim`]: the
+    /// parameters are consecutive blocks of K, one per degree of freedom, each with its
+    /// own forcing term `g_t'θ_b`; the update projects each block's noise on its own.
     fn features(&self, t: usize) -> &[f64];
     /// The normalised basis activations at step t, for the time average.
     fn activations(&self, t: usize) -> &[f64];
@@ -139,15 +141,19 @@ pub fn learn_pi2<O: StepObjective + ?Sized>(
             let gg: f64 = g.iter().map(|x| x * x).sum::<f64>().max(1e-300);
             let act = obj.activations(i);
             let time_weight = (n - i) as f64;
-            // δθ_i = Σ_k P_k g (g'ε_k) / (g'g)
-            let mut proj = 0.0;
-            for r in 0..k {
-                let ge: f64 = g.iter().zip(&eps_all[r][i]).map(|(a, b)| a * b).sum();
-                proj += w[r] / wsum * ge / gg;
-            }
-            for j in 0..d {
-                num[j] += time_weight * act[j] * g[j] * proj;
-                den[j] += time_weight * act[j];
+            let per = g.len();
+            for b in 0..d / per {
+                // δθ_{b,i} = Σ_k P_k g (g'ε_{k,b}) / (g'g)
+                let mut proj = 0.0;
+                for r in 0..k {
+                    let e = &eps_all[r][i][b * per..(b + 1) * per];
+                    let ge: f64 = g.iter().zip(e).map(|(a, b)| a * b).sum();
+                    proj += w[r] / wsum * ge / gg;
+                }
+                for j in 0..per {
+                    num[b * per + j] += time_weight * act[j] * g[j] * proj;
+                    den[b * per + j] += time_weight * act[j];
+                }
             }
         }
         for j in 0..d {

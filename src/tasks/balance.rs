@@ -12,10 +12,8 @@
 //!   `C = 20 (t_s - T)² + (x_{t_s} - x_r)' R_E (x_{t_s} - x_r) + Σ_{t ≤ t_s} u_t' H_E u_t`,
 //!   on the applied torques.
 
-use super::CostBreakdown;
+use super::{Controller, CostBreakdown, Rollout, Task};
 use crate::dynamics::{Dynamics, FourLink, Rk4, StepJacobian};
-use crate::planner::{ControlLimited, StateLimited};
-use crate::primitives::{Phase, ViaPointCost};
 use crate::rng::Rng;
 use nalgebra::{SVector, Vector4};
 use serde::{Deserialize, Serialize};
@@ -24,21 +22,6 @@ use serde::{Deserialize, Serialize};
 pub const COST_LABELS: [&str; 3] = ["falling", "final_state", "control"];
 /// Joint names in state order.
 pub const JOINTS: [&str; 4] = ["arm", "hip", "knee", "ankle"];
-
-/// How far inside the valid ranges the planner keeps the joint angles (rad). Our choice:
-/// the plan should not graze a fall; small enough that the arm target 3 of Figure 10 stays
-/// inside the arm's bound 3.14.
-pub const JOINT_LIMIT_MARGIN: f64 = 0.05;
-/// A stiffness of the planner's pull back inside the joint ranges (per rad² and step) that
-/// works when it is switched on ([`BalanceTask::joint_limit_stiffness`]). Measured on
-/// Figure 11's arm starts with a policy learned without it (noise-free roll-outs): 0 plans
-/// through a fallen posture at 0.5; 1 keeps balance over [-0.6, 0.5]; 100, 1e4 and 1e6
-/// fall or cost 20-1000x more at -0.6, where stiff pulls on the early sweeps' trajectories
-/// trap the line search.
-pub const JOINT_LIMIT_STIFFNESS: f64 = 1.0;
-
-/// A cost with the balancing task's known constraints.
-pub type Constrained<C> = StateLimited<ControlLimited<C, 4>, 8>;
 
 /// The state of the robot: `[arm, hip, knee, ankle]` angles, then their velocities.
 pub type State = SVector<f64, 8>;
@@ -83,7 +66,7 @@ pub struct BalanceTask {
     pub h_control: f64,
     /// The stiffness of the planner's joint-limit pull (see [`Self::constrained`]); 0, the
     /// default, leaves the joint ranges to learning. Measured (20 runs of 2000 episodes,
-    /// seed 1): with [`JOINT_LIMIT_STIFFNESS`] CMA-ES learns plans that swing the arm up to
+    /// seed 1): with the PMP's `JOINT_LIMIT_STIFFNESS` CMA-ES learns plans that swing the arm up to
     /// the planner's bound just inside -3.14, and the noise carries it over: every run's
     /// learned policy fell in 1-38 % of 100 noisy roll-outs (mean cost 3.6e5), where
     /// without the pull the learned policies keep balance.
@@ -117,19 +100,7 @@ impl Default for BalanceTask {
 }
 
 /// One roll-out of the balancing task.
-#[derive(Clone, Debug)]
-pub struct BalanceRollout {
-    /// States `x_1 .. x_{t_s}`.
-    pub states: Vec<State>,
-    /// Applied torques `u_1 .. u_{min(t_s, T-1)}`.
-    pub controls: Vec<Torques>,
-    /// Whether the robot fell.
-    pub fallen: bool,
-    /// The last time index at which it had not fallen.
-    pub t_s: usize,
-    /// The extrinsic cost.
-    pub cost: CostBreakdown<3>,
-}
+pub type BalanceRollout = Rollout<8, 4>;
 
 impl BalanceTask {
     /// The simulator: RK4 with `substeps` sub-steps.
@@ -224,7 +195,7 @@ impl BalanceTask {
     }
 
     /// The extrinsic cost of a (possibly truncated) trajectory.
-    pub fn cost(&self, states: &[State], applied: &[Torques], t_s: usize) -> CostBreakdown<3> {
+    pub fn cost(&self, states: &[State], applied: &[Torques], t_s: usize) -> CostBreakdown {
         let last = states[t_s - 1] - self.rest_state();
         let falling = self.w_fall * (t_s as f64 - self.horizon as f64).powi(2);
         let final_state: f64 = (0..4)
@@ -237,73 +208,46 @@ impl BalanceTask {
                 .map(|u| u.norm_squared())
                 .sum::<f64>();
         CostBreakdown {
-            labels: COST_LABELS,
-            values: [falling, final_state, control],
+            labels: &COST_LABELS,
+            values: vec![falling, final_state, control],
         }
     }
+}
 
-    /// The planner's bounds on the joint angles: the valid ranges, [`JOINT_LIMIT_MARGIN`]
-    /// inside them (velocities unbounded).
-    pub fn planner_joint_limits(&self) -> (State, State) {
-        let m = JOINT_LIMIT_MARGIN;
-        let lo = State::from_fn(|i, _| {
-            if i < 4 {
-                self.valid[i][0] + m
-            } else {
-                f64::NEG_INFINITY
-            }
-        });
-        let hi = State::from_fn(|i, _| {
-            if i < 4 {
-                self.valid[i][1] - m
-            } else {
-                f64::INFINITY
-            }
-        });
-        (lo, hi)
+impl Task<8, 4> for BalanceTask {
+    fn name(&self) -> &'static str {
+        "balance"
     }
 
-    /// `inner` with the task's known constraints `c_p` (paper eq. 2): the torque limits
-    /// (stiffness `torque_stiffness`) and the valid joint ranges (see
-    /// [`Self::planner_joint_limits`], stiffness [`Self::joint_limit_stiffness`]).
-    pub fn constrained<C>(&self, inner: C, torque_stiffness: f64) -> Constrained<C> {
-        let (lo, hi) = self.planner_joint_limits();
-        StateLimited {
-            inner: ControlLimited {
-                inner,
-                limits: Torques::from(self.torque_limits),
-                stiffness: torque_stiffness,
-            },
-            lo,
-            hi,
-            stiffness: self.joint_limit_stiffness,
-        }
+    fn horizon(&self) -> usize {
+        self.horizon
     }
 
-    /// The extrinsic cost of eq. 6 without its falling term (which has no gradient), as a
-    /// per-step cost: `(x_T - x_r)' R_E (x_T - x_r)` on the last state, `u' H_E u` on every
-    /// control, and `kappa` times the state term on every other step (`kappa = 1` is the
-    /// cost of a linear balance controller that keeps the robot upright at every step).
-    pub fn extrinsic_stage_cost(&self, kappa: f64) -> ViaPointCost<8, 4> {
-        let precision = State::from_fn(|i, _| if i < 4 { self.r_angle } else { self.r_velocity });
-        ViaPointCost {
-            phases: vec![Phase {
-                end: (self.horizon - 1) as f64,
-                target: self.rest_state(),
-                precision,
-                control: Torques::from_element(self.h_control),
-            }],
-            kappa,
-        }
+    fn dt(&self) -> f64 {
+        self.dt
     }
 
-    /// One roll-out: `command(k, x)` gives the commanded torque at control step `k`
+    fn state_names(&self) -> Vec<String> {
+        let mut names: Vec<String> = JOINTS.iter().map(|j| j.to_string()).collect();
+        names.extend(JOINTS.iter().map(|j| format!("{j}_vel")));
+        names
+    }
+
+    fn start_state(&self) -> State {
+        BalanceTask::start_state(self)
+    }
+
+    fn cost_labels(&self) -> &'static [&'static str] {
+        &COST_LABELS
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        BalanceTask::validate(self)
+    }
+
+    /// One roll-out: the controller gives the commanded torque at control step `k`
     /// (0-based); the noise is drawn from `rng`, four normals per step in time order.
-    pub fn rollout(
-        &self,
-        mut command: impl FnMut(usize, &State) -> Torques,
-        rng: &mut Rng,
-    ) -> BalanceRollout {
+    fn rollout(&self, controller: &dyn Controller<8, 4>, rng: &mut Rng) -> BalanceRollout {
         let plant = self.plant();
         let mut x = self.start_state();
         let mut states = Vec::with_capacity(self.horizon);
@@ -315,7 +259,7 @@ impl BalanceTask {
                 break;
             }
             let noise = Torques::from_fn(|_, _| self.noise * rng.normal());
-            let u = self.clip(&(command(k, &x) + noise));
+            let u = self.clip(&(controller.control(k, &x) + noise));
             let next = plant.step(&x, &u);
             controls.push(u);
             if self.fallen(&next) || !next.iter().all(|v| v.is_finite()) {
@@ -327,12 +271,27 @@ impl BalanceTask {
         }
         let t_s = states.len();
         let cost = self.cost(&states, &controls, t_s);
-        BalanceRollout {
+        Rollout {
             states,
             controls,
             fallen,
             t_s,
             cost,
         }
+    }
+
+    /// A fall at the first step (a failed plan).
+    fn failure_cost(&self) -> f64 {
+        self.w_fall * ((self.horizon - 1) as f64).powi(2)
+    }
+
+    /// Each torque's cost at its step; the falling and final-state terms at `t_s`.
+    fn cost_per_step(&self, r: &BalanceRollout) -> Vec<f64> {
+        let mut out = vec![0.0; self.horizon];
+        for (t, u) in r.controls.iter().take(r.t_s).enumerate() {
+            out[t] += self.h_control * u.norm_squared();
+        }
+        out[r.t_s - 1] += r.cost.values[0] + r.cost.values[1];
+        out
     }
 }

@@ -1,5 +1,10 @@
 //! Tasks: a plant, its start state, its noise and its extrinsic cost `C(τ)` (paper
 //! section 2.2): one scalar per roll-out, whose labelled components become CSV columns.
+//!
+//! A task knows nothing of primitives or planners (as dmpbbo's `Task` knows nothing of
+//! its `TaskSolver`): it rolls out whatever [`Controller`] it is given and scores the
+//! roll-out. What a primitive needs of a task beyond [`Task`] it reads from the task's
+//! own public settings.
 
 pub mod balance;
 pub mod via_point;
@@ -7,31 +12,72 @@ pub mod via_point;
 pub use balance::BalanceTask;
 pub use via_point::ViaPointTask;
 
+pub use crate::dynamics::Controller;
+use crate::rng::Rng;
 use nalgebra::SVector;
 
 /// The extrinsic cost of one roll-out, split into labelled components.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CostBreakdown<const N: usize> {
+pub struct CostBreakdown {
     /// The component names, in CSV column order.
-    pub labels: [&'static str; N],
+    pub labels: &'static [&'static str],
     /// The component values; their sum is the cost.
-    pub values: [f64; N],
+    pub values: Vec<f64>,
 }
 
-impl<const N: usize> CostBreakdown<N> {
+impl CostBreakdown {
     /// The total cost `C(τ)`.
     pub fn total(&self) -> f64 {
         self.values.iter().sum()
+    }
+
+    /// The component named `label`, if there is one.
+    pub fn get(&self, label: &str) -> Option<f64> {
+        self.labels
+            .iter()
+            .position(|l| *l == label)
+            .map(|i| self.values[i])
     }
 }
 
 /// One executed roll-out on the true plant.
 #[derive(Clone, Debug)]
-pub struct Rollout<const NX: usize, const NU: usize, const NC: usize> {
-    /// States `x_1 .. x_T`.
+pub struct Rollout<const NX: usize, const NU: usize> {
+    /// States `x_1 .. x_{t_s}` (all T of them unless the plant failed).
     pub states: Vec<SVector<f64, NX>>,
-    /// The applied controls (command plus noise) `u_1 .. u_{T-1}`.
+    /// The applied controls (command plus noise, after the plant's limits).
     pub controls: Vec<SVector<f64, NU>>,
+    /// Whether the roll-out ended early in failure (the robot fell).
+    pub fallen: bool,
+    /// The last time index (1-based) at which it had not failed: T for a whole roll-out.
+    pub t_s: usize,
     /// The extrinsic cost.
-    pub cost: CostBreakdown<NC>,
+    pub cost: CostBreakdown,
+}
+
+/// A task: the plant, its start, its noise and its extrinsic cost (paper eq. 1 and the
+/// tasks' `C(τ)`), over `NX` states and `NU` controls.
+pub trait Task<const NX: usize, const NU: usize>: Sync {
+    /// The task's name on the command line (`via-point`, `balance`).
+    fn name(&self) -> &'static str;
+    /// The number of states T.
+    fn horizon(&self) -> usize;
+    /// The control step Δt (s).
+    fn dt(&self) -> f64;
+    /// The state names in files and plots.
+    fn state_names(&self) -> Vec<String>;
+    /// The first state `x_1` for the task's settings.
+    fn start_state(&self) -> SVector<f64, NX>;
+    /// The labels of the extrinsic cost's components.
+    fn cost_labels(&self) -> &'static [&'static str];
+    /// Checks the settings, naming the first that is off.
+    fn validate(&self) -> Result<(), String>;
+    /// One roll-out of `controller` on the noisy plant, its noise drawn from `rng`.
+    fn rollout(&self, controller: &dyn Controller<NX, NU>, rng: &mut Rng) -> Rollout<NX, NU>;
+    /// The cost of an episode whose controller could not be made (a failed plan).
+    fn failure_cost(&self) -> f64;
+    /// The extrinsic cost of a roll-out spread over time, for step-based search (PI²):
+    /// entry `t` is the cost incurred at state index `t` (length T; the entries sum to the
+    /// roll-out's cost).
+    fn cost_per_step(&self, rollout: &Rollout<NX, NU>) -> Vec<f64>;
 }

@@ -5,10 +5,8 @@
 //! the extrinsic cost
 //! `C = 1e4 (φ̇_T² + 10 (g_T - φ_T)²) + 1e5 (g_v - φ_30)² + 5e-3 Σ_t (u_t + ε_t)²`.
 
-use super::{CostBreakdown, Rollout};
-use crate::dynamics::{Dynamics, Euler, PointMass};
-use crate::planner::{self, AicoSettings, LinearFeedback, PlanError};
-use crate::primitives::{Phase, ViaPointCost};
+use super::{Controller, CostBreakdown, Rollout, Task};
+use crate::dynamics::{Dynamics, Euler, LinearFeedback, PointMass};
 use crate::rng::Rng;
 use nalgebra::{Matrix2, Vector1, Vector2};
 use serde::{Deserialize, Serialize};
@@ -108,7 +106,7 @@ impl ViaPointTask {
     }
 
     /// The extrinsic cost of a trajectory with applied controls, by component.
-    pub fn cost(&self, states: &[Vector2<f64>], applied: &[Vector1<f64>]) -> CostBreakdown<3> {
+    pub fn cost(&self, states: &[Vector2<f64>], applied: &[Vector1<f64>]) -> CostBreakdown {
         let last = states[self.horizon - 1];
         let via = states[self.via_index - 1][0];
         let target = self.w_target_velocity * last[1].powi(2)
@@ -116,31 +114,8 @@ impl ViaPointTask {
         let via_point = self.w_via_point * (self.via_point - via).powi(2);
         let control = self.w_control * applied.iter().map(|u| u[0] * u[0]).sum::<f64>();
         CostBreakdown {
-            labels: COST_LABELS,
-            values: [target, via_point, control],
-        }
-    }
-
-    /// One roll-out of a controller on the noisy plant; the noise is drawn from `rng`,
-    /// one standard normal per control step in time order (so a given stream gives the
-    /// same noise to every controller).
-    pub fn rollout(&self, controller: &LinearFeedback<2, 1>, rng: &mut Rng) -> Rollout<2, 1, 3> {
-        let plant = self.plant();
-        let mut states = Vec::with_capacity(self.horizon);
-        let mut controls = Vec::with_capacity(self.horizon - 1);
-        let mut x = self.start_state();
-        states.push(x);
-        for k in 0..self.horizon - 1 {
-            let u = controller.control(k, &x) + Vector1::new(self.noise * rng.normal());
-            x = plant.step(&x, &u);
-            controls.push(u);
-            states.push(x);
-        }
-        let cost = self.cost(&states, &controls);
-        Rollout {
-            states,
-            controls,
-            cost,
+            labels: &COST_LABELS,
+            values: vec![target, via_point, control],
         }
     }
 
@@ -184,42 +159,76 @@ impl ViaPointTask {
         }
         out
     }
+}
 
-    /// The extrinsic cost written as a per-step quadratic cost (possible on this task): the
-    /// via-point term on position only, the target terms, the control term.
-    pub fn extrinsic_stage_cost(&self) -> ViaPointCost<2, 1> {
-        let control = Vector1::new(self.w_control);
-        ViaPointCost {
-            phases: vec![
-                Phase {
-                    end: (self.via_index - 1) as f64,
-                    target: Vector2::new(self.via_point, 0.0),
-                    precision: Vector2::new(self.w_via_point, 0.0),
-                    control,
-                },
-                Phase {
-                    end: (self.horizon - 1) as f64,
-                    target: Vector2::new(self.target, 0.0),
-                    precision: Vector2::new(self.w_target_position, self.w_target_velocity),
-                    control,
-                },
-            ],
-            kappa: 0.0,
+impl Task<2, 1> for ViaPointTask {
+    fn name(&self) -> &'static str {
+        "via-point"
+    }
+
+    fn horizon(&self) -> usize {
+        self.horizon
+    }
+
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn state_names(&self) -> Vec<String> {
+        vec!["position".into(), "velocity".into()]
+    }
+
+    fn start_state(&self) -> Vector2<f64> {
+        ViaPointTask::start_state(self)
+    }
+
+    fn cost_labels(&self) -> &'static [&'static str] {
+        &COST_LABELS
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        ViaPointTask::validate(self)
+    }
+
+    /// One roll-out on the noisy plant; the noise is drawn from `rng`, one standard
+    /// normal per control step in time order (so a given stream gives the same noise to
+    /// every controller).
+    fn rollout(&self, controller: &dyn Controller<2, 1>, rng: &mut Rng) -> Rollout<2, 1> {
+        let plant = self.plant();
+        let mut states = Vec::with_capacity(self.horizon);
+        let mut controls = Vec::with_capacity(self.horizon - 1);
+        let mut x = self.start_state();
+        states.push(x);
+        for k in 0..self.horizon - 1 {
+            let u = controller.control(k, &x) + Vector1::new(self.noise * rng.normal());
+            x = plant.step(&x, &u);
+            controls.push(u);
+            states.push(x);
+        }
+        let cost = self.cost(&states, &controls);
+        Rollout {
+            states,
+            controls,
+            fallen: false,
+            t_s: self.horizon,
+            cost,
         }
     }
 
-    /// The exact optimum of the task: the LQG-optimal controller (planned on the extrinsic
-    /// cost itself) and its expected cost under the task's noise (`shared/spec`: 639.6
-    /// without noise, about 1164 with σ = 20).
-    pub fn optimum(&self) -> Result<(LinearFeedback<2, 1>, f64), PlanError> {
-        let cost = self.extrinsic_stage_cost();
-        let plan = planner::plan(
-            &self.plant(),
-            &cost,
-            &cost.straight_line(&self.start_state()),
-            &AicoSettings::default(),
-        )?;
-        let c = self.expected_cost(&plan.controller);
-        Ok((plan.controller, c))
+    /// The cost of a failed plan: far above any controller's (the spec's choice).
+    fn failure_cost(&self) -> f64 {
+        1e9
+    }
+
+    /// Each control's cost at its step, the via-point term at the via-point, the target
+    /// terms at T.
+    fn cost_per_step(&self, r: &Rollout<2, 1>) -> Vec<f64> {
+        let mut out = vec![0.0; self.horizon];
+        for (t, u) in r.controls.iter().enumerate() {
+            out[t] += self.w_control * u[0] * u[0];
+        }
+        out[self.via_index - 1] += r.cost.values[1];
+        out[self.horizon - 1] += r.cost.values[0];
+        out
     }
 }

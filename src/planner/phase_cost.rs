@@ -1,6 +1,6 @@
 //! The PMP's intrinsic cost: N phases, each ending at a via-point (paper eq. 3-4).
 
-use crate::planner::{StageCost, StageQuad};
+use super::{StageCost, StageQuad};
 use nalgebra::{SMatrix, SVector};
 
 /// One phase of a PMP: it ends at time `end` (a 0-based state index, possibly
