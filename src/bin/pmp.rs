@@ -42,38 +42,24 @@ enum Command {
     Simulate(SimulateArgs),
 }
 
-/// The balancing task's start: the arm's angle and the push.
-#[derive(Args, Debug)]
-struct PushArgs {
-    /// Balance: the arm's angle before the push (rad).
-    #[arg(
-        long,
-        value_name = "A",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    arm_start: f64,
-    /// Balance: the push (N s); negative pushes the other way (Figure 13).
-    #[arg(
-        long,
-        value_name = "F",
-        default_value_t = 25.0,
-        allow_negative_numbers = true
-    )]
-    force: f64,
-}
-
 #[derive(Args, Debug)]
 struct SimulateArgs {
-    /// The task (only balance has a simulator to replay).
-    #[arg(long, value_enum, default_value_t = TaskKind::Balance)]
-    task: TaskKind,
-    #[command(flatten)]
-    push: PushArgs,
+    /// A TOML file of simulate settings; flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The task (only balance has a simulator to replay) [default: balance].
+    #[arg(long, value_enum)]
+    task: Option<TaskKind>,
+    /// The push, N s; negative pushes the other way (Figure 13) [default: 25].
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    force: Option<f64>,
+    /// The arm's angle before the push, rad [default: 0].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    arm_start: Option<f64>,
     /// `zero` or a CSV of torques, one row per control step (T - 1 = 499), one column per
-    /// joint (arm, hip, knee, ankle), optionally after a `t` column.
-    #[arg(long, value_name = "FILE|zero", default_value = "zero")]
-    controls: String,
+    /// joint (arm, hip, knee, ankle), optionally after a `t` column [default: zero].
+    #[arg(long, value_name = "FILE|zero")]
+    controls: Option<String>,
     #[command(flatten)]
     common: Common,
 }
@@ -252,36 +238,34 @@ struct EvaluateArgs {
 
 #[derive(Args, Debug)]
 struct PlanArgs {
+    /// A TOML file of plan settings; flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
     /// The task [default: via-point].
-    #[arg(long, value_enum, default_value_t = TaskKind::ViaPoint)]
-    task: TaskKind,
-    /// `optimal` (the hand-set row of the paper's Table 1) or a policy file.
-    #[arg(long, value_name = "optimal|FILE", default_value = "optimal")]
-    policy: String,
-    /// Task noise σ, for the expected cost in the summary.
-    #[arg(
-        long,
-        value_name = "SIGMA",
-        default_value_t = 20.0,
-        allow_negative_numbers = true
-    )]
-    noise: f64,
+    #[arg(long, value_enum)]
+    task: Option<TaskKind>,
+    /// `optimal` (via-point: the hand-set row of the paper's Table 1; balance: the trained
+    /// PMP) or a policy file [default: optimal].
+    #[arg(long, value_name = "optimal|FILE")]
+    policy: Option<String>,
+    /// Via-point: task noise σ, for the expected cost in the summary [default: 20].
+    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    noise: Option<f64>,
     /// Override the policy's within-phase state weight κ.
     #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
     kappa: Option<f64>,
-    #[command(flatten)]
-    push: PushArgs,
-    /// Balance: the arm's angle in the final (rest) via-point.
-    #[arg(
-        long,
-        value_name = "A",
-        default_value_t = 0.0,
-        allow_negative_numbers = true
-    )]
-    arm_target: f64,
-    /// Balance: the ankle's valid range is [-A, A] (rad).
-    #[arg(long, value_name = "A", default_value_t = pmp::tasks::BalanceTask::default().valid[3][1], allow_negative_numbers = true)]
-    ankle_range: f64,
+    /// Balance: the push, N s [default: 25].
+    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    force: Option<f64>,
+    /// Balance: the arm's angle before the push, rad [default: 0].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    arm_start: Option<f64>,
+    /// Balance: the arm's angle in the final (rest) via-point, rad [default: 0].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    arm_target: Option<f64>,
+    /// Balance: the ankle's valid range is [-A, A] rad [default: 0.6].
+    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    ankle_range: Option<f64>,
     #[command(flatten)]
     common: Common,
 }
@@ -419,39 +403,36 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
 }
 
 fn plan_cmd(a: PlanArgs) -> Result<()> {
-    if a.task == TaskKind::Balance {
-        let policy = if a.policy == "optimal" {
+    let mut s: plan::PlanSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => plan::PlanSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if a.$f.is_some() { s.$f = a.$f.clone(); } )* } }
+    set!(noise, kappa, force, arm_start, arm_target, ankle_range);
+    if let Some(t) = a.task {
+        s.task = t;
+    }
+    if let Some(p) = &a.policy {
+        s.policy = p.clone();
+    }
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    s.check()?;
+    let dir = OutDir::new(s.out_dir());
+    if s.task == TaskKind::Balance {
+        let policy = if s.policy == "optimal" {
             balance::DEFAULT_POLICY.to_string()
         } else {
-            a.policy.clone()
+            s.policy.clone()
         };
-        let task = pmp::tasks::BalanceTask {
-            force: a.push.force,
-            arm_start: a.push.arm_start,
-            arm_target: a.arm_target,
-            ..pmp::tasks::BalanceTask::default()
-        };
-        let task = task.with_ankle_range(a.ankle_range);
-        task.validate().map_err(anyhow::Error::msg)?;
+        let task = s.balance_task()?;
         let (pmp, kappa) = balance::load_policy(&policy, &task)?;
-        let plan = balance::plan(&pmp, a.kappa.unwrap_or(kappa), &task)?;
-        let dir = OutDir::new(
-            a.common
-                .out
-                .clone()
-                .unwrap_or_else(|| PathBuf::from("results/plan-balance")),
-        );
+        let plan = balance::plan(&pmp, s.kappa.unwrap_or(kappa), &task)?;
         let summary = balance::write_plan(&task, &plan, &dir)?;
         return finish(summary, &a.common, &dir);
     }
-    experiments::require_available(a.task, MethodKind::Pmp)?;
-    let (p, task, source) = plan::run(&a.policy, a.kappa, a.noise)?;
-    let dir = OutDir::new(
-        a.common
-            .out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(format!("results/plan-{}", a.task))),
-    );
+    let (p, task, source) = plan::run(&s.policy, s.kappa, s.noise.unwrap_or(20.0))?;
     let summary = plan::write(&p, &task, &source, &dir)?;
     finish(summary, &a.common, &dir)
 }
@@ -537,21 +518,30 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
 }
 
 fn simulate_cmd(a: SimulateArgs) -> Result<()> {
-    use pmp::experiments::simulate;
+    use pmp::experiments::simulate::{self, SimulateSettings};
     use pmp::tasks::BalanceTask;
-    if a.task != TaskKind::Balance {
+    let mut s: SimulateSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => SimulateSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
+    set!(task, force, arm_start, controls);
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    if s.task != TaskKind::Balance {
         anyhow::bail!(
             "simulate replays torques on the balance task, not '{}'",
-            a.task
+            s.task
         );
     }
     let task = BalanceTask {
-        arm_start: a.push.arm_start,
-        force: a.push.force,
+        arm_start: s.arm_start,
+        force: s.force,
         ..BalanceTask::default()
     };
     task.validate().map_err(anyhow::Error::msg)?;
-    let torques = match a.controls.as_str() {
+    let torques = match s.controls.as_str() {
         "zero" => None,
         f => Some(simulate::read_torques(
             std::path::Path::new(f),
@@ -560,12 +550,11 @@ fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     };
     let r = simulate::run(&task, torques.as_deref())?;
     let dir = OutDir::new(
-        a.common
-            .out
+        s.out
             .clone()
             .unwrap_or_else(|| PathBuf::from("results/simulate-balance")),
     );
-    let summary = simulate::write(&task, &r, &a.controls, &dir)?;
+    let summary = simulate::write(&task, &r, &s.controls, &dir)?;
     finish(summary, &a.common, &dir)
 }
 

@@ -601,6 +601,26 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         .zip(&plan.mean)
         .map(|(x, m)| (0..4).map(|j| (x[j] - m[j]).abs()).fold(0.0, f64::max))
         .fold(0.0, f64::max);
+    super::simulate::trajectory_picture(
+        dir,
+        "trajectory.png",
+        task,
+        &plan.mean,
+        &plan.controls,
+        "planned",
+    )?;
+    super::simulate::trajectory_picture(
+        dir,
+        "noise_free_rollout.png",
+        task,
+        &check.states,
+        &check.controls,
+        if check.fallen {
+            "noise-free roll-out (fell)"
+        } else {
+            "noise-free roll-out"
+        },
+    )?;
     let summary = json!({
         "task": "balance",
         "arm_start": task.arm_start,

@@ -1,11 +1,105 @@
 //! `pmp plan`: run the planner once and write its controller and planned trajectory.
 
-use super::{Provenance, load_via_point_pmp};
+use super::{Provenance, TaskKind, load_via_point_pmp};
 use crate::output::{OutDir, num, plot};
 use crate::planner::{AicoSettings, Plan};
-use crate::tasks::ViaPointTask;
-use anyhow::Result;
+use crate::tasks::{BalanceTask, ViaPointTask};
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
+use std::path::PathBuf;
+
+/// Settings of `pmp plan` (flags or a TOML config). Each task takes only its own keys.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanSettings {
+    /// The task.
+    pub task: TaskKind,
+    /// `optimal` (via-point: the hand-set row of Table 1; balance: the trained PMP) or a
+    /// policy file.
+    pub policy: String,
+    /// Via-point: the noise σ for the expected cost in the summary (default 20).
+    pub noise: Option<f64>,
+    /// Override the policy's within-phase state weight κ.
+    pub kappa: Option<f64>,
+    /// Balance: the push (N s, default 25).
+    pub force: Option<f64>,
+    /// Balance: the arm's angle before the push (default 0).
+    pub arm_start: Option<f64>,
+    /// Balance: the arm's angle in the rest via-point (default 0).
+    pub arm_target: Option<f64>,
+    /// Balance: the ankle's valid range `[-A, A]` (default 0.6).
+    pub ankle_range: Option<f64>,
+    /// Output folder; `None`: `results/plan-<task>`.
+    pub out: Option<PathBuf>,
+}
+
+impl Default for PlanSettings {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::ViaPoint,
+            policy: "optimal".into(),
+            noise: None,
+            kappa: None,
+            force: None,
+            arm_start: None,
+            arm_target: None,
+            ankle_range: None,
+            out: None,
+        }
+    }
+}
+
+impl PlanSettings {
+    /// Refuses the settings that do not apply to the task, naming them.
+    pub fn check(&self) -> Result<()> {
+        let balance_only = [
+            ("--force", self.force.is_some()),
+            ("--arm-start", self.arm_start.is_some()),
+            ("--arm-target", self.arm_target.is_some()),
+            ("--ankle-range", self.ankle_range.is_some()),
+        ];
+        match self.task {
+            TaskKind::ViaPoint => {
+                if let Some((flag, _)) = balance_only.iter().find(|f| f.1) {
+                    bail!("{flag} is a balance setting; the via-point task has none");
+                }
+            }
+            TaskKind::Balance => {
+                if self.noise.is_some() {
+                    bail!(
+                        "--noise does not apply to a balance plan (the planner plans without noise; evaluate rolls out with it)"
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The balancing task these settings describe.
+    pub fn balance_task(&self) -> Result<BalanceTask> {
+        let d = BalanceTask::default();
+        let task = BalanceTask {
+            force: self.force.unwrap_or(d.force),
+            arm_start: self.arm_start.unwrap_or(d.arm_start),
+            arm_target: self.arm_target.unwrap_or(d.arm_target),
+            ..d
+        }
+        .with_ankle_range(
+            self.ankle_range
+                .unwrap_or(BalanceTask::default().valid[3][1]),
+        );
+        task.validate().map_err(anyhow::Error::msg)?;
+        Ok(task)
+    }
+
+    /// The output folder in force.
+    pub fn out_dir(&self) -> PathBuf {
+        self.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("results/plan-{}", self.task)))
+    }
+}
 
 /// Plans `policy` (`optimal` or a policy file) on the via-point task.
 pub fn run(

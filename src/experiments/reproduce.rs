@@ -121,6 +121,39 @@ pub fn welch(a: &[f64], b: &[f64]) -> (f64, f64) {
     (t, 2.0 * normal_tail(t.abs()))
 }
 
+/// The Mann-Whitney U test of `a` against `b` (ranks, ties averaged): the z statistic of
+/// U (positive when `b` tends to be larger) and its two-sided p-value by the normal
+/// approximation with the tie correction. It suits a few runs of heavy-tailed costs (a
+/// fall costs up to 5e6), where a t-test is dominated by the falls.
+pub fn mann_whitney(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let mut all: Vec<(f64, bool)> = a
+        .iter()
+        .map(|&x| (x, false))
+        .chain(b.iter().map(|&x| (x, true)))
+        .collect();
+    all.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let n = all.len();
+    let (mut rank_b, mut ties) = (0.0, 0.0);
+    let mut i = 0;
+    while i < n {
+        let mut j = i;
+        while j + 1 < n && all[j + 1].0 == all[i].0 {
+            j += 1;
+        }
+        let r = 0.5 * ((i + 1) + (j + 1)) as f64;
+        let t = (j - i + 1) as f64;
+        ties += t * t * t - t;
+        rank_b += all[i..=j].iter().filter(|x| x.1).count() as f64 * r;
+        i = j + 1;
+    }
+    let (na, nb) = (a.len() as f64, b.len() as f64);
+    let u = rank_b - nb * (nb + 1.0) / 2.0;
+    let nn = na + nb;
+    let var = na * nb / 12.0 * ((nn + 1.0) - ties / (nn * (nn - 1.0)));
+    let z = (u - na * nb / 2.0) / var.sqrt();
+    (z, 2.0 * normal_tail(z.abs()))
+}
+
 /// The paired t statistic of `b - a` (the same noise seeds) and its two-sided p-value.
 pub fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
     let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| y - x).collect();
@@ -578,6 +611,20 @@ pub fn write_report(
 
 #[cfg(test)]
 mod tests {
+    use super::mann_whitney;
+
+    /// Against a table value: samples {1..5} and {6..10} separate completely, U = 25 of
+    /// 25, z = 2.61 (normal approximation, no ties), p = 0.009.
+    #[test]
+    fn mann_whitney_matches_the_textbook_value() {
+        let a = [1.0, 2.0, 3.0, 4.0, 5.0];
+        let b = [6.0, 7.0, 8.0, 9.0, 10.0];
+        let (z, p) = mann_whitney(&a, &b);
+        assert!((z - 2.611).abs() < 1e-3, "{z}");
+        assert!((p - 0.00902).abs() < 1e-4, "{p}");
+        let (z2, _) = mann_whitney(&b, &a);
+        assert!((z2 + z).abs() < 1e-12);
+    }
     use super::*;
 
     #[test]

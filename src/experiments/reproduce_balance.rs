@@ -17,12 +17,19 @@ use anyhow::{Context, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
-/// The trainings of the study, by config name.
-const TRAININGS: [&str; 4] = [
-    "balance_train",
-    "balance_train_negative_push",
-    "balance_train_fixed_via_velocities",
-    "balance_train_kappa",
+/// The trainings of the study, by config name, with their labels in the figures.
+const TRAININGS: [(&str, &str); 8] = [
+    ("balance_train", "PMP-CMA"),
+    ("balance_train_negative_push", "PMP-CMA"),
+    (
+        "balance_train_fixed_via_velocities",
+        "PMP, via-point velocities fixed at 0",
+    ),
+    ("balance_train_kappa", "PMP, kappa = 0.01"),
+    ("balance_train_dmp", "DMP-CMA"),
+    ("balance_train_dmp_negative_push", "DMP-CMA"),
+    ("balance_train_dmp_pi2", "DMP-PI2"),
+    ("balance_train_dmp_pi2_negative_push", "DMP-PI2"),
 ];
 
 /// Rewrites a config's `results/...` path into the chosen results folder.
@@ -123,6 +130,32 @@ fn learned(v: &Value) -> String {
     )
 }
 
+/// Two trainings' learned policies compared over runs (each run's policy over 100 fresh
+/// roll-outs): medians, the Mann-Whitney U test (ranks: robust to the falls' huge costs)
+/// and Welch's t-test, with the median episodes each took to within 5 % of its final
+/// best cost.
+fn compared(pmp: &Value, dmp: &Value) -> String {
+    let costs = |v: &Value| -> Vec<f64> {
+        v["runs"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .map(|r| f(r, &["assessed", "cost_mean"]))
+            .collect()
+    };
+    let (a, b) = (costs(pmp), costs(dmp));
+    let (t, p) = super::reproduce::welch(&a, &b);
+    let (z, pu) = super::reproduce::mann_whitney(&a, &b);
+    let med = |x: &[f64]| crate::output::median(x).unwrap_or(f64::NAN);
+    format!(
+        "median {:.1} against {:.1}; Mann-Whitney z = {z:.2}, p = {pu:.1e}; Welch t = {t:.2}, p = {p:.1e}; episodes to 5 % of the final best: {} against {}",
+        med(&a),
+        med(&b),
+        pmp["episodes_to_5pct_of_final_median"],
+        dmp["episodes_to_5pct_of_final_median"],
+    )
+}
+
 fn evaluated(v: &Value) -> String {
     format!(
         "{:.1} ± {:.1}, {} of {} fell",
@@ -180,27 +213,25 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
     })
 }
 
-/// Figures 9 and 13 (PMP curves) side by side, with the spec's two variants.
+/// Figures 9 and 13 side by side: PMP-CMA, DMP-CMA and DMP-PI², with the spec's two
+/// PMP variants on Figure 9.
 fn learning_figure(s: &ReproduceSettings, trained: &[Value]) -> Result<()> {
-    let labels = [
-        "PMP-CMA, F = 25",
-        "PMP-CMA, F = -25",
-        "via-point velocities fixed at 0",
-        "kappa = 0.01",
-    ];
     let mut bands = vec![];
-    for (name, label) in TRAININGS.iter().zip(labels) {
+    for (name, label) in TRAININGS {
         let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
         bands.push(curve(&retarget(&t.out_dir(), &s.out), label)?);
     }
-    let runs = trained
-        .first()
-        .and_then(|v| v["runs"].as_array())
-        .map_or(0, |r| r.len());
-    let f25 = vec![bands[0].clone(), bands[2].clone(), bands[3].clone()];
+    let runs = |i: usize| trained[i]["runs"].as_array().map_or(0, |r| r.len());
+    let pick = |is: &[usize]| is.iter().map(|&i| bands[i].clone()).collect::<Vec<_>>();
     let panels = [
-        learning_panel(&format!("Figure 9: F = 25 N s ({runs} runs)"), f25),
-        learning_panel("Figure 13: F = -25 N s", vec![bands[1].clone()]),
+        learning_panel(
+            &format!("Figure 9: F = 25 N s ({} runs each)", runs(0)),
+            pick(&[0, 4, 6, 2, 3]),
+        ),
+        learning_panel(
+            &format!("Figure 13: F = -25 N s ({} runs each)", runs(1)),
+            pick(&[1, 5, 7]),
+        ),
     ];
     OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
     Ok(())
@@ -211,13 +242,16 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     let linear = evaluation(s, "balance_baseline_linear")?;
     let extrinsic = evaluation(s, "balance_baseline_extrinsic")?;
     let mut trained = vec![];
-    for name in TRAININGS {
+    for (name, _) in TRAININGS {
         trained.push(training(s, name, reuse)?);
     }
     learning_figure(s, &trained)?;
     let best = evaluation(s, "balance_evaluate")?;
     let targets = generalization(s, "balance_generalize_targets")?;
     let starts = generalization(s, "balance_generalize_starts")?;
+    let best_dmp = evaluation(s, "balance_evaluate_dmp")?;
+    let targets_dmp = generalization(s, "balance_generalize_targets_dmp")?;
+    let starts_dmp = generalization(s, "balance_generalize_starts_dmp")?;
 
     let dips = best["variance_at_via_point_over_peak_before"]
         .as_object()
@@ -245,9 +279,39 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             learned(&trained[0]),
         ],
         [
+            "DMP-CMA, F = 25 N s (Fig. 9)".into(),
+            "993 ± 449 (20 runs)".into(),
+            learned(&trained[4]),
+        ],
+        [
+            "DMP-PI², F = 25 N s (Fig. 9)".into(),
+            "always fell".into(),
+            learned(&trained[6]),
+        ],
+        [
+            "PMP against DMP-CMA, F = 25: learned policies' costs over runs".into(),
+            "PMP better; ≥ 10x faster to good policies".into(),
+            compared(&trained[0], &trained[4]),
+        ],
+        [
             "PMP-CMA, F = −25 N s (Fig. 13)".into(),
             "227 ± 112".into(),
             learned(&trained[1]),
+        ],
+        [
+            "DMP-CMA, F = −25 N s (Fig. 13)".into(),
+            "720 ± 323".into(),
+            learned(&trained[5]),
+        ],
+        [
+            "DMP-PI², F = −25 N s (Fig. 13)".into(),
+            "could not find good policies".into(),
+            learned(&trained[7]),
+        ],
+        [
+            "PMP against DMP-CMA, F = −25".into(),
+            "PMP better".into(),
+            compared(&trained[1], &trained[5]),
         ],
         [
             "variant: first via-point's velocities fixed at 0".into(),
@@ -263,6 +327,11 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "best learned PMP (Fig. 7, 8)".into(),
             "307".into(),
             evaluated(&best),
+        ],
+        [
+            "best learned DMP (Fig. 7, 8)".into(),
+            "568".into(),
+            evaluated(&best_dmp),
         ],
         [
             format!(
@@ -282,11 +351,21 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "[−0.6, 0.5]".into(),
             kept(&starts, "arm_start"),
         ],
+        [
+            "DMP: arm targets (Fig. 10)".into(),
+            "[−0.2, 1]".into(),
+            kept(&targets_dmp, "arm_target"),
+        ],
+        [
+            "DMP: arm starts (Fig. 11)".into(),
+            "0 and −0.2".into(),
+            kept(&starts_dmp, "arm_start"),
+        ],
     ];
     write_report(
         &OutDir::new(&s.out),
         "REPORT-balance.md",
-        "# pmp: the balancing robot (paper section 4.2, PMP side)",
+        "# pmp: the balancing robot (paper section 4.2)",
         s.quick.then_some("2 runs of 30 episodes, 5 roll-outs"),
         "pmp reproduce --task balance",
         &rows,

@@ -2,14 +2,106 @@
 //! after the push (a check of the simulator against the paper's Table A6, and a way to
 //! drive the robot with torques from elsewhere).
 
-use super::Provenance;
-use crate::output::{OutDir, num};
+use super::{Provenance, TaskKind};
+use crate::output::{OutDir, num, plot};
 use crate::rng;
 use crate::tasks::Task;
 use crate::tasks::balance::{BalanceRollout, BalanceTask, COST_LABELS, JOINTS, Torques};
 use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+
+/// Settings of `pmp simulate` (flags or a TOML config).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimulateSettings {
+    /// The task (only balance has a simulator to replay).
+    pub task: TaskKind,
+    /// The push (N s).
+    pub force: f64,
+    /// The arm's angle before the push.
+    pub arm_start: f64,
+    /// `zero` or a CSV of torques, one row per control step.
+    pub controls: String,
+    /// Output folder; `None`: `results/simulate-balance`.
+    pub out: Option<PathBuf>,
+}
+
+impl Default for SimulateSettings {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::Balance,
+            force: 25.0,
+            arm_start: 0.0,
+            controls: "zero".into(),
+            out: None,
+        }
+    }
+}
+
+/// The picture of one balancing trajectory: the four joint angles over time (a fall
+/// marked), and the applied torques with their limits.
+pub fn trajectory_picture(
+    dir: &OutDir,
+    name: &str,
+    task: &BalanceTask,
+    states: &[crate::tasks::balance::State],
+    controls: &[Torques],
+    title: &str,
+) -> Result<()> {
+    let t = |n: usize| (0..n).map(|k| k as f64 * task.dt).collect::<Vec<_>>();
+    let end = task.dt * task.horizon as f64;
+    let mut panels = vec![];
+    for (j, joint) in JOINTS.iter().enumerate() {
+        let [lo, hi] = task.valid[j];
+        panels.push(plot::Panel {
+            axes: plot::Axes {
+                title: format!("{title}: {joint} angle"),
+                x_label: "time (s)".into(),
+                y_label: "rad".into(),
+                log_y: false,
+                log_x: false,
+            },
+            bands: vec![plot::Band {
+                label: format!("{joint} (grey: valid range [{lo}, {hi}])"),
+                x: t(states.len()),
+                y: states.iter().map(|x| x[j]).collect(),
+                spread: None,
+            }],
+            background: vec![
+                (vec![0.0, end], vec![lo, lo]),
+                (vec![0.0, end], vec![hi, hi]),
+            ],
+            markers: vec![],
+        });
+    }
+    for (j, joint) in JOINTS.iter().enumerate() {
+        let lim = task.torque_limits[j];
+        panels.push(plot::Panel {
+            axes: plot::Axes {
+                title: format!("{joint} torque"),
+                x_label: "time (s)".into(),
+                y_label: "N m".into(),
+                log_y: false,
+                log_x: false,
+            },
+            bands: vec![plot::Band {
+                label: format!("{joint} torque (grey: limits ±{lim})"),
+                x: t(controls.len()),
+                y: controls.iter().map(|u| u[j]).collect(),
+                spread: None,
+            }],
+            background: vec![
+                (vec![0.0, end], vec![lim, lim]),
+                (vec![0.0, end], vec![-lim, -lim]),
+            ],
+            markers: vec![],
+        });
+    }
+    dir.write_png(name, |p| plot::grid(p, 4, &panels))?;
+    Ok(())
+}
 
 /// Reads a torque file: one row per control step (T - 1 of them), one column per joint
 /// in state order, optionally preceded by a `t` column; a header row is allowed.
@@ -96,6 +188,14 @@ pub fn write_trajectory(dir: &OutDir, name: &str, r: &BalanceRollout) -> Result<
 /// Writes `trajectory.csv` and `summary.json`.
 pub fn write(task: &BalanceTask, r: &BalanceRollout, source: &str, dir: &OutDir) -> Result<Value> {
     write_trajectory(dir, "trajectory.csv", r)?;
+    trajectory_picture(
+        dir,
+        "trajectory.png",
+        task,
+        &r.states,
+        &r.controls,
+        &format!("torques {source}{}", if r.fallen { " (fell)" } else { "" }),
+    )?;
     let components: serde_json::Map<String, Value> = COST_LABELS
         .iter()
         .zip(&r.cost.values)

@@ -1,0 +1,269 @@
+//! The generic pipeline from the command line: every task with both primitives, task
+//! defaults, flags that do not apply refused, and one rule for output folders.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn pmp_in(dir: &Path, args: &[&str]) -> Output {
+    std::fs::create_dir_all(dir).unwrap();
+    Command::new(env!("CARGO_BIN_EXE_pmp"))
+        .current_dir(dir)
+        .args(args)
+        .output()
+        .expect("pmp runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pmp-pipeline-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// Each of these flags does not apply to the task, method or policy chosen: a one-line
+/// error naming the flag, a non-zero exit, nothing written.
+#[test]
+fn flags_that_do_not_apply_are_refused_by_name() {
+    let dir = scratch("flags");
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["train", "--task", "via-point", "--force", "10"],
+            "--force",
+        ),
+        (
+            &["train", "--task", "via-point", "--ankle-range", "0.3"],
+            "--ankle-range",
+        ),
+        (
+            &["train", "--task", "via-point", "--fix-via-velocities"],
+            "--fix-via-velocities",
+        ),
+        (&["train", "--method", "dmp", "--kappa", "0.1"], "--kappa"),
+        (
+            &[
+                "train",
+                "--task",
+                "balance",
+                "--method",
+                "dmp",
+                "--fix-via-velocities",
+            ],
+            "--fix-via-velocities",
+        ),
+        (&["train", "--algorithm", "pi2", "--method", "pmp"], "pi2"),
+        (
+            &["plan", "--task", "via-point", "--arm-start", "0.5"],
+            "--arm-start",
+        ),
+        (&["plan", "--task", "via-point", "--force", "10"], "--force"),
+        (&["plan", "--task", "balance", "--noise", "3"], "--noise"),
+        (
+            &["evaluate", "--task", "balance", "--kappa", "0.1"],
+            "--kappa",
+        ),
+        (
+            &[
+                "generalize",
+                "--task",
+                "balance",
+                "--target",
+                "1",
+                "--arm-start",
+                "0",
+            ],
+            "--target",
+        ),
+        (
+            &["generalize", "--task", "via-point", "--arm-target", "1"],
+            "--arm-target",
+        ),
+    ];
+    for (args, flag) in cases {
+        let o = pmp_in(&dir, args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{args:?} succeeded");
+        assert!(err.contains(flag), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!dir.join("results").exists(), "{args:?} wrote results");
+    }
+}
+
+/// `pmp train --task balance` takes the balancing study's size (10 runs of 1000
+/// episodes), not the via-point task's 15 of 2000; flags still override it.
+#[test]
+fn balance_training_uses_the_balance_defaults() {
+    use pmp::experiments::TaskKind;
+    use pmp::experiments::train::TrainSettings;
+    let b = TrainSettings::for_task(TaskKind::Balance);
+    assert_eq!((b.runs, b.episodes, b.rollouts()), (10, 1000, 10));
+    let v = TrainSettings::for_task(TaskKind::ViaPoint);
+    assert_eq!((v.runs, v.episodes, v.rollouts()), (15, 2000, 20));
+    let dir = scratch("defaults");
+    let o = pmp_in(
+        &dir,
+        &[
+            "train",
+            "--task",
+            "balance",
+            "--method",
+            "dmp",
+            "--episodes",
+            "3",
+            "--json",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(s["settings"]["runs"], 10);
+    assert_eq!(s["runs"].as_array().unwrap().len(), 10);
+    // Its folder follows the one rule: results/train-<task>-<method>-<algorithm>.
+    assert!(
+        dir.join("results/train-balance-dmp-cma/summary.json")
+            .exists()
+    );
+}
+
+/// The DMP on the robot, end to end: trained by CMA-ES and by PI², evaluated and
+/// generalised from its policy file; each result in its own folder, none in the PMP's.
+#[test]
+fn the_balance_dmp_trains_evaluates_and_generalises() {
+    let dir = scratch("dmp");
+    for alg in ["cma", "pi2"] {
+        let o = pmp_in(
+            &dir,
+            &[
+                "train",
+                "--task",
+                "balance",
+                "--method",
+                "dmp",
+                "--algorithm",
+                alg,
+                "--runs",
+                "2",
+                "--episodes",
+                "20",
+                "--threads",
+                "2",
+            ],
+        );
+        assert!(
+            o.status.success(),
+            "{alg}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let s = json(&dir.join(format!("results/train-balance-dmp-{alg}/summary.json")));
+        assert_eq!(s["method"], "dmp");
+        assert_eq!(s["runs"][0]["params"].as_object().unwrap().len(), 48);
+        // A learning curve of every episode, one scalar cost each.
+        let curve = std::fs::read_to_string(dir.join(format!(
+            "results/train-balance-dmp-{alg}/learning_curve.csv"
+        )))
+        .unwrap();
+        assert_eq!(curve.lines().count(), 1 + 2 * 20);
+    }
+    let o = pmp_in(
+        &dir,
+        &[
+            "evaluate",
+            "--task",
+            "balance",
+            "--method",
+            "dmp",
+            "--rollouts",
+            "3",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let e = json(&dir.join("results/evaluate-balance-dmp/summary.json"));
+    assert_eq!(
+        (e["method"].as_str(), e["rollouts"].as_u64()),
+        (Some("dmp"), Some(3))
+    );
+    assert!(
+        dir.join("results/evaluate-balance-dmp/joint_angles.png")
+            .exists()
+    );
+    let o = pmp_in(
+        &dir,
+        &[
+            "generalize",
+            "--task",
+            "balance",
+            "--method",
+            "dmp",
+            "--arm-target",
+            "1",
+            "-0.2",
+            "--rollouts",
+            "2",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let g = json(&dir.join("results/generalize-balance-dmp/summary.json"));
+    assert_eq!(g["method"], "dmp");
+    assert_eq!(g["settings"].as_array().unwrap().len(), 2);
+    assert!(!dir.join("results/evaluate-balance-pmp").exists());
+    assert!(!dir.join("results/generalize-balance-pmp").exists());
+}
+
+/// The baselines write under their own names, never into the learned PMP's folder.
+#[test]
+fn a_baseline_never_writes_into_the_pmp_folder() {
+    let dir = scratch("baseline");
+    for b in ["linear", "extrinsic"] {
+        let o = pmp_in(
+            &dir,
+            &[
+                "evaluate",
+                "--task",
+                "balance",
+                "--policy",
+                b,
+                "--rollouts",
+                "2",
+            ],
+        );
+        assert!(
+            o.status.success(),
+            "{b}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(
+            dir.join(format!("results/evaluate-balance-{b}/summary.json"))
+                .exists()
+        );
+    }
+    assert!(!dir.join("results/evaluate-balance-pmp").exists());
+}
+
+/// `plan` and `simulate` take `--config` like every command, and draw the robot's
+/// trajectories.
+#[test]
+fn plan_and_simulate_take_a_config_and_draw() {
+    let dir = scratch("config");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("sim.toml"),
+        "task = \"balance\"\nforce = 10.0\narm_start = 0.2\nout = \"sim\"\n",
+    )
+    .unwrap();
+    let o = pmp_in(&dir, &["simulate", "--config", "sim.toml", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.join("sim/trajectory.png").exists());
+    std::fs::write(
+        dir.join("plan.toml"),
+        "task = \"via-point\"\nnoise = 0.0\nout = \"p\"\n",
+    )
+    .unwrap();
+    let o = pmp_in(&dir, &["plan", "--config", "plan.toml"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(dir.join("p/controller.csv").exists());
+    std::fs::write(dir.join("bad.toml"), "task = \"via-point\"\nforce = 1.0\n").unwrap();
+    let o = pmp_in(&dir, &["plan", "--config", "bad.toml"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
+}
