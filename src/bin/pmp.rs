@@ -327,7 +327,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     let result = train::run(&s, std::io::stderr().is_terminal())?;
     let dir = OutDir::new(s.out_dir());
     let summary = train::write(&result, &dir)?;
-    finish(summary, &a.common, &dir)
+    finish(serde_json::to_value(&summary)?, &a.common, &dir)
 }
 
 fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {

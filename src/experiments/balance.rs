@@ -515,20 +515,12 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
             )
         })
         .collect();
-    let (method, paper) = match &e.policy {
-        Some(BalancePolicy::Pmp { .. }) => (
-            "pmp",
-            json!({"best_pmp_100_rollouts": 307.0, "pmp_after_learning": "451 +- 212", "source": "section 4.2.1-4.2.2"}),
-        ),
-        Some(BalancePolicy::Dmp { .. }) => (
-            "dmp",
-            json!({"best_dmp_100_rollouts": 568.0, "dmp_after_learning": "993 +- 449", "source": "section 4.2.1-4.2.2"}),
-        ),
-        None => (
-            "baseline",
-            json!({"finding": "a linear balance controller and AICO on the extrinsic cost fail", "source": "section 4.2; shared/spec/balance.md"}),
-        ),
+    let (method, key) = match &e.policy {
+        Some(BalancePolicy::Pmp { .. }) => ("pmp", "balance/fig7/pmp".to_string()),
+        Some(BalancePolicy::Dmp { .. }) => ("dmp", "balance/fig7/dmp".to_string()),
+        None => ("baseline", format!("balance/baseline/{}", s.policy)),
     };
+    let paper = super::paper::reported(&key);
     let summary = json!({
         "task": "balance",
         "method": method,
@@ -808,8 +800,10 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
         "method": s.method,
         "policy": s.policy,
         "settings": out,
-        "paper": {"arm_targets": "PMP kept balance for all of {3, 2.5, 2, 1.5, 1, 0.5, 0, -0.2, -0.4, -0.6}",
-                  "arm_starts": "PMP kept balance in [-0.6, 0.5]", "source": "section 4.2.3, Figures 10 and 11"},
+        "paper": {
+            "arm_targets": super::paper::reported(&format!("balance/fig10/{}", s.method)),
+            "arm_starts": super::paper::reported(&format!("balance/fig11/{}", s.method)),
+        },
         "run_settings": s,
         "provenance": Provenance::new("generalize", s.seed),
     });

@@ -7,6 +7,7 @@ pub mod evaluate;
 pub mod generalize;
 pub mod objective;
 pub mod optimal;
+pub mod paper;
 pub mod plan;
 pub mod policy;
 pub mod reproduce;

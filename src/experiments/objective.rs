@@ -27,7 +27,7 @@ pub trait Objective: Sync {
 }
 
 /// A policy's cost over many roll-outs, and how often the robot fell.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Assessment {
     /// Mean extrinsic cost.
     pub cost_mean: f64,
@@ -38,7 +38,7 @@ pub struct Assessment {
     /// Roll-outs.
     pub rollouts: usize,
     /// Which candidate of a run this is.
-    pub source: &'static str,
+    pub source: String,
 }
 
 /// Task `T` learned with primitive `P`.
@@ -114,7 +114,7 @@ where
                 cost_std: 0.0,
                 falls: rollouts,
                 rollouts,
-                source: "search mean",
+                source: "search mean".into(),
             };
         };
         let runs: Vec<(f64, bool)> = (0..rollouts)
@@ -133,7 +133,7 @@ where
             cost_std,
             falls: runs.iter().filter(|r| r.1).count(),
             rollouts,
-            source: "search mean",
+            source: "search mean".into(),
         }
     }
 }

@@ -9,7 +9,8 @@
 
 use super::evaluate::{self, EvaluateResult, EvaluateSettings};
 use super::generalize::{self, GeneralizeSettings, SettingResult};
-use super::train::{self, TrainResult, TrainSettings};
+use super::paper::value as paper;
+use super::train::{self, TrainResult, TrainSettings, TrainSummary};
 use super::{Provenance, read_config};
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::primitives::ViaPointPmp;
@@ -51,8 +52,9 @@ impl ReproduceSettings {
         OutDir::new(self.out.join(name))
     }
 
-    fn train(&self, name: &str) -> Result<(TrainResult, Value)> {
-        let mut s: TrainSettings = self.config(name)?;
+    fn train(&self, name: &str) -> Result<(TrainResult, TrainSummary)> {
+        let mut s =
+            TrainSettings::from_config(&self.experiments.join(format!("{name}.toml")), None)?;
         s.out = Some(self.out.join(name));
         s.threads = self.threads.or(s.threads);
         if self.quick {
@@ -358,20 +360,7 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     let stats = |r: &TrainResult, i: usize| {
         mean_std(&r.runs.iter().map(|x| x.final_mean[i]).collect::<Vec<_>>())
     };
-    let paper0 = [
-        "0.29 ± 0.01",
-        "-0.27 ± 0.03",
-        "4.08 ± 4.18",
-        "-0.8 ± -0.77",
-        "-3.05 ± -4",
-    ];
-    let paper20 = [
-        "0.29 ± 0.01",
-        "-0.23 ± 0.05",
-        "4.93 ± 5.29",
-        "-0.31 ± -0.12",
-        "-2.85 ± -3",
-    ];
+    let printed = |t: [(&str, &str); 5], i: usize| format!("{} ± {}", t[i].0, t[i].1);
     root.write_csv(
         "table1.csv",
         &[
@@ -392,10 +381,10 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
                 num(handset[i]),
                 num(m0),
                 num(s0),
-                paper0[i].to_string(),
+                printed(super::paper::TABLE1_NO_NOISE, i),
                 num(m1),
                 num(s1),
-                paper20[i].to_string(),
+                printed(super::paper::TABLE1_NOISE, i),
             ]
         }),
     )?;
@@ -425,11 +414,8 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
 
     // The report.
     let pm = |v: &Value, a: &str, b: &str| format!("{:.1} ± {:.1}", f(v, a), f(v, b));
-    let e5 = |v: &Value| {
-        v["episodes_to_5pct_of_final_median"]
-            .as_f64()
-            .unwrap_or(f64::NAN)
-    };
+    let fin = |t: &TrainSummary| format!("{:.1} ± {:.1}", t.final_cost_mean, t.final_cost_std);
+    let e5 = |t: &TrainSummary| t.episodes_to_5pct_of_final_median.unwrap_or(f64::NAN);
     let within = |r: &TrainResult| {
         let o = r.optimum.unwrap_or(f64::NAN);
         r.runs.iter().filter(|x| x.best_cost <= 1.003 * o).count()
@@ -439,25 +425,25 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     let rows: Vec<[String; 3]> = vec![
         [
             "Fig. 3: optimal PMP, 1000 roll-outs".into(),
-            "1173 ± 596".into(),
+            paper("via-point/fig3/pmp-optimal"),
             pm(&pmp3s, "cost_mean", "cost_std"),
         ],
         [
             "Fig. 3: optimal DMP, 1000 roll-outs".into(),
-            "1286 ± 556".into(),
+            paper("via-point/fig3/dmp-optimal"),
             pm(&dmp3s, "cost_mean", "cost_std"),
         ],
         [
             "Fig. 3: DMP worse than PMP (t-test)".into(),
-            "p < 1e-3".into(),
+            paper("via-point/fig3/test"),
             format!("Welch t = {tw:.1}, p = {pw:.1e}; paired t = {tp:.1}, p = {pp:.1e}"),
         ],
         [
             "Fig. 4A: PMP-CMA, no noise".into(),
-            "639.6 ± 0.01".into(),
+            paper("via-point/fig4a/pmp-cma"),
             format!(
                 "{} ({} of {} runs within 0.3 % of {:.2})",
-                pm(&p4as, "final_cost_mean", "final_cost_std"),
+                fin(&p4as),
                 within(&p4a),
                 p4a.runs.len(),
                 p4a.optimum.unwrap_or(f64::NAN)
@@ -465,37 +451,37 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
         ],
         [
             "Fig. 4A: DMP-CMA, no noise".into(),
-            "657.5 ± 0.18".into(),
-            pm(&d4as, "final_cost_mean", "final_cost_std"),
+            paper("via-point/fig4a/dmp-cma"),
+            fin(&d4as),
         ],
         [
             "Fig. 4A: DMP-PI², no noise".into(),
-            "worse than CMA".into(),
-            pm(&i4as, "final_cost_mean", "final_cost_std"),
+            paper("via-point/fig4a/dmp-pi2"),
+            fin(&i4as),
         ],
         [
             "Fig. 4A: episodes to 5 % of the final cost (median), PMP / DMP-CMA".into(),
-            "PMP about 10x faster".into(),
+            paper("via-point/speed"),
             format!("{} / {}", e5(&p4as), e5(&d4as)),
         ],
         [
             "Fig. 4B: PMP-CMA, σ = 20 (best so far)".into(),
-            "1034 ± 1.46".into(),
-            pm(&p4bs, "final_cost_mean", "final_cost_std"),
+            paper("via-point/fig4b/pmp-cma"),
+            fin(&p4bs),
         ],
         [
             "Fig. 4B: DMP-CMA, σ = 20 (best so far)".into(),
-            "1876 ± 131".into(),
-            pm(&d4bs, "final_cost_mean", "final_cost_std"),
+            paper("via-point/fig4b/dmp-cma"),
+            fin(&d4bs),
         ],
         [
             "Fig. 4B: DMP-PI², σ = 20 (best so far)".into(),
-            "worse than CMA".into(),
-            pm(&i4bs, "final_cost_mean", "final_cost_std"),
+            paper("via-point/fig4b/dmp-pi2"),
+            fin(&i4bs),
         ],
         [
             "Fig. 4B: episodes to 5 % of the final cost (median), PMP / DMP-CMA".into(),
-            "PMP about 10x faster".into(),
+            paper("via-point/speed"),
             format!("{} / {}", e5(&p4bs), e5(&d4bs)),
         ],
         {
@@ -511,18 +497,22 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
             let ((a, sa), (b, sb)) = (at(&p4b), at(&d4b));
             [
                 format!("Fig. 4B at equal budget ({n} episodes): PMP-CMA / DMP-CMA best so far"),
-                "1034 ± 1.46 / 1876 ± 131".into(),
+                format!(
+                    "{} / {}",
+                    paper("via-point/fig4b/pmp-cma"),
+                    paper("via-point/fig4b/dmp-cma")
+                ),
                 format!("{a:.1} ± {sa:.1} / {b:.1} ± {sb:.1}"),
             ]
         },
         [
             "best learned PMP, 1000 roll-outs".into(),
-            "1190 ± 584".into(),
+            paper("via-point/best/pmp"),
             pm(&bps, "cost_mean", "cost_std"),
         ],
         [
             "best learned DMP, 1000 roll-outs".into(),
-            "1478 ± 837".into(),
+            paper("via-point/best/dmp"),
             format!(
                 "{} (paired t against the PMP = {tb:.1}, p = {pb:.1e})",
                 pm(&bds, "cost_mean", "cost_std")
@@ -530,22 +520,30 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
         ],
         [
             "Table 1: learned d¹, σ = 20".into(),
-            "0.29 ± 0.01".into(),
+            format!(
+                "{} ± {}",
+                super::paper::TABLE1_NOISE[0].0,
+                super::paper::TABLE1_NOISE[0].1
+            ),
             format!("{d1:.3} ± {d1s:.3}"),
         ],
         [
             "Table 1: learned g¹, σ = 20".into(),
-            "-0.23 ± 0.05".into(),
+            format!(
+                "{} ± {}",
+                super::paper::TABLE1_NOISE[1].0,
+                super::paper::TABLE1_NOISE[1].1
+            ),
             format!("{g1:.3} ± {g1s:.3}"),
         ],
         [
             "Fig. 5: largest via-point error, PMP (starts / targets)".into(),
-            "passes the via-point".into(),
+            paper("via-point/fig5/pmp"),
             format!("{:.3} / {:.3}", max_err(&gps), max_err(&gpt)),
         ],
         [
             "Fig. 5: largest via-point error, DMP (starts / targets)".into(),
-            "does not".into(),
+            paper("via-point/fig5/dmp"),
             format!("{:.3} / {:.3}", max_err(&gds), max_err(&gdt)),
         ],
     ];

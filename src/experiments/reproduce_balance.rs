@@ -9,9 +9,10 @@
 //! down to check the pipeline, not the figures.
 
 use super::balance::{self, BalanceSettings};
+use super::paper::value as paper;
 use super::read_config;
 use super::reproduce::{ReproduceSettings, learning_panel, log_thinned, write_report};
-use super::train::{self, TrainSettings};
+use super::train::{self, TrainSettings, TrainSummary};
 use crate::output::{OutDir, plot};
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
@@ -47,11 +48,24 @@ fn read_json(path: &Path) -> Result<Value> {
 }
 
 /// Runs (or, with `reuse`, reads) one training; returns its summary.
-fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<Value> {
+fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSummary> {
     let mut t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
     let out = retarget(&t.out_dir(), &s.out);
-    if reuse && out.join("summary.json").exists() {
-        return read_json(&out.join("summary.json"));
+    let file = out.join("summary.json");
+    if reuse && file.exists() {
+        let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
+            .with_context(|| format!("{} is not a training summary", file.display()))?;
+        if summary.settings.runs != t.runs || summary.settings.episodes != t.episodes {
+            anyhow::bail!(
+                "{} was made with {} runs x {} episodes, the config asks for {} x {}: remove it or run without --reuse",
+                file.display(),
+                summary.settings.runs,
+                summary.settings.episodes,
+                t.runs,
+                t.episodes
+            );
+        }
+        return Ok(summary);
     }
     t.out = Some(out.clone());
     t.threads = s.threads.or(t.threads);
@@ -107,26 +121,28 @@ fn f(v: &Value, path: &[&str]) -> f64 {
 }
 
 /// One training's row: its learned policies over 100 roll-outs each, and the episodes.
-fn learned(v: &Value) -> String {
-    let runs = v["runs"].as_array().cloned().unwrap_or_default();
-    let costs: Vec<f64> = runs
+fn learned(v: &TrainSummary) -> String {
+    let costs = v.assessed_costs();
+    let sound = v
+        .runs
         .iter()
-        .map(|r| f(r, &["assessed", "cost_mean"]))
-        .collect();
-    let median = crate::output::median(&costs).unwrap_or(f64::NAN);
-    let sound = runs
-        .iter()
-        .filter(|r| r["assessed"]["falls"] == json!(0))
+        .filter(|r| r.assessed.as_ref().is_some_and(|a| a.falls == 0))
         .count();
-    let lp = &v["learned_policies"];
+    let Some(lp) = &v.learned_policies else {
+        return "no assessment".into();
+    };
     format!(
-        "learned policies (100 roll-outs each): median {median:.1} over {} runs, {sound} never fell, mean {:.3e}; best run {:.1}. Best so far {:.1} ± {:.1}; median {} episodes to within 5 %",
-        runs.len(),
-        f(lp, &["cost_mean_over_runs"]),
-        f(lp, &["best_run_cost_mean"]),
-        f(v, &["final_cost_mean"]),
-        f(v, &["final_cost_std"]),
-        v["episodes_to_5pct_of_final_median"],
+        "learned policies (100 roll-outs each): mean {:.3e} ± {:.3e}, median {:.1} over {} runs of {} episodes, {sound} never fell, {} fell in most roll-outs; best run {:.1}. Best so far {:.1} ± {:.1}; median {} episodes to within 5 %",
+        lp.cost_mean_over_runs,
+        lp.cost_std_over_runs,
+        crate::output::median(&costs).unwrap_or(f64::NAN),
+        v.runs.len(),
+        v.settings.episodes,
+        lp.runs_falling_in_most_rollouts,
+        lp.best_run_cost_mean,
+        v.final_cost_mean,
+        v.final_cost_std,
+        v.episodes_to_5pct_of_final_median.unwrap_or(f64::NAN),
     )
 }
 
@@ -134,25 +150,18 @@ fn learned(v: &Value) -> String {
 /// roll-outs): medians, the Mann-Whitney U test (ranks: robust to the falls' huge costs)
 /// and Welch's t-test, with the median episodes each took to within 5 % of its final
 /// best cost.
-fn compared(pmp: &Value, dmp: &Value) -> String {
-    let costs = |v: &Value| -> Vec<f64> {
-        v["runs"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .map(|r| f(r, &["assessed", "cost_mean"]))
-            .collect()
-    };
-    let (a, b) = (costs(pmp), costs(dmp));
+fn compared(pmp: &TrainSummary, dmp: &TrainSummary) -> String {
+    let (a, b) = (pmp.assessed_costs(), dmp.assessed_costs());
     let (t, p) = super::reproduce::welch(&a, &b);
     let (z, pu) = super::reproduce::mann_whitney(&a, &b);
     let med = |x: &[f64]| crate::output::median(x).unwrap_or(f64::NAN);
+    let e5 = |v: &TrainSummary| v.episodes_to_5pct_of_final_median.unwrap_or(f64::NAN);
     format!(
         "median {:.1} against {:.1}; Mann-Whitney z = {z:.2}, p = {pu:.1e}; Welch t = {t:.2}, p = {p:.1e}; episodes to 5 % of the final best: {} against {}",
         med(&a),
         med(&b),
-        pmp["episodes_to_5pct_of_final_median"],
-        dmp["episodes_to_5pct_of_final_median"],
+        e5(pmp),
+        e5(dmp),
     )
 }
 
@@ -215,13 +224,13 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
 
 /// Figures 9 and 13 side by side: PMP-CMA, DMP-CMA and DMP-PI², with the spec's two
 /// PMP variants on Figure 9.
-fn learning_figure(s: &ReproduceSettings, trained: &[Value]) -> Result<()> {
+fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()> {
     let mut bands = vec![];
     for (name, label) in TRAININGS {
         let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
         bands.push(curve(&retarget(&t.out_dir(), &s.out), label)?);
     }
-    let runs = |i: usize| trained[i]["runs"].as_array().map_or(0, |r| r.len());
+    let runs = |i: usize| trained[i].runs.len();
     let pick = |is: &[usize]| is.iter().map(|&i| bands[i].clone()).collect::<Vec<_>>();
     let panels = [
         learning_panel(
@@ -265,47 +274,47 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     let rows: Vec<[String; 3]> = vec![
         [
             "linear balance controller (LQR about upright)".into(),
-            "fails".into(),
+            paper("balance/baseline/linear"),
             evaluated(&linear),
         ],
         [
             "AICO on the extrinsic cost (torque limits known)".into(),
-            "fails".into(),
+            paper("balance/baseline/extrinsic"),
             evaluated(&extrinsic),
         ],
         [
             "PMP-CMA, F = 25 N s, σ = 10 N m (Fig. 9)".into(),
-            "451 ± 212 (20 runs)".into(),
+            paper("balance/fig9/pmp-cma"),
             learned(&trained[0]),
         ],
         [
             "DMP-CMA, F = 25 N s (Fig. 9)".into(),
-            "993 ± 449 (20 runs)".into(),
+            paper("balance/fig9/dmp-cma"),
             learned(&trained[4]),
         ],
         [
             "DMP-PI², F = 25 N s (Fig. 9)".into(),
-            "always fell".into(),
+            paper("balance/fig9/dmp-pi2"),
             learned(&trained[6]),
         ],
         [
             "PMP against DMP-CMA, F = 25: learned policies' costs over runs".into(),
-            "PMP better; ≥ 10x faster to good policies".into(),
+            paper("balance/fig9/speed"),
             compared(&trained[0], &trained[4]),
         ],
         [
             "PMP-CMA, F = −25 N s (Fig. 13)".into(),
-            "227 ± 112".into(),
+            paper("balance/fig13/pmp-cma"),
             learned(&trained[1]),
         ],
         [
             "DMP-CMA, F = −25 N s (Fig. 13)".into(),
-            "720 ± 323".into(),
+            paper("balance/fig13/dmp-cma"),
             learned(&trained[5]),
         ],
         [
             "DMP-PI², F = −25 N s (Fig. 13)".into(),
-            "could not find good policies".into(),
+            paper("balance/fig13/dmp-pi2"),
             learned(&trained[7]),
         ],
         [
@@ -325,12 +334,12 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         ],
         [
             "best learned PMP (Fig. 7, 8)".into(),
-            "307".into(),
+            paper("balance/fig7/pmp"),
             evaluated(&best),
         ],
         [
             "best learned DMP (Fig. 7, 8)".into(),
-            "568".into(),
+            paper("balance/fig7/dmp"),
             evaluated(&best_dmp),
         ],
         [
@@ -343,22 +352,22 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         ],
         [
             "arm targets (Fig. 10)".into(),
-            "all of {3, 2.5, 2, 1.5, 1, 0.5, 0, −0.2, −0.4, −0.6}".into(),
+            paper("balance/fig10/pmp"),
             kept(&targets, "arm_target"),
         ],
         [
             "arm starts (Fig. 11)".into(),
-            "[−0.6, 0.5]".into(),
+            paper("balance/fig11/pmp"),
             kept(&starts, "arm_start"),
         ],
         [
             "DMP: arm targets (Fig. 10)".into(),
-            "[−0.2, 1]".into(),
+            paper("balance/fig10/dmp"),
             kept(&targets_dmp, "arm_target"),
         ],
         [
             "DMP: arm starts (Fig. 11)".into(),
-            "0 and −0.2".into(),
+            paper("balance/fig11/dmp"),
             kept(&starts_dmp, "arm_start"),
         ],
     ];

@@ -28,7 +28,7 @@ use crate::tasks::BalanceTask;
 use anyhow::{Result, bail};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -473,7 +473,7 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
                 if best.cost_mean < mean.cost_mean {
                     r.final_mean = r.best_theta.clone();
                     Assessment {
-                        source: "best evaluated point",
+                        source: "best evaluated point".into(),
                         ..best
                     }
                 } else {
@@ -492,50 +492,24 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     })
 }
 
-/// The paper's figures for a via-point training at this noise level.
-fn paper_reference(method: MethodKind, algorithm: Algorithm, noise: f64) -> Value {
-    match (method, algorithm) {
-        (MethodKind::Dmp, Algorithm::Cma) if noise == 0.0 => {
-            return json!({"final_cost_mean": 657.5, "final_cost_std": 0.18, "source": "section 4.1.2, Figure 4A"});
-        }
-        (MethodKind::Dmp, Algorithm::Cma) if noise == 20.0 => {
-            return json!({"final_cost_mean": 1876.0, "final_cost_std": 131.0, "best_policy_1000_rollouts": "1478 +- 837",
-                          "source": "section 4.1.2, Figure 4B (20 roll-outs per evaluation)"});
-        }
-        (MethodKind::Dmp, Algorithm::Pi2) => {
-            return json!({"finding": "PI2 ends worse than CMA-ES", "source": "section 4.1.2, Figure 4"});
-        }
-        (MethodKind::Dmp, _) => return Value::Null,
-        _ => {}
-    }
-    if noise == 0.0 {
-        json!({"final_cost_mean": 639.6, "final_cost_std": 0.01, "source": "section 4.1.2, Figure 4A"})
-    } else if noise == 20.0 {
-        json!({"final_cost_mean": 1034.0, "final_cost_std": 1.46, "best_policy_1000_rollouts": "1190 +- 584",
-               "source": "section 4.1.2, Figure 4B (20 roll-outs per evaluation)"})
-    } else {
-        Value::Null
-    }
+/// The key of a training in the paper's table ([`super::paper`]), if the paper has one.
+pub fn paper_key(s: &TrainSettings) -> Option<String> {
+    let figure = match s.task {
+        TaskKind::ViaPoint if s.noise() == 0.0 => "fig4a",
+        TaskKind::ViaPoint if s.noise() == 20.0 => "fig4b",
+        TaskKind::Balance if s.force == 25.0 && s.noise() == 10.0 => "fig9",
+        TaskKind::Balance if s.force == -25.0 && s.noise() == 10.0 => "fig13",
+        _ => return None,
+    };
+    Some(format!("{}/{figure}/{}", s.task, s.label()))
 }
 
-/// Table 1 of the paper, as printed: (mean, std) per first-via-point parameter.
+/// Table 1 of the paper at this noise level.
 fn paper_table1(noise: f64) -> Option<[(&'static str, &'static str); 5]> {
     if noise == 0.0 {
-        Some([
-            ("0.29", "0.01"),
-            ("-0.27", "0.03"),
-            ("4.08", "4.18"),
-            ("-0.8", "-0.77"),
-            ("-3.05", "-4"),
-        ])
+        Some(super::paper::TABLE1_NO_NOISE)
     } else if noise == 20.0 {
-        Some([
-            ("0.29", "0.01"),
-            ("-0.23", "0.05"),
-            ("4.93", "5.29"),
-            ("-0.31", "-0.12"),
-            ("-2.85", "-3"),
-        ])
+        Some(super::paper::TABLE1_NOISE)
     } else {
         None
     }
@@ -563,10 +537,180 @@ pub fn best_so_far(costs: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// Writes every output of a training into `dir`; returns the summary.
-pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
+/// One run in a training's summary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// The run's index.
+    pub run: usize,
+    /// Balance: its learned policy over [`ASSESS_ROLLOUTS`] fresh roll-outs.
+    pub assessed: Option<Assessment>,
+    /// The best cost it evaluated.
+    pub best_cost: f64,
+    /// Episodes until the best cost came within 1 % of the optimum, where one is known.
+    pub episodes_to_1pct: Option<usize>,
+    /// Its policy file.
+    pub params_file: String,
+    /// Its learned policy, by parameter name.
+    pub params: BTreeMap<String, f64>,
+    /// Its best evaluated point, by parameter name.
+    pub best_evaluated_params: BTreeMap<String, f64>,
+}
+
+/// The learned policies of a training judged over fresh roll-outs (balance).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnedPolicies {
+    /// Roll-outs per policy.
+    pub rollouts_each: usize,
+    /// Mean over runs of each policy's mean cost.
+    pub cost_mean_over_runs: f64,
+    /// Its standard deviation over runs.
+    pub cost_std_over_runs: f64,
+    /// Median over runs.
+    pub cost_median_over_runs: f64,
+    /// Runs whose policy fell at least once.
+    pub runs_with_a_fall: usize,
+    /// Runs whose policy fell in more than half the roll-outs.
+    pub runs_falling_in_most_rollouts: usize,
+    /// The best run's policy's mean cost.
+    pub best_run_cost_mean: f64,
+}
+
+/// What `train` hands on (`summary.json`): the outcome of every run, the learning speed,
+/// the paper's figure beside it, and how it was made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainSummary {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// Mean over runs of the final best cost so far.
+    pub final_cost_mean: f64,
+    /// Its standard deviation over runs.
+    pub final_cost_std: f64,
+    /// The task's optimal expected cost, where known.
+    pub optimum: Option<f64>,
+    /// Median over the runs that got there of the episodes to within 1 % of the optimum.
+    pub episodes_to_1pct_median: Option<f64>,
+    /// Median over runs of the episodes to within 5 % of the run's final best cost.
+    pub episodes_to_5pct_of_final_median: Option<f64>,
+    /// Runs that came within 1 % of the optimum.
+    pub runs_within_1pct: usize,
+    /// Balance: the learned policies over fresh roll-outs.
+    pub learned_policies: Option<LearnedPolicies>,
+    /// The best run (by its assessment where there is one, else by its best cost).
+    pub best_run: usize,
+    /// The best run's policy file.
+    pub best_policy_file: String,
+    /// Every run.
+    pub runs: Vec<RunSummary>,
+    /// What the paper reports for this training, if it reports anything.
+    pub paper: Option<super::paper::Reported>,
+    /// The settings used.
+    pub settings: TrainSettings,
+    /// Roll-outs averaged per evaluation.
+    pub rollouts_per_eval: usize,
+    /// How it was made.
+    pub provenance: Provenance,
+}
+
+impl TrainSummary {
+    /// Each run's learned-policy cost over fresh roll-outs (balance), in run order.
+    pub fn assessed_costs(&self) -> Vec<f64> {
+        self.runs
+            .iter()
+            .filter_map(|r| r.assessed.as_ref().map(|a| a.cost_mean))
+            .collect()
+    }
+}
+
+/// The summary of a training: computed, not written.
+pub fn summarise(result: &TrainResult) -> TrainSummary {
     let s = &result.settings;
-    let prov = Provenance::new("train", s.seed);
+    let named = |theta: &[f64]| -> BTreeMap<String, f64> {
+        result
+            .names
+            .iter()
+            .cloned()
+            .zip(theta.iter().copied())
+            .collect()
+    };
+    let runs: Vec<RunSummary> = result
+        .runs
+        .iter()
+        .enumerate()
+        .map(|(r, run)| RunSummary {
+            run: r,
+            assessed: result.assessed.as_ref().map(|a| a[r].clone()),
+            best_cost: run.best_cost,
+            episodes_to_1pct: run.episodes_to_1pct,
+            params_file: format!("policies/run_{r:02}.json"),
+            params: named(&run.final_mean),
+            best_evaluated_params: named(&run.best_theta),
+        })
+        .collect();
+    let best_run = best_run(result);
+    let bests: Vec<Vec<f64>> = result.runs.iter().map(|r| best_so_far(&r.costs)).collect();
+    let finals: Vec<f64> = bests.iter().map(|b| b[s.episodes - 1]).collect();
+    let (final_cost_mean, final_cost_std) = mean_std(&finals);
+    let e1: Vec<f64> = result
+        .runs
+        .iter()
+        .filter_map(|r| r.episodes_to_1pct.map(|e| e as f64))
+        .collect();
+    let e5: Vec<f64> = bests
+        .iter()
+        .map(|b| episodes_to_within(b, 0.05) as f64)
+        .collect();
+    let learned_policies = result.assessed.as_ref().map(|a| {
+        let m: Vec<f64> = a.iter().map(|x| x.cost_mean).collect();
+        let (mm, msd) = mean_std(&m);
+        LearnedPolicies {
+            rollouts_each: ASSESS_ROLLOUTS,
+            cost_mean_over_runs: mm,
+            cost_std_over_runs: msd,
+            cost_median_over_runs: median(&m).unwrap_or(f64::NAN),
+            runs_with_a_fall: a.iter().filter(|x| x.falls > 0).count(),
+            runs_falling_in_most_rollouts: a.iter().filter(|x| 2 * x.falls > x.rollouts).count(),
+            best_run_cost_mean: a[best_run].cost_mean,
+        }
+    });
+    TrainSummary {
+        task: s.task,
+        method: s.method,
+        final_cost_mean,
+        final_cost_std,
+        optimum: result.optimum,
+        episodes_to_1pct_median: median(&e1),
+        episodes_to_5pct_of_final_median: median(&e5),
+        runs_within_1pct: e1.len(),
+        learned_policies,
+        best_run,
+        best_policy_file: "best_policy.json".into(),
+        runs,
+        paper: paper_key(s).and_then(|k| super::paper::reported(&k)),
+        settings: s.clone(),
+        rollouts_per_eval: s.rollouts(),
+        provenance: Provenance::new("train", s.seed),
+    }
+}
+
+/// The best run: by its assessment where there is one, else by its best cost.
+fn best_run(result: &TrainResult) -> usize {
+    let score = |r: usize| match &result.assessed {
+        Some(a) => a[r].cost_mean,
+        None => result.runs[r].best_cost,
+    };
+    (0..result.runs.len())
+        .min_by(|&a, &b| score(a).total_cmp(&score(b)))
+        .expect("at least one run")
+}
+
+/// Writes every output of a training into `dir`: learning curves, policies, Table 1 (the
+/// via-point PMP), the learning-curve picture and `summary.json`; returns the summary.
+pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
+    let summary = summarise(result);
+    let s = &result.settings;
+    let prov = &summary.provenance;
     let episodes = s.episodes;
 
     // Learning curves.
@@ -599,13 +743,11 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
     )?;
 
     // Policies.
-    let mut runs_json = vec![];
     for (r, run) in result.runs.iter().enumerate() {
-        let name = format!("policies/run_{r:02}.json");
         let mut p = prov.clone();
         p.command = format!("train run {r}");
         dir.write_json(
-            &name,
+            &summary.runs[r].params_file,
             &PolicyFile::new(
                 s.task,
                 s.method,
@@ -616,27 +758,8 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
                 p,
             ),
         )?;
-        runs_json.push(json!({
-            "run": r,
-            "assessed": result.assessed.as_ref().map(|a| a[r]),
-            "best_cost": run.best_cost,
-            "episodes_to_1pct": run.episodes_to_1pct,
-            "params_file": name,
-            "params": result.names.iter().cloned().zip(run.final_mean.iter().map(|v| json!(v)))
-                .collect::<serde_json::Map<String, Value>>(),
-            "best_evaluated_params": result.names.iter().cloned().zip(run.best_theta.iter().map(|v| json!(v)))
-                .collect::<serde_json::Map<String, Value>>(),
-        }));
     }
-    // The best run: by its assessment where there is one, else by its best cost.
-    let score = |r: usize| match &result.assessed {
-        Some(a) => a[r].cost_mean,
-        None => result.runs[r].best_cost,
-    };
-    let best_run = (0..result.runs.len())
-        .min_by(|&a, &b| score(a).total_cmp(&score(b)))
-        .expect("at least one run");
-    let best = &result.runs[best_run];
+    let best = &result.runs[summary.best_run];
     dir.write_json(
         "best_policy.json",
         &PolicyFile::new(
@@ -721,58 +844,6 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<Value> {
             &[],
         )
     })?;
-
-    let finals: Vec<f64> = bests.iter().map(|b| b[episodes - 1]).collect();
-    let (fm, fsd) = mean_std(&finals);
-    let e1: Vec<f64> = result
-        .runs
-        .iter()
-        .filter_map(|r| r.episodes_to_1pct.map(|e| e as f64))
-        .collect();
-    let e5: Vec<f64> = bests
-        .iter()
-        .map(|b| episodes_to_within(b, 0.05) as f64)
-        .collect();
-    let summary = json!({
-        "task": s.task,
-        "method": s.method,
-        "final_cost_mean": fm,
-        "final_cost_std": fsd,
-        "optimum": result.optimum,
-        "episodes_to_1pct_median": median(&e1),
-        "episodes_to_5pct_of_final_median": median(&e5),
-        "runs_within_1pct": e1.len(),
-        "learned_policies": result.assessed.as_ref().map(|a| {
-            let m: Vec<f64> = a.iter().map(|x| x.cost_mean).collect();
-            let (mm, msd) = mean_std(&m);
-            json!({
-                "rollouts_each": ASSESS_ROLLOUTS,
-                "cost_mean_over_runs": mm,
-                "cost_std_over_runs": msd,
-                "runs_with_a_fall": a.iter().filter(|x| x.falls > 0).count(),
-                "runs_falling_in_most_rollouts": a.iter().filter(|x| 2 * x.falls > x.rollouts).count(),
-                "best_run_cost_mean": score(best_run),
-            })
-        }),
-        "best_run": best_run,
-        "best_policy_file": "best_policy.json",
-        "runs": runs_json,
-        "paper": match s.task {
-            TaskKind::Balance => match (s.method, s.algorithm) {
-                (_, Algorithm::Pi2) => json!({"finding": "PI2 always fell", "source": "section 4.2.2, Figures 9 and 13"}),
-                (MethodKind::Pmp, _) if s.force < 0.0 => json!({"cost_after_learning": "227 +- 112", "source": "section 4.2.2, Figure 13"}),
-                (MethodKind::Dmp, _) if s.force < 0.0 => json!({"cost_after_learning": "720 +- 323", "source": "section 4.2.2, Figure 13"}),
-                (MethodKind::Pmp, _) => json!({"cost_after_learning": "451 +- 212 (20 runs)", "best_policy_100_rollouts": 307.0,
-                                               "source": "section 4.2.2, Figures 7 and 9"}),
-                (MethodKind::Dmp, _) => json!({"cost_after_learning": "993 +- 449 (20 runs)", "best_policy_100_rollouts": 568.0,
-                                               "source": "section 4.2.2, Figures 7 and 9"}),
-            },
-            TaskKind::ViaPoint => paper_reference(s.method, s.algorithm, s.noise()),
-        },
-        "settings": s,
-        "rollouts_per_eval": s.rollouts(),
-        "provenance": prov,
-    });
     dir.write_json("summary.json", &summary)?;
     Ok(summary)
 }
