@@ -211,10 +211,10 @@ struct EvaluateArgs {
     /// about upright) and `extrinsic` (AICO on eq. 6).
     #[arg(long, value_name = "optimal|imitation|linear|extrinsic|FILE")]
     policy: Option<String>,
-    /// Number of roll-outs [default: 1000].
+    /// Number of roll-outs [default: via-point 1000, balance 100].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     rollouts: Option<usize>,
-    /// Task noise σ [default: 20].
+    /// Task noise σ [default: via-point 20, balance 10 N m].
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     noise: Option<f64>,
     /// Seed of the roll-out noise [default: 1].
@@ -383,6 +383,15 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         );
         let summary = balance::write_evaluation(&s, &e, &dir)?;
         return finish(summary, &a.common, &dir);
+    }
+    for (flag, given) in [
+        ("--force", a.force.is_some()),
+        ("--ankle-range", a.ankle_range.is_some()),
+        ("--arm-start", a.arm_start.is_some()),
+    ] {
+        if given {
+            anyhow::bail!("{flag} is a balance setting; the via-point task has none");
+        }
     }
     let mut s: evaluate::EvaluateSettings = match &a.config {
         Some(p) => read_config(p)?,

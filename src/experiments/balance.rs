@@ -266,14 +266,7 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
                 (Some(policy), c, p)
             }
         };
-    let rollouts = (0..s.rollouts)
-        .map(|i| {
-            task.rollout(
-                &*controller,
-                &mut rng::stream(s.seed, &[purpose::EVAL_NOISE, i as u64]),
-            )
-        })
-        .collect();
+    let rollouts = super::rollouts::rollouts(&task, &*controller, s.rollouts, s.seed, &[]);
     Ok(BalanceEvaluation {
         task,
         policy,
@@ -495,26 +488,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
     dir.write_png("movement.gif", |p| plot::animation(p, &frames, 40))?;
     write_trajectory(dir, "trajectory_first_rollout.csv", first)?;
 
-    let costs: Vec<f64> = e.rollouts.iter().map(|r| r.cost.total()).collect();
-    let (m, sd) = mean_std(&costs);
-    let components: serde_json::Map<String, Value> = COST_LABELS
-        .iter()
-        .enumerate()
-        .map(|(j, l)| {
-            (
-                l.to_string(),
-                json!(
-                    mean_std(
-                        &e.rollouts
-                            .iter()
-                            .map(|r| r.cost.values[j])
-                            .collect::<Vec<_>>()
-                    )
-                    .0
-                ),
-            )
-        })
-        .collect();
+    let c = super::rollouts::CostSummary::of(&e.rollouts);
     let (method, key) = match &e.policy {
         Some(BalancePolicy::Pmp { .. }) => ("pmp", "balance/fig7/pmp".to_string()),
         Some(BalancePolicy::Dmp { .. }) => ("dmp", "balance/fig7/dmp".to_string()),
@@ -525,11 +499,11 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
         "task": "balance",
         "method": method,
         "policy": s.policy,
-        "cost_mean": m,
-        "cost_std": sd,
-        "rollouts": costs.len(),
-        "fallen": e.rollouts.iter().filter(|r| r.fallen).count(),
-        "components_mean": components,
+        "cost_mean": c.cost_mean,
+        "cost_std": c.cost_std,
+        "rollouts": c.rollouts,
+        "fallen": c.fallen,
+        "components_mean": c.components_mean,
         "planner": e.plan.as_ref().map(|p| json!({"sweeps": p.sweeps, "converged": p.converged})),
         "via_point_time": e.policy.as_ref().and_then(|p| p.pmp()).map(|p| p.theta[0]),
         "variance_at_via_point_over_peak_before": dips,
@@ -696,14 +670,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
                 };
                 let clean =
                     quiet.rollout(command, &mut rng::stream(s.seed, &[purpose::EVAL_NOISE]));
-                let noisy: Vec<BalanceRollout> = (0..s.rollouts)
-                    .map(|n| {
-                        t.rollout(
-                            command,
-                            &mut rng::stream(s.seed, &[purpose::EVAL_NOISE, i as u64, n as u64]),
-                        )
-                    })
-                    .collect();
+                let noisy = super::rollouts::rollouts(t, command, s.rollouts, s.seed, &[i as u64]);
                 write_trajectory(dir, &format!("trajectory_{key}_{value}.csv"), &clean)?;
                 for (j, panel) in panels.iter_mut().enumerate() {
                     panel.push(plot::Band {
@@ -716,12 +683,11 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
                         spread: None,
                     });
                 }
-                let costs: Vec<f64> = noisy.iter().map(|r| r.cost.total()).collect();
-                let (m, sd) = mean_std(&costs);
+                let c = super::rollouts::CostSummary::of(&noisy);
                 GeneralizeRow {
-                    falls: noisy.iter().filter(|r| r.fallen).count(),
-                    cost_mean: m,
-                    cost_std: sd,
+                    falls: c.fallen,
+                    cost_mean: c.cost_mean,
+                    cost_std: c.cost_std,
                     noise_free_fallen: clean.fallen,
                     noise_free_t_s: clean.t_s,
                     noise_free_cost: clean.cost.total(),

@@ -5,8 +5,7 @@
 
 use super::{MethodKind, Provenance, TaskKind, load_via_point_policy, require_available};
 use crate::output::{OutDir, mean_std, num, plot};
-use crate::rng::{self, purpose};
-use crate::tasks::{Rollout, Task, ViaPointTask, via_point::COST_LABELS};
+use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
@@ -88,14 +87,8 @@ pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
     let (policy, source) =
         load_via_point_policy(settings.method, &settings.policy, settings.kappa)?;
     let controller = policy.controller(&task)?;
-    let rollouts = (0..settings.rollouts)
-        .map(|i| {
-            task.rollout(
-                &controller,
-                &mut rng::stream(settings.seed, &[purpose::EVAL_NOISE, i as u64]),
-            )
-        })
-        .collect();
+    let rollouts =
+        super::rollouts::rollouts(&task, &controller, settings.rollouts, settings.seed, &[]);
     Ok(EvaluateResult {
         settings: settings.clone(),
         source,
@@ -106,26 +99,16 @@ pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
     })
 }
 
-/// The paper's figures for the optimal policies (Figure 3).
-fn paper_reference(method: MethodKind, noise: f64, policy: &str) -> Value {
-    if method == MethodKind::Dmp {
-        return if noise == 20.0 && policy == "optimal" {
-            json!({"cost_mean": 1286.0, "cost_std": 556.0, "source": "section 4.1.1 (optimal DMP, 1000 roll-outs)"})
-        } else if noise == 20.0 {
-            json!({"best_learned_cost": "1478 +- 837", "optimal_cost": "1286 +- 556", "source": "section 4.1.2"})
-        } else {
-            Value::Null
-        };
-    }
-    if noise == 20.0 && policy == "optimal" {
-        json!({"cost_mean": 1173.0, "cost_std": 596.0, "source": "section 4.1.1 (optimal PMP, 1000 roll-outs)"})
-    } else if noise == 20.0 {
-        json!({"best_learned_cost": "1190 +- 584", "optimal_cost": "1173 +- 596", "source": "section 4.1.2"})
-    } else if noise == 0.0 {
-        json!({"optimum": 639.6, "handset_optimal": 640.9, "source": "shared/spec/via-point.md"})
-    } else {
-        Value::Null
-    }
+/// The paper's figure for an evaluation: the optimal policies of Figure 3 at σ = 20, the
+/// best learned ones otherwise, the spec's optimum without noise.
+fn paper_reference(method: MethodKind, noise: f64, policy: &str) -> Option<super::paper::Reported> {
+    let key = match (noise, policy == "optimal") {
+        (20.0, true) => format!("via-point/fig3/{method}-optimal"),
+        (20.0, false) => format!("via-point/best/{method}"),
+        (0.0, _) => "via-point/spec/noise-free".into(),
+        _ => return None,
+    };
+    super::paper::reported(&key)
 }
 
 /// The via-point and the target of the task, as plot markers (time index, position).
@@ -263,25 +246,16 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
         }),
     )?;
 
-    let costs: Vec<f64> = result.rollouts.iter().map(|r| r.cost.total()).collect();
-    let (m, sd) = mean_std(&costs);
-    let components: serde_json::Map<String, Value> = COST_LABELS
-        .iter()
-        .enumerate()
-        .map(|(j, l)| {
-            let col: Vec<f64> = result.rollouts.iter().map(|r| r.cost.values[j]).collect();
-            (l.to_string(), json!(mean_std(&col).0))
-        })
-        .collect();
+    let c = super::rollouts::CostSummary::of(&result.rollouts);
     let summary = json!({
         "task": s.task,
         "method": s.method,
         "policy": result.source,
-        "cost_mean": m,
-        "cost_std": sd,
-        "cost_sem": sd / (costs.len() as f64).sqrt(),
-        "rollouts": costs.len(),
-        "components_mean": components,
+        "cost_mean": c.cost_mean,
+        "cost_std": c.cost_std,
+        "cost_sem": c.cost_sem,
+        "rollouts": c.rollouts,
+        "components_mean": c.components_mean,
         "expected_cost_exact": result.expected_cost,
         "paper": paper_reference(s.method, s.noise, &s.policy),
         "settings": s,

@@ -12,6 +12,7 @@ pub mod plan;
 pub mod policy;
 pub mod reproduce;
 pub mod reproduce_balance;
+pub mod rollouts;
 pub mod simulate;
 pub mod train;
 

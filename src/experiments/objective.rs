@@ -2,9 +2,8 @@
 //! cost out" (the dmpbbo split of task, task solver and updater), written once for every
 //! task and primitive.
 
-use crate::output::mean_std;
 use crate::primitives::Primitive;
-use crate::rng::{Rng, purpose, stream};
+use crate::rng::Rng;
 use crate::search::ParamSpace;
 use crate::tasks::Task;
 
@@ -117,21 +116,17 @@ where
                 source: "search mean".into(),
             };
         };
-        let runs: Vec<(f64, bool)> = (0..rollouts)
-            .map(|i| {
-                let r = self.task.rollout(
-                    &*controller,
-                    &mut stream(seed, &[purpose::EVAL_NOISE, i as u64]),
-                );
-                (r.cost.total(), r.fallen)
-            })
-            .collect();
-        let costs: Vec<f64> = runs.iter().map(|r| r.0).collect();
-        let (cost_mean, cost_std) = mean_std(&costs);
+        let r = super::rollouts::CostSummary::of(&super::rollouts::rollouts(
+            &self.task,
+            &*controller,
+            rollouts,
+            seed,
+            &[],
+        ));
         Assessment {
-            cost_mean,
-            cost_std,
-            falls: runs.iter().filter(|r| r.1).count(),
+            cost_mean: r.cost_mean,
+            cost_std: r.cost_std,
+            falls: r.fallen,
             rollouts,
             source: "search mean".into(),
         }

@@ -45,8 +45,16 @@ pub struct Band {
     pub x: Vec<f64>,
     /// y values (the band's centre).
     pub y: Vec<f64>,
-    /// Half-width of the band (none: a plain line).
+    /// Half-width of the band (none: a plain line). On a log axis the band's lower edge
+    /// is drawn at `y / (1 + s / y)`, the mirror of its upper edge `y + s` in log space
+    /// (about `y - s` where `s` is small against `y`), so that a band whose `y - s` falls
+    /// to or below zero never runs to the bottom edge.
     pub spread: Option<Vec<f64>>,
+}
+
+/// The lower edge of a band of centre `y` and half-width `s` (see [`Band::spread`]).
+pub fn band_lower_edge(y: f64, s: f64, log: bool) -> f64 {
+    if log { y / (1.0 + s / y) } else { y - s }
 }
 
 /// A marked point (a via-point, a target).
@@ -204,7 +212,7 @@ fn draw_panel<DB: DrawingBackend>(
                         b.x.iter()
                             .zip(&b.y)
                             .zip(s)
-                            .map(|((x, y), s)| (*x, $clamp(y - s)))
+                            .map(|((x, y), s)| (*x, $clamp(band_lower_edge(*y, *s, axes.log_y))))
                             .collect();
                     let poly: Vec<(f64, f64)> = upper
                         .iter()
@@ -363,4 +371,22 @@ pub fn animation(path: &Path, frames: &[(String, Stick)], delay_ms: u32) -> Resu
         root.present().map_err(err)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod band_tests {
+    use super::band_lower_edge;
+
+    /// On a log axis the lower edge stays above zero however wide the band, mirrors the
+    /// upper edge in log space, and is close to `y - s` for a narrow band.
+    #[test]
+    fn a_band_on_a_log_axis_never_reaches_zero() {
+        for (y, s) in [(10.0, 30.0), (1e5, 2e6), (3.0, 0.0)] {
+            let lo = band_lower_edge(y, s, true);
+            assert!(lo > 0.0);
+            assert!(((y + s) / y - y / lo).abs() < 1e-9 * (y + s) / y);
+        }
+        assert!((band_lower_edge(100.0, 1.0, true) - 99.0).abs() < 0.011);
+        assert_eq!(band_lower_edge(10.0, 30.0, false), -20.0);
+    }
 }

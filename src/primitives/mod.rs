@@ -126,9 +126,7 @@ where
         let mut out = vec![0.0; self.task.horizon()];
         for i in 0..self.rollouts {
             let r = self.task.rollout(&*controller, &mut noise(i));
-            for (o, c) in out.iter_mut().zip(self.task.cost_per_step(&r)) {
-                *o += c;
-            }
+            self.task.add_cost_per_step(&r, &mut out);
         }
         out.iter_mut().for_each(|c| *c /= self.rollouts as f64);
         out

@@ -286,12 +286,10 @@ impl Task<8, 4> for BalanceTask {
     }
 
     /// Each torque's cost at its step; the falling and final-state terms at `t_s`.
-    fn cost_per_step(&self, r: &BalanceRollout) -> Vec<f64> {
-        let mut out = vec![0.0; self.horizon];
+    fn add_cost_per_step(&self, r: &BalanceRollout, out: &mut [f64]) {
         for (t, u) in r.controls.iter().take(r.t_s).enumerate() {
             out[t] += self.h_control * u.norm_squared();
         }
         out[r.t_s - 1] += r.cost.values[0] + r.cost.values[1];
-        out
     }
 }

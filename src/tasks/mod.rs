@@ -77,7 +77,7 @@ pub trait Task<const NX: usize, const NU: usize>: Sync {
     /// The cost of an episode whose controller could not be made (a failed plan).
     fn failure_cost(&self) -> f64;
     /// The extrinsic cost of a roll-out spread over time, for step-based search (PI²):
-    /// entry `t` is the cost incurred at state index `t` (length T; the entries sum to the
-    /// roll-out's cost).
-    fn cost_per_step(&self, rollout: &Rollout<NX, NU>) -> Vec<f64>;
+    /// adds to `out[t]` the cost incurred at state index `t` (`out` has length T; the
+    /// additions sum to the roll-out's cost).
+    fn add_cost_per_step(&self, rollout: &Rollout<NX, NU>, out: &mut [f64]);
 }

@@ -222,13 +222,11 @@ impl Task<2, 1> for ViaPointTask {
 
     /// Each control's cost at its step, the via-point term at the via-point, the target
     /// terms at T.
-    fn cost_per_step(&self, r: &Rollout<2, 1>) -> Vec<f64> {
-        let mut out = vec![0.0; self.horizon];
+    fn add_cost_per_step(&self, r: &Rollout<2, 1>, out: &mut [f64]) {
         for (t, u) in r.controls.iter().enumerate() {
             out[t] += self.w_control * u[0] * u[0];
         }
         out[self.via_index - 1] += r.cost.values[1];
         out[self.horizon - 1] += r.cost.values[0];
-        out
     }
 }
