@@ -500,7 +500,6 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
 }
 
 fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
-    experiments::require_available(a.task, MethodKind::Pmp)?;
     if a.threads == Some(0) {
         anyhow::bail!("--threads must be at least 1");
     }

@@ -3,7 +3,7 @@
 //! Roll-out `i` draws its noise from stream `(seed, EVAL_NOISE, i)`, so two policies
 //! evaluated with the same seed meet the same noise.
 
-use super::{MethodKind, Provenance, TaskKind, load_via_point_policy, require_available};
+use super::{MethodKind, Provenance, TaskKind, load_via_point_policy};
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
 use anyhow::{Result, bail};
@@ -75,7 +75,6 @@ pub struct EvaluateResult {
 
 /// Plans the policy once and rolls it out.
 pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
-    require_available(settings.task, settings.method)?;
     if settings.rollouts == 0 {
         bail!("--rollouts must be at least 1");
     }

@@ -6,7 +6,7 @@
 //! The via-point closed loop is linear with zero-mean noise, so a setting's mean
 //! trajectory is its noise-free roll-out and its expected cost is computed exactly.
 
-use super::{MethodKind, Provenance, TaskKind, load_via_point_policy, require_available};
+use super::{MethodKind, Provenance, TaskKind, load_via_point_policy};
 use crate::output::{OutDir, num, plot};
 use crate::rng;
 use crate::tasks::{Task, ViaPointTask};
@@ -76,7 +76,6 @@ pub struct SettingResult {
 
 /// Applies the policy to every setting.
 pub fn run(s: &GeneralizeSettings) -> Result<(Vec<SettingResult>, String, ViaPointTask)> {
-    require_available(s.task, s.method)?;
     if s.start.is_empty() && s.target.is_empty() {
         bail!("give new starts (--start PHI ...) or new targets (--target PHI ...)");
     }

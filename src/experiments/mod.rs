@@ -6,10 +6,12 @@ pub mod balance;
 pub mod evaluate;
 pub mod generalize;
 pub mod objective;
+pub use registry::{Learner, learner, policy_space};
 pub mod optimal;
 pub mod paper;
 pub mod plan;
 pub mod policy;
+pub mod registry;
 pub mod reproduce;
 pub mod reproduce_balance;
 pub mod rollouts;
@@ -56,114 +58,6 @@ impl fmt::Display for MethodKind {
             MethodKind::Pmp => "pmp",
             MethodKind::Dmp => "dmp",
         })
-    }
-}
-
-/// Fails with a clear message for the combinations this version cannot run yet (none:
-/// every task has both primitives).
-pub fn require_available(_task: TaskKind, _method: MethodKind) -> Result<()> {
-    Ok(())
-}
-
-/// What a training learns: the episodic objective of (task, primitive), and for PI² its
-/// step-based form over the DMP's weights.
-pub struct Learner {
-    /// The objective CMA-ES sees.
-    pub objective: Box<dyn objective::Objective>,
-    /// The objective PI² sees (DMPs only).
-    pub steps: Option<Box<dyn crate::search::StepObjective>>,
-}
-
-/// The registry: the one place that lists the tasks and primitives and builds the
-/// learning problem a training's settings describe.
-pub fn learner(s: &train::TrainSettings) -> Result<Learner> {
-    use crate::primitives::{
-        BalanceDmp, BalancePmpPrimitive, ViaPointDmpPrimitive, ViaPointPmpPrimitive,
-    };
-    use crate::tasks::{BalanceTask, ViaPointTask};
-    use objective::Episodic;
-    let (rollouts, exploration) = (s.rollouts(), s.exploration());
-    Ok(match s.task {
-        TaskKind::ViaPoint => {
-            let task = ViaPointTask {
-                noise: s.noise(),
-                ..ViaPointTask::default()
-            };
-            task.validate().map_err(anyhow::Error::msg)?;
-            let opt = optimal::optimum(&task).ok().map(|(_, c)| c);
-            match s.method {
-                MethodKind::Pmp => {
-                    let p = ViaPointPmpPrimitive { kappa: s.kappa };
-                    let mut o = Episodic::new(task, p, rollouts, exploration);
-                    o.optimum = opt;
-                    Learner {
-                        objective: Box::new(o),
-                        steps: None,
-                    }
-                }
-                MethodKind::Dmp => {
-                    let p = ViaPointDmpPrimitive::new(&task);
-                    let steps = pi2_steps(&task, &p, rollouts);
-                    let mut o = Episodic::new(task, p, rollouts, exploration);
-                    o.optimum = opt;
-                    Learner {
-                        objective: Box::new(o),
-                        steps: Some(Box::new(steps)),
-                    }
-                }
-            }
-        }
-        TaskKind::Balance => {
-            let task = BalanceTask {
-                noise: s.noise(),
-                force: s.force,
-                joint_limit_stiffness: s.joint_limit_stiffness,
-                ..BalanceTask::default()
-            }
-            .with_ankle_range(s.ankle_range);
-            task.validate().map_err(anyhow::Error::msg)?;
-            match s.method {
-                MethodKind::Pmp => {
-                    let p = BalancePmpPrimitive {
-                        fixed_via_velocities: !s.via_velocities,
-                        ..BalancePmpPrimitive::new(s.kappa)
-                    };
-                    Learner {
-                        objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
-                        steps: None,
-                    }
-                }
-                MethodKind::Dmp => {
-                    let p = BalanceDmp::new(&task);
-                    let steps = pi2_steps(&task, &p, rollouts);
-                    Learner {
-                        objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
-                        steps: Some(Box::new(steps)),
-                    }
-                }
-            }
-        }
-    })
-}
-
-/// PI²'s view of a DMP on a task: the weights learned, the gains fixed at their initial
-/// values.
-fn pi2_steps<T, P, const NX: usize, const NU: usize>(
-    task: &T,
-    primitive: &P,
-    rollouts: usize,
-) -> crate::primitives::ForcingSteps<T, P, NX, NU>
-where
-    T: crate::tasks::Task<NX, NU> + Clone + 'static,
-    P: crate::primitives::LinearForcing<T, NX, NU> + Clone + 'static,
-{
-    let init = primitive.initial(task);
-    crate::primitives::ForcingSteps {
-        task: task.clone(),
-        primitive: primitive.clone(),
-        fixed: init[primitive.weights()..].to_vec(),
-        rollouts,
-        space: primitive.space(task),
     }
 }
 
@@ -227,30 +121,6 @@ pub fn config_task(path: &Path) -> Result<Option<TaskKind>> {
                 e.message()
             )
         }),
-    }
-}
-
-/// The parameter box of a primitive on a task (with the task's default settings).
-pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamSpace {
-    use crate::primitives::{
-        BalanceDmp, BalancePmpPrimitive, Primitive, ViaPointDmpPrimitive, ViaPointPmpPrimitive,
-    };
-    use crate::tasks::{BalanceTask, ViaPointTask};
-    match (task, method) {
-        (TaskKind::ViaPoint, MethodKind::Pmp) => {
-            ViaPointPmpPrimitive { kappa: 0.0 }.space(&ViaPointTask::default())
-        }
-        (TaskKind::ViaPoint, MethodKind::Dmp) => {
-            let t = ViaPointTask::default();
-            ViaPointDmpPrimitive::new(&t).space(&t)
-        }
-        (TaskKind::Balance, MethodKind::Pmp) => {
-            BalancePmpPrimitive::new(0.0).space(&BalanceTask::default())
-        }
-        (TaskKind::Balance, MethodKind::Dmp) => {
-            let t = BalanceTask::default();
-            BalanceDmp::new(&t).space(&t)
-        }
     }
 }
 

@@ -16,7 +16,8 @@
 
 use super::objective::{Assessment, Objective};
 use super::policy::PolicyFile;
-use super::{Learner, MethodKind, Provenance, TaskKind, require_available};
+use super::registry::{self, Learner};
+use super::{MethodKind, Provenance, TaskKind};
 use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
 use crate::rng::{self, purpose};
@@ -123,18 +124,14 @@ impl Default for TrainSettings {
 }
 
 impl TrainSettings {
-    /// The defaults of `task`: the via-point study's 15 runs of 2000 episodes; on the
-    /// balancing robot 10 runs of 1000 (about 8 minutes on 2 cores for the PMP, the size
-    /// of `experiments/balance_train.toml`).
+    /// The defaults of `task` ([`registry::train_defaults`]).
     pub fn for_task(task: TaskKind) -> Self {
-        match task {
-            TaskKind::ViaPoint => Self::default(),
-            TaskKind::Balance => Self {
-                task,
-                runs: 10,
-                episodes: 1000,
-                ..Self::default()
-            },
+        let d = registry::train_defaults(task, MethodKind::Pmp);
+        Self {
+            task,
+            runs: d.runs,
+            episodes: d.episodes,
+            ..Self::default()
         }
     }
 
@@ -149,11 +146,9 @@ impl TrainSettings {
 
     /// The roll-outs per evaluation in force.
     pub fn rollouts(&self) -> usize {
-        self.rollouts_per_eval.unwrap_or(match self.task {
-            TaskKind::ViaPoint if self.noise() > 0.0 => 20,
-            TaskKind::ViaPoint => 1,
-            TaskKind::Balance => 10,
-        })
+        let (noisy, quiet) = registry::train_defaults(self.task, self.method).rollouts;
+        self.rollouts_per_eval
+            .unwrap_or(if self.noise() > 0.0 { noisy } else { quiet })
     }
 
     /// The output folder in force.
@@ -165,20 +160,14 @@ impl TrainSettings {
 
     /// The task noise in force.
     pub fn noise(&self) -> f64 {
-        self.noise.unwrap_or(match self.task {
-            TaskKind::ViaPoint => 20.0,
-            TaskKind::Balance => 10.0,
-        })
+        self.noise
+            .unwrap_or(registry::train_defaults(self.task, self.method).noise)
     }
 
     /// The exploration rate in force.
     pub fn exploration(&self) -> f64 {
-        // Appendix B: 0.05 was the best for DMPs on the via-point task; 0.1 for PMPs and
-        // for both primitives on the balancing task.
-        self.exploration.unwrap_or(match (self.task, self.method) {
-            (TaskKind::ViaPoint, MethodKind::Dmp) => 0.05,
-            _ => 0.1,
-        })
+        self.exploration
+            .unwrap_or(registry::train_defaults(self.task, self.method).exploration)
     }
 
     /// A short name: `pmp-cma`, `dmp-pi2`.
@@ -188,7 +177,6 @@ impl TrainSettings {
 
     /// Checks the settings, naming the first that is off.
     pub fn validate(&self) -> Result<()> {
-        require_available(self.task, self.method)?;
         if self.runs == 0 {
             bail!("--runs must be at least 1");
         }
@@ -204,29 +192,20 @@ impl TrainSettings {
         if !(self.noise() >= 0.0 && self.noise().is_finite()) {
             bail!("--noise must be a finite number >= 0, not {}", self.noise());
         }
-        if self.method == MethodKind::Dmp && self.kappa != 0.0 {
-            bail!("--kappa is a PMP setting; a DMP has none");
+        for (flag, given) in registry::task_only_settings(self) {
+            if given {
+                bail!(
+                    "{flag} is a balance setting; the {} task has none",
+                    self.task
+                );
+            }
         }
-        if self.method == MethodKind::Dmp && !self.via_velocities {
-            bail!("--fix-via-velocities is a PMP setting; a DMP has no via-point");
-        }
-        if self.task == TaskKind::ViaPoint {
-            let d = TrainSettings::default();
-            for (name, off) in [
-                ("--force", self.force != d.force),
-                ("--ankle-range", self.ankle_range != d.ankle_range),
-                (
-                    "--fix-via-velocities",
-                    self.via_velocities != d.via_velocities,
-                ),
-                (
-                    "joint_limit_stiffness",
-                    self.joint_limit_stiffness != d.joint_limit_stiffness,
-                ),
-            ] {
-                if off {
-                    bail!("{name} is a balance setting; the via-point task has none");
-                }
+        for (flag, given) in registry::method_only_settings(self) {
+            if given {
+                bail!(
+                    "{flag} does not apply to a {}",
+                    self.method.to_string().to_uppercase()
+                );
             }
         }
         if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
@@ -235,11 +214,6 @@ impl TrainSettings {
         let e = self.exploration();
         if !(e > 0.0 && e <= 1.0) {
             bail!("--exploration must be in (0, 1], not {e}");
-        }
-        if self.algorithm == Algorithm::Pi2 && self.method != MethodKind::Dmp {
-            bail!(
-                "--algorithm pi2 learns DMP weights only (step-based exploration needs a policy linear in its parameters); use --method dmp"
-            );
         }
         let p = &self.pi2;
         if self.algorithm == Algorithm::Pi2
@@ -464,7 +438,7 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     // final mean and its best evaluated point. Measured (10 runs of 1000 episodes, one
     // roll-out per evaluation): the final mean fell in most roll-outs in 6 runs and the
     // best point in 2 of those (and 5-43 % in the other 4), so neither alone is the run's result.
-    let assessed = (settings.task == TaskKind::Balance).then(|| {
+    let assessed = registry::assesses_learned_policies(settings.task).then(|| {
         let b = obj;
         runs.iter_mut()
             .map(|r| {
@@ -490,18 +464,6 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         space: obj.space().clone(),
         assessed,
     })
-}
-
-/// The key of a training in the paper's table ([`super::paper`]), if the paper has one.
-pub fn paper_key(s: &TrainSettings) -> Option<String> {
-    let figure = match s.task {
-        TaskKind::ViaPoint if s.noise() == 0.0 => "fig4a",
-        TaskKind::ViaPoint if s.noise() == 20.0 => "fig4b",
-        TaskKind::Balance if s.force == 25.0 && s.noise() == 10.0 => "fig9",
-        TaskKind::Balance if s.force == -25.0 && s.noise() == 10.0 => "fig13",
-        _ => return None,
-    };
-    Some(format!("{}/{figure}/{}", s.task, s.label()))
 }
 
 /// Table 1 of the paper at this noise level.
@@ -687,7 +649,7 @@ pub fn summarise(result: &TrainResult) -> TrainSummary {
         best_run,
         best_policy_file: "best_policy.json".into(),
         runs,
-        paper: paper_key(s).and_then(|k| super::paper::reported(&k)),
+        paper: registry::paper_key(s).and_then(|k| super::paper::reported(&k)),
         settings: s.clone(),
         rollouts_per_eval: s.rollouts(),
         provenance: Provenance::new("train", s.seed),

@@ -1,0 +1,234 @@
+//! The registry: the one place in the experiment layer that lists the tasks and the
+//! primitives. It builds the learning problem of a training's settings and holds each
+//! task's and primitive's defaults; everything else in `experiments` is written once over
+//! [`crate::tasks::Task`] and [`crate::primitives::Primitive`] or belongs to one task's
+//! figures. A new task or primitive is its own files plus its lines here.
+
+use super::train::{Algorithm, TrainSettings};
+use super::{MethodKind, TaskKind, objective, optimal};
+use anyhow::Result;
+
+/// The defaults of training a primitive on a task.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainDefaults {
+    /// Independent runs.
+    pub runs: usize,
+    /// Episodes per run.
+    pub episodes: usize,
+    /// The task's noise σ.
+    pub noise: f64,
+    /// Roll-outs averaged per evaluation, with the task's noise and without.
+    pub rollouts: (usize, usize),
+    /// The CMA-ES exploration rate.
+    pub exploration: f64,
+}
+
+/// The training defaults of `method` on `task`.
+///
+/// - Via-point (section 4.1): 15 runs of 2000 episodes, σ = 20 with 20 roll-outs per
+///   evaluation (1 without noise), exploration 0.1 for PMPs and 0.05 for DMPs
+///   (appendix B.1).
+/// - Balance (section 4.2): 10 runs of 1000 episodes (a PMP episode takes about 0.1 s: 8
+///   minutes on 2 cores; `experiments/balance_train.toml` runs the paper's 20), σ = 10 N m
+///   with 10 roll-outs per evaluation (with 1, CMA-ES learns policies on the edge of
+///   falling), exploration 0.1 for both primitives (appendix B.2).
+pub fn train_defaults(task: TaskKind, method: MethodKind) -> TrainDefaults {
+    match task {
+        TaskKind::ViaPoint => TrainDefaults {
+            runs: 15,
+            episodes: 2000,
+            noise: 20.0,
+            rollouts: (20, 1),
+            exploration: match method {
+                MethodKind::Pmp => 0.1,
+                MethodKind::Dmp => 0.05,
+            },
+        },
+        TaskKind::Balance => TrainDefaults {
+            runs: 10,
+            episodes: 1000,
+            noise: 10.0,
+            rollouts: (10, 10),
+            exploration: 0.1,
+        },
+    }
+}
+
+/// The settings a training accepts only on one task, as (flag, differs from its
+/// default): the balance task's push, ranges and PMP variants; the via-point task has
+/// none of its own.
+pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
+    let d = TrainSettings::default();
+    match s.task {
+        TaskKind::ViaPoint => vec![
+            ("--force", s.force != d.force),
+            ("--ankle-range", s.ankle_range != d.ankle_range),
+            ("--fix-via-velocities", s.via_velocities != d.via_velocities),
+            (
+                "joint_limit_stiffness",
+                s.joint_limit_stiffness != d.joint_limit_stiffness,
+            ),
+        ],
+        TaskKind::Balance => vec![],
+    }
+}
+
+/// The settings a training accepts only for one primitive: the PMP's κ and via-point
+/// velocities; PI² only for a DMP (step-based exploration needs a policy linear in its
+/// parameters).
+pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
+    match s.method {
+        MethodKind::Pmp => vec![(
+            "--algorithm pi2 (DMP weights only; use --method dmp)",
+            s.algorithm == Algorithm::Pi2,
+        )],
+        MethodKind::Dmp => vec![
+            ("--kappa", s.kappa != 0.0),
+            ("--fix-via-velocities", !s.via_velocities),
+        ],
+    }
+}
+
+/// The key of a training in the paper's table ([`super::paper`]), if the paper has one.
+pub fn paper_key(s: &TrainSettings) -> Option<String> {
+    let figure = match s.task {
+        TaskKind::ViaPoint if s.noise() == 0.0 => "fig4a",
+        TaskKind::ViaPoint if s.noise() == 20.0 => "fig4b",
+        TaskKind::Balance if s.force == 25.0 && s.noise() == 10.0 => "fig9",
+        TaskKind::Balance if s.force == -25.0 && s.noise() == 10.0 => "fig13",
+        _ => return None,
+    };
+    Some(format!("{}/{figure}/{}", s.task, s.label()))
+}
+
+/// Whether a training judges every run's learned policy over fresh roll-outs (where a
+/// noisy best-so-far is no measure: the robot, whose falls are rare and costly).
+pub fn assesses_learned_policies(task: TaskKind) -> bool {
+    task == TaskKind::Balance
+}
+
+/// What a training learns: the episodic objective of (task, primitive), and for PI² its
+/// step-based form over the DMP's weights.
+pub struct Learner {
+    /// The objective CMA-ES sees.
+    pub objective: Box<dyn objective::Objective>,
+    /// The objective PI² sees (DMPs only).
+    pub steps: Option<Box<dyn crate::search::StepObjective>>,
+}
+
+/// The registry: the one place that lists the tasks and primitives and builds the
+/// learning problem a training's settings describe.
+pub fn learner(s: &TrainSettings) -> Result<Learner> {
+    use crate::primitives::{
+        BalanceDmp, BalancePmpPrimitive, ViaPointDmpPrimitive, ViaPointPmpPrimitive,
+    };
+    use crate::tasks::{BalanceTask, ViaPointTask};
+    use objective::Episodic;
+    let (rollouts, exploration) = (s.rollouts(), s.exploration());
+    Ok(match s.task {
+        TaskKind::ViaPoint => {
+            let task = ViaPointTask {
+                noise: s.noise(),
+                ..ViaPointTask::default()
+            };
+            task.validate().map_err(anyhow::Error::msg)?;
+            let opt = optimal::optimum(&task).ok().map(|(_, c)| c);
+            match s.method {
+                MethodKind::Pmp => {
+                    let p = ViaPointPmpPrimitive { kappa: s.kappa };
+                    let mut o = Episodic::new(task, p, rollouts, exploration);
+                    o.optimum = opt;
+                    Learner {
+                        objective: Box::new(o),
+                        steps: None,
+                    }
+                }
+                MethodKind::Dmp => {
+                    let p = ViaPointDmpPrimitive::new(&task);
+                    let steps = pi2_steps(&task, &p, rollouts);
+                    let mut o = Episodic::new(task, p, rollouts, exploration);
+                    o.optimum = opt;
+                    Learner {
+                        objective: Box::new(o),
+                        steps: Some(Box::new(steps)),
+                    }
+                }
+            }
+        }
+        TaskKind::Balance => {
+            let task = BalanceTask {
+                noise: s.noise(),
+                force: s.force,
+                joint_limit_stiffness: s.joint_limit_stiffness,
+                ..BalanceTask::default()
+            }
+            .with_ankle_range(s.ankle_range);
+            task.validate().map_err(anyhow::Error::msg)?;
+            match s.method {
+                MethodKind::Pmp => {
+                    let p = BalancePmpPrimitive {
+                        fixed_via_velocities: !s.via_velocities,
+                        ..BalancePmpPrimitive::new(s.kappa)
+                    };
+                    Learner {
+                        objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
+                        steps: None,
+                    }
+                }
+                MethodKind::Dmp => {
+                    let p = BalanceDmp::new(&task);
+                    let steps = pi2_steps(&task, &p, rollouts);
+                    Learner {
+                        objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
+                        steps: Some(Box::new(steps)),
+                    }
+                }
+            }
+        }
+    })
+}
+
+/// PI²'s view of a DMP on a task: the weights learned, the gains fixed at their initial
+/// values.
+fn pi2_steps<T, P, const NX: usize, const NU: usize>(
+    task: &T,
+    primitive: &P,
+    rollouts: usize,
+) -> crate::primitives::ForcingSteps<T, P, NX, NU>
+where
+    T: crate::tasks::Task<NX, NU> + Clone + 'static,
+    P: crate::primitives::LinearForcing<T, NX, NU> + Clone + 'static,
+{
+    let init = primitive.initial(task);
+    crate::primitives::ForcingSteps {
+        task: task.clone(),
+        primitive: primitive.clone(),
+        fixed: init[primitive.weights()..].to_vec(),
+        rollouts,
+        space: primitive.space(task),
+    }
+}
+
+/// The parameter box of a primitive on a task (with the task's default settings).
+pub fn policy_space(task: TaskKind, method: MethodKind) -> crate::search::ParamSpace {
+    use crate::primitives::{
+        BalanceDmp, BalancePmpPrimitive, Primitive, ViaPointDmpPrimitive, ViaPointPmpPrimitive,
+    };
+    use crate::tasks::{BalanceTask, ViaPointTask};
+    match (task, method) {
+        (TaskKind::ViaPoint, MethodKind::Pmp) => {
+            ViaPointPmpPrimitive { kappa: 0.0 }.space(&ViaPointTask::default())
+        }
+        (TaskKind::ViaPoint, MethodKind::Dmp) => {
+            let t = ViaPointTask::default();
+            ViaPointDmpPrimitive::new(&t).space(&t)
+        }
+        (TaskKind::Balance, MethodKind::Pmp) => {
+            BalancePmpPrimitive::new(0.0).space(&BalanceTask::default())
+        }
+        (TaskKind::Balance, MethodKind::Dmp) => {
+            let t = BalanceTask::default();
+            BalanceDmp::new(&t).space(&t)
+        }
+    }
+}
