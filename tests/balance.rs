@@ -213,7 +213,8 @@ fn balance_train_evaluate_generalize_end_to_end() {
     let s: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let settings = s["settings"].as_array().unwrap();
     assert_eq!(settings.len(), 2);
-    assert_eq!(settings[0]["arm_target"].as_f64(), Some(2.0));
+    assert_eq!(settings[0]["setting"], "arm_target");
+    assert_eq!(settings[0]["value"].as_f64(), Some(2.0));
     assert!(settings[0]["fallen"].is_boolean() && settings[0]["cost"].as_f64().is_some());
     let rate = settings[0]["fall_rate"].as_f64().unwrap();
     assert!((rate * 4.0).fract() == 0.0 && (0.0..=1.0).contains(&rate));

@@ -382,7 +382,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
                 .unwrap_or_else(|| PathBuf::from(format!("results/evaluate-balance-{label}"))),
         );
         let summary = balance::write_evaluation(&s, &e, &dir)?;
-        return finish(summary, &a.common, &dir);
+        return finish(serde_json::to_value(&summary)?, &a.common, &dir);
     }
     for (flag, given) in [
         ("--force", a.force.is_some()),
@@ -477,7 +477,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
                 PathBuf::from(format!("results/generalize-balance-{}", s.method))
             }));
         let summary = balance::generalize(&s, &dir)?;
-        return finish(summary, &a.common, &dir);
+        return finish(serde_json::to_value(&summary)?, &a.common, &dir);
     }
     if balance_flags || a.rollouts.is_some() || a.seed.is_some() || a.ankle_range.is_some() {
         anyhow::bail!(

@@ -236,6 +236,41 @@ impl Baseline {
     }
 }
 
+/// A planner's outcome.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PlannerOutcome {
+    /// Sweeps made.
+    pub sweeps: usize,
+    /// Whether it converged.
+    pub converged: bool,
+}
+
+/// What `evaluate --task balance` hands on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvaluationSummary {
+    /// The task.
+    pub task: TaskKind,
+    /// `pmp`, `dmp` or `baseline`.
+    pub method: String,
+    /// The policy: a file or a baseline's name.
+    pub policy: String,
+    /// The roll-outs' costs.
+    #[serde(flatten)]
+    pub cost: super::rollouts::CostSummary,
+    /// The plan's outcome (a PMP or a baseline).
+    pub planner: Option<PlannerOutcome>,
+    /// A PMP's learned via-point time (s).
+    pub via_point_time: Option<f64>,
+    /// Figure 7D: per joint, the variance at the via-point over its peak before it.
+    pub variance_at_via_point_over_peak_before: std::collections::BTreeMap<String, f64>,
+    /// What the paper reports.
+    pub paper: Option<super::paper::Reported>,
+    /// The settings used.
+    pub settings: BalanceSettings,
+    /// How it was made.
+    pub provenance: Provenance,
+}
+
 /// The roll-outs of one evaluation.
 pub struct BalanceEvaluation {
     /// The task.
@@ -322,7 +357,11 @@ pub fn stick(task: &BalanceTask, x: &crate::tasks::balance::State) -> plot::Stic
 }
 
 /// Writes an evaluation: roll-outs, costs, Figures 7 and 8, snapshots (Figure 14) and a GIF.
-pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir) -> Result<Value> {
+pub fn write_evaluation(
+    s: &BalanceSettings,
+    e: &BalanceEvaluation,
+    dir: &OutDir,
+) -> Result<EvaluationSummary> {
     let task = &e.task;
     let mut header = vec!["rollout".to_string(), "t".to_string()];
     header.extend(JOINTS.iter().map(|j| j.to_string()));
@@ -365,7 +404,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
     let mut angle_panels = vec![];
     let mut var_panels = vec![];
     let mut torque_panels = vec![];
-    let mut dips = serde_json::Map::new();
+    let mut dips = std::collections::BTreeMap::new();
     for (j, name) in JOINTS.iter().enumerate() {
         let (mean, var) = moments(&e.rollouts, |r, k| r.states.get(k).map(|x| x[j]));
         // Figure 7D: the variance at the via-point's step over its largest value before it.
@@ -373,7 +412,7 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
             let k = (p.theta[0] / task.dt).round() as usize;
             if k < var.len() && k > 0 {
                 let peak = var[..k].iter().copied().fold(0.0, f64::max);
-                dips.insert(name.to_string(), json!(var[k] / peak));
+                dips.insert(name.to_string(), var[k] / peak);
             }
         }
         let t = time_axis(mean.len(), task.dt);
@@ -495,22 +534,21 @@ pub fn write_evaluation(s: &BalanceSettings, e: &BalanceEvaluation, dir: &OutDir
         None => ("baseline", format!("balance/baseline/{}", s.policy)),
     };
     let paper = super::paper::reported(&key);
-    let summary = json!({
-        "task": "balance",
-        "method": method,
-        "policy": s.policy,
-        "cost_mean": c.cost_mean,
-        "cost_std": c.cost_std,
-        "rollouts": c.rollouts,
-        "fallen": c.fallen,
-        "components_mean": c.components_mean,
-        "planner": e.plan.as_ref().map(|p| json!({"sweeps": p.sweeps, "converged": p.converged})),
-        "via_point_time": e.policy.as_ref().and_then(|p| p.pmp()).map(|p| p.theta[0]),
-        "variance_at_via_point_over_peak_before": dips,
-        "paper": paper,
-        "settings": s,
-        "provenance": Provenance::new("evaluate", s.seed),
-    });
+    let summary = EvaluationSummary {
+        task: TaskKind::Balance,
+        method: method.into(),
+        policy: s.policy.clone(),
+        cost: c,
+        planner: e.plan.as_ref().map(|p| PlannerOutcome {
+            sweeps: p.sweeps,
+            converged: p.converged,
+        }),
+        via_point_time: e.policy.as_ref().and_then(|p| p.pmp()).map(|p| p.theta[0]),
+        variance_at_via_point_over_peak_before: dips,
+        paper,
+        settings: s.clone(),
+        provenance: Provenance::new("evaluate", s.seed),
+    };
     dir.write_json("summary.json", &summary)?;
     Ok(summary)
 }
@@ -620,11 +658,76 @@ struct GeneralizeRow {
     planned: bool,
 }
 
+/// One setting of a generalisation, as `summary.json` holds it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneralizeSetting {
+    /// What was changed: `arm_target` or `arm_start`.
+    pub setting: String,
+    /// Its value (rad).
+    pub value: f64,
+    /// Whether the robot fell in more than half the noisy roll-outs.
+    pub fallen: bool,
+    /// The fraction of noisy roll-outs that fell.
+    pub fall_rate: f64,
+    /// The mean cost of the noisy roll-outs.
+    pub cost: f64,
+    /// Its standard deviation.
+    pub cost_std: f64,
+    /// The noise-free roll-out.
+    pub noise_free: NoiseFree,
+    /// Whether the policy could be made (a PMP's plan converged to something finite).
+    pub planned: bool,
+}
+
+/// A noise-free roll-out's outcome.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct NoiseFree {
+    /// Whether it fell.
+    pub fallen: bool,
+    /// The last time index at which it had not.
+    pub t_s: usize,
+    /// Its cost.
+    pub cost: f64,
+}
+
+/// What `generalize --task balance` hands on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneralizeSummary {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// The policy file.
+    pub policy: String,
+    /// Every setting.
+    pub settings: Vec<GeneralizeSetting>,
+    /// What the paper reports for new arm targets (Figure 10) and starts (Figure 11).
+    pub paper: Vec<super::paper::Reported>,
+    /// The settings used.
+    pub run_settings: BalanceSettings,
+    /// How it was made.
+    pub provenance: Provenance,
+}
+
+impl GeneralizeSummary {
+    /// The values of `setting` at which the noise-free roll-out kept balance, and every
+    /// value's fall rate under the noise.
+    pub fn kept(&self, setting: &str) -> (Vec<f64>, Vec<(f64, f64)>) {
+        let of = || self.settings.iter().filter(|x| x.setting == setting);
+        (
+            of().filter(|x| !x.noise_free.fallen)
+                .map(|x| x.value)
+                .collect(),
+            of().map(|x| (x.value, x.fall_rate)).collect(),
+        )
+    }
+}
+
 /// Generalisation (Figures 10 and 11): the policy unchanged, with the final via-point's
 /// arm angle set to each target, or the robot started with its arm at each angle. Per
 /// setting: one plan, its noise-free roll-out (the trajectory written and drawn) and
 /// `rollouts` noisy ones; `fallen` means it fell in more than half of them.
-pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
+pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary> {
     if s.arm_target.is_empty() && s.arm_starts.is_empty() {
         bail!("give new arm targets (--arm-target A ...) or new arm starts (--arm-start A ...)");
     }
@@ -708,15 +811,20 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
             }
         };
         let fall_rate = row.falls as f64 / s.rollouts as f64;
-        out.push(json!({
-            *key: value,
-            "fallen": fall_rate > 0.5,
-            "fall_rate": fall_rate,
-            "cost": row.cost_mean,
-            "cost_std": row.cost_std,
-            "noise_free": {"fallen": row.noise_free_fallen, "t_s": row.noise_free_t_s, "cost": row.noise_free_cost},
-            "planned": row.planned,
-        }));
+        out.push(GeneralizeSetting {
+            setting: key.to_string(),
+            value: *value,
+            fallen: fall_rate > 0.5,
+            fall_rate,
+            cost: row.cost_mean,
+            cost_std: row.cost_std,
+            noise_free: NoiseFree {
+                fallen: row.noise_free_fallen,
+                t_s: row.noise_free_t_s,
+                cost: row.noise_free_cost,
+            },
+            planned: row.planned,
+        });
         rows.push([
             key.to_string(),
             num(*value),
@@ -761,18 +869,18 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<Value> {
         ],
         rows,
     )?;
-    let summary = json!({
-        "task": "balance",
-        "method": s.method,
-        "policy": s.policy,
-        "settings": out,
-        "paper": {
-            "arm_targets": super::paper::reported(&format!("balance/fig10/{}", s.method)),
-            "arm_starts": super::paper::reported(&format!("balance/fig11/{}", s.method)),
-        },
-        "run_settings": s,
-        "provenance": Provenance::new("generalize", s.seed),
-    });
+    let summary = GeneralizeSummary {
+        task: TaskKind::Balance,
+        method: s.method,
+        policy: s.policy.clone(),
+        settings: out,
+        paper: ["fig10", "fig11"]
+            .iter()
+            .filter_map(|f| super::paper::reported(&format!("balance/{f}/{}", s.method)))
+            .collect(),
+        run_settings: s.clone(),
+        provenance: Provenance::new("generalize", s.seed),
+    };
     dir.write_json("summary.json", &summary)?;
     Ok(summary)
 }

@@ -101,23 +101,15 @@ fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, OutDi
     Ok((b, OutDir::new(out)))
 }
 
-fn evaluation(s: &ReproduceSettings, name: &str) -> Result<Value> {
+fn evaluation(s: &ReproduceSettings, name: &str) -> Result<balance::EvaluationSummary> {
     let (b, dir) = settings(s, name)?;
     let e = balance::evaluate(&b)?;
     balance::write_evaluation(&b, &e, &dir)
 }
 
-fn generalization(s: &ReproduceSettings, name: &str) -> Result<Value> {
+fn generalization(s: &ReproduceSettings, name: &str) -> Result<balance::GeneralizeSummary> {
     let (b, dir) = settings(s, name)?;
     balance::generalize(&b, &dir)
-}
-
-fn f(v: &Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for p in path {
-        x = &x[*p];
-    }
-    x.as_f64().unwrap_or(f64::NAN)
 }
 
 /// One training's row: its learned policies over 100 roll-outs each, and the episodes.
@@ -165,32 +157,29 @@ fn compared(pmp: &TrainSummary, dmp: &TrainSummary) -> String {
     )
 }
 
-fn evaluated(v: &Value) -> String {
+fn evaluated(v: &balance::EvaluationSummary) -> String {
     format!(
         "{:.1} ± {:.1}, {} of {} fell",
-        f(v, &["cost_mean"]),
-        f(v, &["cost_std"]),
-        v["fallen"],
-        v["rollouts"]
+        v.cost.cost_mean, v.cost.cost_std, v.cost.fallen, v.cost.rollouts
     )
 }
 
-/// The settings of a generalisation that kept balance (noise-free, and in most noisy
-/// roll-outs), and the noisy fall rates.
-fn kept(v: &Value, key: &str) -> String {
-    let mut clean = vec![];
-    let mut rates = vec![];
-    for x in v["settings"].as_array().into_iter().flatten() {
-        let a = f(x, &[key]);
-        if x["noise_free"]["fallen"] == json!(false) {
-            clean.push(format!("{a}"));
-        }
-        rates.push(format!("{a}: {:.0} %", 100.0 * f(x, &["fall_rate"])));
-    }
+/// The settings of a generalisation that kept balance (noise-free), and the noisy fall
+/// rates.
+fn kept(v: &balance::GeneralizeSummary, key: &str) -> String {
+    let (clean, rates) = v.kept(key);
     format!(
         "noise-free kept balance at {{{}}}; falls under σ = 10: {}",
-        clean.join(", "),
-        rates.join(", ")
+        clean
+            .iter()
+            .map(|a| format!("{a}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        rates
+            .iter()
+            .map(|(a, r)| format!("{a}: {:.0} %", 100.0 * r))
+            .collect::<Vec<_>>()
+            .join(", ")
     )
 }
 
@@ -262,15 +251,12 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     let targets_dmp = generalization(s, "balance_generalize_targets_dmp")?;
     let starts_dmp = generalization(s, "balance_generalize_starts_dmp")?;
 
-    let dips = best["variance_at_via_point_over_peak_before"]
-        .as_object()
-        .map(|m| {
-            m.iter()
-                .map(|(k, v)| format!("{k} {:.3}", v.as_f64().unwrap_or(f64::NAN)))
-                .collect::<Vec<_>>()
-                .join(", ")
-        })
-        .unwrap_or_default();
+    let dips = best
+        .variance_at_via_point_over_peak_before
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ");
     let rows: Vec<[String; 3]> = vec![
         [
             "linear balance controller (LQR about upright)".into(),
@@ -345,7 +331,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         [
             format!(
                 "variance at the via-point (t = {:.2} s) over its peak before (Fig. 7D)",
-                f(&best, &["via_point_time"])
+                best.via_point_time.unwrap_or(f64::NAN)
             ),
             "dips".into(),
             dips,
