@@ -17,6 +17,7 @@ pub mod reproduce_balance;
 pub mod rollouts;
 pub mod simulate;
 pub mod train;
+pub mod train_settings;
 
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};

@@ -4,7 +4,7 @@
 //! [`crate::tasks::Task`] and [`crate::primitives::Primitive`] or belongs to one task's
 //! figures. A new task or primitive is its own files plus its lines here.
 
-use super::train::{Algorithm, TrainSettings};
+use super::train_settings::{Algorithm, TrainSettings};
 use super::{MethodKind, TaskKind, objective, optimal};
 use anyhow::Result;
 

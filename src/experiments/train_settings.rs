@@ -1,0 +1,208 @@
+//! The settings of `pmp train` (flags or an `experiments/*.toml` config), with the
+//! defaults of the task and primitive they name.
+
+use super::registry;
+use super::{MethodKind, TaskKind};
+use crate::search::{CmaSettings, Pi2Settings};
+use crate::tasks::BalanceTask;
+use anyhow::{Result, bail};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The policy-search algorithm.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algorithm {
+    /// CMA-ES on the whole parameter vector (episode-based).
+    Cma,
+    /// PI² on a DMP's weights (step-based); the gains stay at the initial values.
+    Pi2,
+}
+
+impl std::fmt::Display for Algorithm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Algorithm::Cma => "cma",
+            Algorithm::Pi2 => "pi2",
+        })
+    }
+}
+
+/// Settings of `pmp train`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSettings {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// The policy-search algorithm.
+    pub algorithm: Algorithm,
+    /// The task's noise σ (via-point: on the commanded acceleration, default 20;
+    /// balance: on the torques, default 10).
+    pub noise: Option<f64>,
+    /// Balance: the push (N s).
+    pub force: f64,
+    /// Balance: the ankle's valid range is `[-ankle_range, ankle_range]` (rad).
+    pub ankle_range: f64,
+    /// Balance: learn the first via-point's velocities (else they are fixed at 0).
+    pub via_velocities: bool,
+    /// Balance: the planner's joint-limit stiffness (0: off; see `BalanceTask`).
+    pub joint_limit_stiffness: f64,
+    /// Independent learning runs.
+    pub runs: usize,
+    /// Episodes (evaluated parameter vectors) per run.
+    pub episodes: usize,
+    /// Roll-outs averaged per evaluation; `None`: via-point 20 with noise, 1 without (the
+    /// paper's); balance 10 (with 1, CMA-ES learns policies on the edge of falling).
+    pub rollouts_per_eval: Option<usize>,
+    /// The seed of every random stream.
+    pub seed: u64,
+    /// Worker threads (does not change the results); `None`: all cores.
+    pub threads: Option<usize>,
+    /// The PMP's within-phase state weight κ.
+    pub kappa: f64,
+    /// CMA-ES exploration rate, relative to the width of the parameter box; `None`: the
+    /// paper's (0.1 for PMPs, 0.05 for DMPs).
+    pub exploration: Option<f64>,
+    /// CMA-ES settings.
+    pub cma: CmaSettings,
+    /// PI² settings.
+    pub pi2: Pi2Settings,
+    /// Output folder; `None`: `results/train-<task>-<method>`.
+    pub out: Option<PathBuf>,
+}
+
+impl Default for TrainSettings {
+    fn default() -> Self {
+        Self {
+            task: TaskKind::ViaPoint,
+            method: MethodKind::Pmp,
+            algorithm: Algorithm::Cma,
+            noise: None,
+            force: 25.0,
+            ankle_range: BalanceTask::default().valid[3][1],
+            via_velocities: true,
+            joint_limit_stiffness: 0.0,
+            runs: 15,
+            episodes: 2000,
+            rollouts_per_eval: None,
+            seed: 1,
+            threads: None,
+            kappa: 0.0,
+            exploration: None,
+            cma: CmaSettings::default(),
+            pi2: Pi2Settings::default(),
+            out: None,
+        }
+    }
+}
+
+impl TrainSettings {
+    /// The defaults of `task` ([`registry::train_defaults`]).
+    pub fn for_task(task: TaskKind) -> Self {
+        let d = registry::train_defaults(task, MethodKind::Pmp);
+        Self {
+            task,
+            runs: d.runs,
+            episodes: d.episodes,
+            ..Self::default()
+        }
+    }
+
+    /// Settings from a TOML config: its keys over the defaults of the task it names
+    /// (`task`, else `task` when the config names none).
+    pub fn from_config(path: &std::path::Path, task: Option<TaskKind>) -> Result<Self> {
+        let task = super::config_task(path)?
+            .or(task)
+            .unwrap_or(TaskKind::ViaPoint);
+        super::read_config_over(&Self::for_task(task), path)
+    }
+
+    /// The roll-outs per evaluation in force.
+    pub fn rollouts(&self) -> usize {
+        let (noisy, quiet) = registry::train_defaults(self.task, self.method).rollouts;
+        self.rollouts_per_eval
+            .unwrap_or(if self.noise() > 0.0 { noisy } else { quiet })
+    }
+
+    /// The output folder in force.
+    pub fn out_dir(&self) -> PathBuf {
+        self.out.clone().unwrap_or_else(|| {
+            PathBuf::from(format!("results/train-{}-{}", self.task, self.label()))
+        })
+    }
+
+    /// The task noise in force.
+    pub fn noise(&self) -> f64 {
+        self.noise
+            .unwrap_or(registry::train_defaults(self.task, self.method).noise)
+    }
+
+    /// The exploration rate in force.
+    pub fn exploration(&self) -> f64 {
+        self.exploration
+            .unwrap_or(registry::train_defaults(self.task, self.method).exploration)
+    }
+
+    /// A short name: `pmp-cma`, `dmp-pi2`.
+    pub fn label(&self) -> String {
+        format!("{}-{}", self.method, self.algorithm)
+    }
+
+    /// Checks the settings, naming the first that is off.
+    pub fn validate(&self) -> Result<()> {
+        if self.runs == 0 {
+            bail!("--runs must be at least 1");
+        }
+        if self.episodes == 0 {
+            bail!("--episodes must be at least 1");
+        }
+        if self.rollouts() == 0 {
+            bail!("--rollouts-per-eval must be at least 1");
+        }
+        if self.threads == Some(0) {
+            bail!("--threads must be at least 1");
+        }
+        if !(self.noise() >= 0.0 && self.noise().is_finite()) {
+            bail!("--noise must be a finite number >= 0, not {}", self.noise());
+        }
+        for (flag, given) in registry::task_only_settings(self) {
+            if given {
+                bail!(
+                    "{flag} is a balance setting; the {} task has none",
+                    self.task
+                );
+            }
+        }
+        for (flag, given) in registry::method_only_settings(self) {
+            if given {
+                bail!(
+                    "{flag} does not apply to a {}",
+                    self.method.to_string().to_uppercase()
+                );
+            }
+        }
+        if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
+            bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
+        }
+        let e = self.exploration();
+        if !(e > 0.0 && e <= 1.0) {
+            bail!("--exploration must be in (0, 1], not {e}");
+        }
+        let p = &self.pi2;
+        if self.algorithm == Algorithm::Pi2
+            && !(p.rollouts >= 2
+                && p.noise > 0.0
+                && p.decay > 0.0
+                && p.decay <= 1.0
+                && p.lambda > 0.0)
+        {
+            bail!("PI² settings must have rollouts >= 2, noise > 0, decay in (0, 1], lambda > 0");
+        }
+        if self.cma.population.is_some_and(|p| p < 2) {
+            bail!("the CMA-ES population must be at least 2");
+        }
+        Ok(())
+    }
+}
