@@ -236,6 +236,39 @@ impl Baseline {
     }
 }
 
+/// The torque-limited inverse dynamics of a DMP policy (paper appendix A) measured along
+/// its own noisy roll-outs: the acceleration error of the exact box-constrained solve,
+/// the paper's 25 gradient steps and plain clipping at the states it visits.
+pub fn inverse_dynamics_check(
+    s: &BalanceSettings,
+    rollouts: usize,
+) -> Result<crate::primitives::balance_dmp::InverseDynamicsErrors> {
+    let task = s.task()?;
+    let BalancePolicy::Dmp { theta } = BalancePolicy::load(MethodKind::Dmp, &s.policy, &task)?
+    else {
+        bail!("not a DMP policy");
+    };
+    let dmp = BalanceDmp::new(&task);
+    let w = &theta[..theta.len() - 8];
+    let tracking = dmp.tracking(&theta, dmp.desired(&task, &|_| w), &task);
+    let runs = super::rollouts::rollouts(&task, &tracking, rollouts, s.seed, &[]);
+    let states: Vec<_> = runs
+        .iter()
+        .map(|r| tracking.inverse_dynamics_errors(&r.states))
+        .collect();
+    let steps: usize = states.iter().map(|e| e.steps).sum();
+    let avg = |f: fn(&crate::primitives::balance_dmp::InverseDynamicsErrors) -> f64| {
+        states.iter().map(|e| f(e) * e.steps as f64).sum::<f64>() / steps.max(1) as f64
+    };
+    Ok(crate::primitives::balance_dmp::InverseDynamicsErrors {
+        box_least_squares: avg(|e| e.box_least_squares),
+        gradient: avg(|e| e.gradient),
+        clip: avg(|e| e.clip),
+        binding: avg(|e| e.binding),
+        steps,
+    })
+}
+
 /// A planner's outcome.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PlannerOutcome {

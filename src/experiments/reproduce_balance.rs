@@ -51,27 +51,34 @@ fn read_json(path: &Path) -> Result<Value> {
 fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSummary> {
     let mut t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
     let out = retarget(&t.out_dir(), &s.out);
-    let file = out.join("summary.json");
-    if reuse && file.exists() {
-        let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
-            .with_context(|| format!("{} is not a training summary", file.display()))?;
-        if summary.settings.runs != t.runs || summary.settings.episodes != t.episodes {
-            anyhow::bail!(
-                "{} was made with {} runs x {} episodes, the config asks for {} x {}: remove it or run without --reuse",
-                file.display(),
-                summary.settings.runs,
-                summary.settings.episodes,
-                t.runs,
-                t.episodes
-            );
-        }
-        return Ok(summary);
-    }
     t.out = Some(out.clone());
     t.threads = s.threads.or(t.threads);
     if s.quick {
         t.runs = t.runs.min(2);
         t.episodes = t.episodes.min(30);
+    }
+    let file = out.join("summary.json");
+    if reuse && file.exists() {
+        let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
+            .with_context(|| format!("{} is not a training summary", file.display()))?;
+        // The thread count does not change the results; every other setting must match.
+        let made = TrainSettings {
+            threads: t.threads,
+            ..summary.settings.clone()
+        };
+        if made != t {
+            anyhow::bail!(
+                "{} was made with other settings than {name}.toml asks for ({} runs x {} episodes against {} x {}, seed {} against {}): remove it or run without --reuse",
+                file.display(),
+                made.runs,
+                made.episodes,
+                t.runs,
+                t.episodes,
+                made.seed,
+                t.seed
+            );
+        }
+        return Ok(summary);
     }
     if s.progress {
         eprintln!("{name}: {} runs x {} episodes", t.runs, t.episodes);
@@ -248,6 +255,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     let targets = generalization(s, "balance_generalize_targets")?;
     let starts = generalization(s, "balance_generalize_starts")?;
     let best_dmp = evaluation(s, "balance_evaluate_dmp")?;
+    let id = balance::inverse_dynamics_check(&settings(s, "balance_evaluate_dmp")?.0, 10)?;
     let targets_dmp = generalization(s, "balance_generalize_targets_dmp")?;
     let starts_dmp = generalization(s, "balance_generalize_starts_dmp")?;
 
@@ -322,6 +330,19 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "best learned PMP (Fig. 7, 8)".into(),
             paper("balance/fig7/pmp"),
             evaluated(&best),
+        ],
+        [
+            "torque-limited inverse dynamics along the best DMP's roll-outs: mean ‖q̈ − q̈_des‖"
+                .into(),
+            "at most 25 gradient steps (appendix A)".into(),
+            format!(
+                "exact box-constrained solve {:.2} rad/s², 25 gradient steps {:.2}, clipping {:.2}; a limit binds at {:.0} % of {} steps",
+                id.box_least_squares,
+                id.gradient,
+                id.clip,
+                100.0 * id.binding,
+                id.steps
+            ),
         ],
         [
             "best learned DMP (Fig. 7, 8)".into(),

@@ -124,6 +124,60 @@ impl DmpTracking {
     }
 }
 
+/// How well torque-limited inverse dynamics meet the desired accelerations along a
+/// trajectory: per method, the mean acceleration error `‖q̈ − q̈_des‖` (rad/s²).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct InverseDynamicsErrors {
+    /// The exact box-constrained least squares.
+    pub box_least_squares: f64,
+    /// The paper's 25 projected gradient steps.
+    pub gradient: f64,
+    /// Clipping the unconstrained solution.
+    pub clip: f64,
+    /// The fraction of steps at which a limit binds (the unconstrained torques exceed one).
+    pub binding: f64,
+    /// Steps measured.
+    pub steps: usize,
+}
+
+impl DmpTracking {
+    /// The acceleration errors of every method at the states `states[k]` (step `k`).
+    pub fn inverse_dynamics_errors(&self, states: &[State]) -> InverseDynamicsErrors {
+        use super::inverse_dynamics::acceleration_error;
+        let (mut e, mut binding) = ([0.0; 3], 0usize);
+        let n = states.len().min(self.y.len() - 1);
+        for (k, x) in states.iter().take(n).enumerate() {
+            let q = [x[0], x[1], x[2], x[3]];
+            let qd = [x[4], x[5], x[6], x[7]];
+            let m = self.robot.mass(&q);
+            let bias = Vector4::from(self.robot.bias_torques(&q, &qd));
+            let a = self.desired_acceleration(k, x);
+            let Some(m_inv) = m.try_inverse() else {
+                continue;
+            };
+            let u_star = m * a + bias;
+            if (0..4).any(|j| u_star[j].abs() > self.limits[j]) {
+                binding += 1;
+            }
+            for (i, method) in [Method::BoxLeastSquares, Method::Gradient, Method::Clip]
+                .into_iter()
+                .enumerate()
+            {
+                let u = limited_torques(&m, &bias, &a, &self.limits, method);
+                e[i] += acceleration_error(&m_inv, &bias, &a, &u);
+            }
+        }
+        let d = n.max(1) as f64;
+        InverseDynamicsErrors {
+            box_least_squares: e[0] / d,
+            gradient: e[1] / d,
+            clip: e[2] / d,
+            binding: binding as f64 / d,
+            steps: n,
+        }
+    }
+}
+
 impl Controller<8, 4> for DmpTracking {
     fn control(&self, k: usize, x: &State) -> Torques {
         let q = [x[0], x[1], x[2], x[3]];
