@@ -343,6 +343,28 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
     })
 }
 
+/// The variance at step `k` over its largest value before `k` (Figure 7D's dip), where
+/// the roll-outs reach `k`.
+fn dip(var: &[f64], k: usize) -> Option<f64> {
+    (k > 0 && k < var.len()).then(|| var[k] / var[..k].iter().copied().fold(0.0, f64::max))
+}
+
+/// Per joint, the variance over `rollouts` of the angle at step `k` over its largest
+/// value before `k`: below 1 where the movement's variance dips there.
+pub fn variance_dips(
+    rollouts: &[BalanceRollout],
+    k: usize,
+) -> std::collections::BTreeMap<String, f64> {
+    JOINTS
+        .iter()
+        .enumerate()
+        .filter_map(|(j, name)| {
+            let (_, var) = moments(rollouts, |r, t| r.states.get(t).map(|x| x[j]));
+            dip(&var, k).map(|d| (name.to_string(), d))
+        })
+        .collect()
+}
+
 fn time_axis(n: usize, dt: f64) -> Vec<f64> {
     (0..n).map(|k| k as f64 * dt).collect()
 }
@@ -443,9 +465,8 @@ pub fn write_evaluation(
         // Figure 7D: the variance at the via-point's step over its largest value before it.
         if let Some(p) = e.policy.as_ref().and_then(|p| p.pmp()) {
             let k = (p.theta[0] / task.dt).round() as usize;
-            if k < var.len() && k > 0 {
-                let peak = var[..k].iter().copied().fold(0.0, f64::max);
-                dips.insert(name.to_string(), var[k] / peak);
+            if let Some(d) = dip(&var, k) {
+                dips.insert(name.to_string(), d);
             }
         }
         let t = time_axis(mean.len(), task.dt);

@@ -108,10 +108,14 @@ fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, OutDi
     Ok((b, OutDir::new(out)))
 }
 
-fn evaluation(s: &ReproduceSettings, name: &str) -> Result<balance::EvaluationSummary> {
+/// Runs one evaluation; returns its summary and its roll-outs.
+fn evaluation(
+    s: &ReproduceSettings,
+    name: &str,
+) -> Result<(balance::EvaluationSummary, balance::BalanceEvaluation)> {
     let (b, dir) = settings(s, name)?;
     let e = balance::evaluate(&b)?;
-    balance::write_evaluation(&b, &e, &dir)
+    Ok((balance::write_evaluation(&b, &e, &dir)?, e))
 }
 
 fn generalization(s: &ReproduceSettings, name: &str) -> Result<balance::GeneralizeSummary> {
@@ -244,17 +248,31 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
 
 /// The whole study; `reuse` keeps trainings already done.
 pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
-    let linear = evaluation(s, "balance_baseline_linear")?;
-    let extrinsic = evaluation(s, "balance_baseline_extrinsic")?;
+    let (linear, _) = evaluation(s, "balance_baseline_linear")?;
+    let (extrinsic, _) = evaluation(s, "balance_baseline_extrinsic")?;
     let mut trained = vec![];
     for (name, _) in TRAININGS {
         trained.push(training(s, name, reuse)?);
     }
     learning_figure(s, &trained)?;
-    let best = evaluation(s, "balance_evaluate")?;
+    let (best, best_e) = evaluation(s, "balance_evaluate")?;
     let targets = generalization(s, "balance_generalize_targets")?;
     let starts = generalization(s, "balance_generalize_starts")?;
-    let best_dmp = evaluation(s, "balance_evaluate_dmp")?;
+    let (best_dmp, best_dmp_e) = evaluation(s, "balance_evaluate_dmp")?;
+    let cost = |e: &balance::BalanceEvaluation| -> Vec<f64> {
+        e.rollouts.iter().map(|r| r.cost.total()).collect()
+    };
+    let (best_costs, best_dmp_costs) = (cost(&best_e), cost(&best_dmp_e));
+    // Figure 7C: the DMP's variance at the PMP's via-point time.
+    let via_k = (best.via_point_time.unwrap_or(f64::NAN) / best_e.task.dt).round() as usize;
+    let dmp_dips = balance::variance_dips(&best_dmp_e.rollouts, via_k)
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    // The same evaluation noise for both: a paired comparison.
+    let (tp, pp) = super::reproduce::paired(&best_costs, &best_dmp_costs);
+    let (zb, pzb) = super::reproduce::mann_whitney(&best_costs, &best_dmp_costs);
     let id = balance::inverse_dynamics_check(&settings(s, "balance_evaluate_dmp")?.0, 10)?;
     let targets_dmp = generalization(s, "balance_generalize_targets_dmp")?;
     let starts_dmp = generalization(s, "balance_generalize_starts_dmp")?;
@@ -350,12 +368,26 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             evaluated(&best_dmp),
         ],
         [
+            "best PMP against best DMP, the same 100 noisy roll-outs".into(),
+            "PMP better (307 against 568)".into(),
+            format!("paired t = {tp:.2}, p = {pp:.1e}; Mann-Whitney z = {zb:.2}, p = {pzb:.1e}"),
+        ],
+        [
             format!(
                 "variance at the via-point (t = {:.2} s) over its peak before (Fig. 7D)",
                 best.via_point_time.unwrap_or(f64::NAN)
             ),
             "dips".into(),
             dips,
+        ],
+        [
+            "DMP: its variance at the same time over its peak before (Fig. 7C)".into(),
+            "no dip".into(),
+            if dmp_dips.is_empty() {
+                "the DMP's roll-outs fall before that time".into()
+            } else {
+                dmp_dips
+            },
         ],
         [
             "arm targets (Fig. 10)".into(),
