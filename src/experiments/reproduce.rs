@@ -156,6 +156,15 @@ pub fn mann_whitney(a: &[f64], b: &[f64]) -> (f64, f64) {
     (z, 2.0 * normal_tail(z.abs()))
 }
 
+/// A p-value for a report: `< 1e-300` where it underflows.
+pub fn p_value(p: f64) -> String {
+    if p < 1e-300 {
+        "< 1e-300".into()
+    } else {
+        format!("{p:.1e}")
+    }
+}
+
 /// The paired t statistic of `b - a` (the same noise seeds) and its two-sided p-value.
 pub fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
     let d: Vec<f64> = a.iter().zip(b).map(|(x, y)| y - x).collect();

@@ -18,6 +18,16 @@ use anyhow::{Context, Result};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
+/// A p-value as the report prints it (`= 3.1e-4`, `< 1e-300`).
+fn pv(p: f64) -> String {
+    let s = super::reproduce::p_value(p);
+    if s.starts_with('<') {
+        s
+    } else {
+        format!("= {s}")
+    }
+}
+
 /// The trainings of the study, by config name, with their labels in the figures.
 const TRAININGS: [(&str, &str); 8] = [
     ("balance_train", "PMP-CMA"),
@@ -160,9 +170,11 @@ fn compared(pmp: &TrainSummary, dmp: &TrainSummary) -> String {
     let med = |x: &[f64]| crate::output::median(x).unwrap_or(f64::NAN);
     let e5 = |v: &TrainSummary| v.episodes_to_5pct_of_final_median.unwrap_or(f64::NAN);
     format!(
-        "median {:.1} against {:.1}; Mann-Whitney z = {z:.2}, p = {pu:.1e}; Welch t = {t:.2}, p = {p:.1e}; episodes to 5 % of the final best: {} against {}",
+        "median {:.1} against {:.1}; Mann-Whitney z = {z:.2}, p {}; Welch t = {t:.2}, p {}; episodes to 5 % of the final best: {} against {}",
         med(&a),
         med(&b),
+        pv(pu),
+        pv(p),
         e5(pmp),
         e5(dmp),
     )
@@ -370,7 +382,11 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         [
             "best PMP against best DMP, the same 100 noisy roll-outs".into(),
             "PMP better (307 against 568)".into(),
-            format!("paired t = {tp:.2}, p = {pp:.1e}; Mann-Whitney z = {zb:.2}, p = {pzb:.1e}"),
+            format!(
+                "paired t = {tp:.2}, p {}; Mann-Whitney z = {zb:.2}, p {}",
+                pv(pp),
+                pv(pzb)
+            ),
         ],
         [
             format!(
