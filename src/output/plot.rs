@@ -2,6 +2,7 @@
 //! system font or library is needed.
 
 use anyhow::{Result, anyhow};
+use plotters::coord::combinators::BindKeyPoints;
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::Once;
@@ -81,6 +82,50 @@ pub struct Axes {
     pub log_y: bool,
     /// Log-scale x axis.
     pub log_x: bool,
+}
+
+/// Tick positions on a log axis over `[lo, hi]`: the decades, with 2 and 5 times them
+/// where the axis spans fewer than three decades (so that a narrow range still has
+/// labelled ticks).
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    if !(lo > 0.0 && hi > lo && lo.is_finite() && hi.is_finite()) {
+        return vec![];
+    }
+    let steps: &[f64] = if hi / lo < 1e3 {
+        &[1.0, 2.0, 5.0]
+    } else {
+        &[1.0]
+    };
+    let mut ticks = vec![];
+    let mut decade = 10f64.powi(lo.log10().floor() as i32);
+    while decade <= hi {
+        for m in steps {
+            let t = decade * m;
+            if t >= lo && t <= hi {
+                ticks.push(t);
+            }
+        }
+        decade *= 10.0;
+    }
+    // Thin a dense axis to at most 12 labels, keeping every n-th.
+    let n = ticks.len().div_ceil(12).max(1);
+    ticks.into_iter().step_by(n).collect()
+}
+
+/// A tick label: plain for moderate values (`200`, `0.5`), powers of ten for large and
+/// small ones (`2e5`); never "200.0" or "-0.0".
+pub fn tick_label(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        return "0".into();
+    }
+    if !(1e-3..1e4).contains(&a) {
+        let s = format!("{v:.0e}");
+        return s.replace("e0", "").replace("e-0", "e-");
+    }
+    let s = format!("{v:.3}");
+    let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
+    if s == "-0" { "0".into() } else { s }
 }
 
 fn range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
@@ -185,6 +230,8 @@ fn draw_panel<DB: DrawingBackend>(
             let mut chart = $chart;
             chart
                 .configure_mesh()
+                .x_label_formatter(&|v: &f64| tick_label(*v))
+                .y_label_formatter(&|v: &f64| tick_label(*v))
                 .x_desc(axes.x_label.as_str())
                 .y_desc(axes.y_label.as_str())
                 .label_style((f, 14))
@@ -266,21 +313,30 @@ fn draw_panel<DB: DrawingBackend>(
     match (axes.log_x, axes.log_y) {
         (false, true) => {
             let chart = builder
-                .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+                .build_cartesian_2d(
+                    x0..x1,
+                    (y0..y1).log_scale().with_key_points(log_ticks(y0, y1)),
+                )
                 .map_err(err)?;
             draw!(chart, |y: f64| y.max(y0));
         }
         (true, true) => {
             let (lx0, lx1) = (x0.max(1.0), x1.max(2.0));
             let chart = builder
-                .build_cartesian_2d((lx0..lx1).log_scale(), (y0..y1).log_scale())
+                .build_cartesian_2d(
+                    (lx0..lx1).log_scale().with_key_points(log_ticks(lx0, lx1)),
+                    (y0..y1).log_scale().with_key_points(log_ticks(y0, y1)),
+                )
                 .map_err(err)?;
             draw!(chart, |y: f64| y.max(y0));
         }
         (true, false) => {
             let (lx0, lx1) = (x0.max(1.0), x1.max(2.0));
             let chart = builder
-                .build_cartesian_2d((lx0..lx1).log_scale(), y0..y1)
+                .build_cartesian_2d(
+                    (lx0..lx1).log_scale().with_key_points(log_ticks(lx0, lx1)),
+                    y0..y1,
+                )
                 .map_err(err)?;
             draw!(chart, |y: f64| y);
         }
@@ -379,6 +435,22 @@ mod band_tests {
 
     /// On a log axis the lower edge stays above zero however wide the band, mirrors the
     /// upper edge in log space, and is close to `y - s` for a narrow band.
+    #[test]
+    fn log_axes_have_labelled_ticks_even_within_one_decade() {
+        use super::{log_ticks, tick_label};
+        // The balance learning curve of a short run spans 1.5e5 .. 5e6.
+        let t = log_ticks(1.5e5, 5e6);
+        assert_eq!(t, vec![2e5, 5e5, 1e6, 2e6, 5e6]);
+        assert_eq!(log_ticks(1.0, 2000.0), vec![1.0, 10.0, 100.0, 1000.0]);
+        assert!(log_ticks(1e-3, 1e30).len() <= 12);
+        let labels: Vec<String> = t.iter().map(|v| tick_label(*v)).collect();
+        assert_eq!(labels, ["2e5", "5e5", "1e6", "2e6", "5e6"]);
+        assert_eq!(tick_label(200.0), "200");
+        assert_eq!(tick_label(-0.0), "0");
+        assert_eq!(tick_label(0.25), "0.25");
+        assert_eq!(tick_label(-1e-9), "-1e-9");
+    }
+
     #[test]
     fn a_band_on_a_log_axis_never_reaches_zero() {
         for (y, s) in [(10.0, 30.0), (1e5, 2e6), (3.0, 0.0)] {
