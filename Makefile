@@ -31,7 +31,7 @@ figures-quick: build
 	$(PMP) reproduce --quick --out results/quick
 	$(PMP) reproduce --task balance --quick --out results/quick
 
-# The balancing robot (section 4.2, PMP side), from the configs experiments/balance_*.toml:
+# The balancing robot (section 4.2, PMP and DMP), from the configs experiments/balance_*.toml:
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
 # ours. Long: about 35 minutes on 2 cores (the 10 runs of 1000 episodes, 10 roll-outs per
@@ -61,6 +61,9 @@ docs-images: figures
 	-cp results/generalize-balance-arm-targets/generalize.png docs/img/balance_arm_targets.png
 	-cp results/generalize-balance-arm-starts/generalize.png docs/img/balance_arm_starts.png
 	-cp results/figure9.png docs/img/balance_figure9.png
+	-cp results/evaluate-balance-dmp/joint_angles.png docs/img/balance_dmp_joint_angles.png
+	-cp results/evaluate-balance-dmp/variance.png docs/img/balance_dmp_variance.png
+	-cp results/generalize-balance-dmp-arm-targets/generalize.png docs/img/balance_dmp_arm_targets.png
 
 clean:
 	$(CARGO) clean
