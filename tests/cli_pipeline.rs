@@ -267,3 +267,41 @@ fn plan_and_simulate_take_a_config_and_draw() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
 }
+
+/// A balancing DMP training gives the same bytes for any number of threads (every run has
+/// its own random streams), with PI² as with CMA-ES.
+#[test]
+fn balance_dmp_results_do_not_depend_on_the_thread_count() {
+    let dir = scratch("threads");
+    for alg in ["cma", "pi2"] {
+        let curves: Vec<String> = ["1", "2"]
+            .iter()
+            .map(|t| {
+                let out = format!("t{t}-{alg}");
+                let o = pmp_in(
+                    &dir,
+                    &[
+                        "train",
+                        "--task",
+                        "balance",
+                        "--method",
+                        "dmp",
+                        "--algorithm",
+                        alg,
+                        "--runs",
+                        "3",
+                        "--episodes",
+                        "12",
+                        "--threads",
+                        t,
+                        "--out",
+                        &out,
+                    ],
+                );
+                assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+                std::fs::read_to_string(dir.join(&out).join("learning_curve.csv")).unwrap()
+            })
+            .collect();
+        assert_eq!(curves[0], curves[1], "{alg}");
+    }
+}
