@@ -271,7 +271,7 @@ struct PlanArgs {
 }
 
 /// Prints JSON on standard output; a reader that closed the pipe early is not an error.
-fn print_json(value: &serde_json::Value) -> Result<()> {
+fn print_json<S: serde::Serialize>(value: &S) -> Result<()> {
     use std::io::Write;
     let text = serde_json::to_string_pretty(value)?;
     match writeln!(std::io::stdout().lock(), "{text}") {
@@ -280,7 +280,7 @@ fn print_json(value: &serde_json::Value) -> Result<()> {
     }
 }
 
-fn finish(summary: serde_json::Value, common: &Common, dir: &OutDir) -> Result<()> {
+fn finish<S: serde::Serialize>(summary: S, common: &Common, dir: &OutDir) -> Result<()> {
     if common.json {
         print_json(&summary)?;
     } else {
@@ -327,7 +327,7 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     let result = train::run(&s, std::io::stderr().is_terminal())?;
     let dir = OutDir::new(s.out_dir());
     let summary = train::write(&result, &dir)?;
-    finish(serde_json::to_value(&summary)?, &a.common, &dir)
+    finish(summary, &a.common, &dir)
 }
 
 fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {
@@ -382,7 +382,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
                 .unwrap_or_else(|| PathBuf::from(format!("results/evaluate-balance-{label}"))),
         );
         let summary = balance::write_evaluation(&s, &e, &dir)?;
-        return finish(serde_json::to_value(&summary)?, &a.common, &dir);
+        return finish(summary, &a.common, &dir);
     }
     for (flag, given) in [
         ("--force", a.force.is_some()),
@@ -477,7 +477,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
                 PathBuf::from(format!("results/generalize-balance-{}", s.method))
             }));
         let summary = balance::generalize(&s, &dir)?;
-        return finish(serde_json::to_value(&summary)?, &a.common, &dir);
+        return finish(summary, &a.common, &dir);
     }
     if balance_flags || a.rollouts.is_some() || a.seed.is_some() || a.ankle_range.is_some() {
         anyhow::bail!(

@@ -8,7 +8,6 @@ use crate::output::{OutDir, mean_std, num, plot};
 use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
 use std::path::PathBuf;
 
 /// Settings of `pmp evaluate`.
@@ -139,7 +138,7 @@ pub fn position_moments(rollouts: &[Rollout<2, 1>]) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// Writes every output of an evaluation into `dir`; returns the summary.
-pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
+pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<EvaluateSummary> {
     let s = &result.settings;
     let task = &result.task;
     dir.write_csv(
@@ -245,21 +244,38 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<Value> {
         }),
     )?;
 
-    let c = super::rollouts::CostSummary::of(&result.rollouts);
-    let summary = json!({
-        "task": s.task,
-        "method": s.method,
-        "policy": result.source,
-        "cost_mean": c.cost_mean,
-        "cost_std": c.cost_std,
-        "cost_sem": c.cost_sem,
-        "rollouts": c.rollouts,
-        "components_mean": c.components_mean,
-        "expected_cost_exact": result.expected_cost,
-        "paper": paper_reference(s.method, s.noise, &s.policy),
-        "settings": s,
-        "provenance": Provenance::new("evaluate", s.seed),
-    });
+    let summary = EvaluateSummary {
+        task: s.task,
+        method: s.method,
+        policy: result.source.clone(),
+        cost: super::rollouts::CostSummary::of(&result.rollouts),
+        expected_cost_exact: result.expected_cost,
+        paper: paper_reference(s.method, s.noise, &s.policy),
+        settings: s.clone(),
+        provenance: Provenance::new("evaluate", s.seed),
+    };
     dir.write_json("summary.json", &summary)?;
     Ok(summary)
+}
+
+/// What `evaluate` on the via-point task hands on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvaluateSummary {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// Where the policy came from.
+    pub policy: String,
+    /// The roll-outs' costs.
+    #[serde(flatten)]
+    pub cost: super::rollouts::CostSummary,
+    /// The exact expected cost of the controller (the closed loop is linear).
+    pub expected_cost_exact: f64,
+    /// What the paper reports.
+    pub paper: Option<super::paper::Reported>,
+    /// The settings used.
+    pub settings: EvaluateSettings,
+    /// How it was made.
+    pub provenance: Provenance,
 }

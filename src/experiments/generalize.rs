@@ -12,7 +12,7 @@ use crate::rng;
 use crate::tasks::{Task, ViaPointTask};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
-use serde_json::{Value, json};
+
 use std::path::PathBuf;
 
 /// Settings of `pmp generalize` on the via-point task.
@@ -59,7 +59,7 @@ impl GeneralizeSettings {
 }
 
 /// One new setting and how the policy did there.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct SettingResult {
     /// Start position φ_1.
     pub start: f64,
@@ -69,7 +69,7 @@ pub struct SettingResult {
     pub via_point_error: f64,
     /// The exact expected extrinsic cost at the settings' noise.
     pub cost: f64,
-    /// The mean positions φ_1 .. φ_T.
+    /// The mean positions φ_1 .. φ_T (in `mean_trajectories.csv`, not the summary).
     #[serde(skip)]
     pub mean: Vec<f64>,
 }
@@ -128,7 +128,7 @@ pub fn write(
     source: &str,
     task: &ViaPointTask,
     dir: &OutDir,
-) -> Result<Value> {
+) -> Result<GeneralizeSummary> {
     dir.write_csv(
         "generalize.csv",
         &["setting", "start", "target", "via_point_error", "cost"],
@@ -189,16 +189,40 @@ pub fn write(
             }],
         )
     })?;
-    let summary = json!({
-        "task": s.task,
-        "method": s.method,
-        "policy": source,
-        "settings": results,
-        "via_point_error_max": results.iter().map(|r| r.via_point_error).fold(0.0, f64::max),
-        "paper": {"finding": "PMPs still pass the via-point for every new start and target; DMPs do not (Figure 5)"},
-        "run_settings": s,
-        "provenance": Provenance::new("generalize", 0),
-    });
+    let summary = GeneralizeSummary {
+        task: s.task,
+        method: s.method,
+        policy: source.to_string(),
+        settings: results.to_vec(),
+        via_point_error_max: results
+            .iter()
+            .map(|r| r.via_point_error)
+            .fold(0.0, f64::max),
+        paper: super::paper::reported(&format!("via-point/fig5/{}", s.method)),
+        run_settings: s.clone(),
+        provenance: Provenance::new("generalize", 0),
+    };
     dir.write_json("summary.json", &summary)?;
     Ok(summary)
+}
+
+/// What `generalize` on the via-point task hands on.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GeneralizeSummary {
+    /// The task.
+    pub task: TaskKind,
+    /// The primitive.
+    pub method: MethodKind,
+    /// Where the policy came from.
+    pub policy: String,
+    /// Every start and target.
+    pub settings: Vec<SettingResult>,
+    /// The largest via-point error over the settings.
+    pub via_point_error_max: f64,
+    /// What the paper reports (Figure 5).
+    pub paper: Option<super::paper::Reported>,
+    /// The settings used.
+    pub run_settings: GeneralizeSettings,
+    /// How it was made.
+    pub provenance: Provenance,
 }

@@ -69,7 +69,7 @@ impl ReproduceSettings {
         Ok((r, summary))
     }
 
-    fn evaluate(&self, name: &str) -> Result<(EvaluateResult, Value)> {
+    fn evaluate(&self, name: &str) -> Result<(EvaluateResult, evaluate::EvaluateSummary)> {
         let mut s: EvaluateSettings = self.config(name)?;
         s.out = Some(self.out.join(name));
         s.policy = retarget(&s.policy, &self.out);
@@ -81,7 +81,10 @@ impl ReproduceSettings {
         Ok((r, summary))
     }
 
-    fn generalize(&self, name: &str) -> Result<(Vec<SettingResult>, Value)> {
+    fn generalize(
+        &self,
+        name: &str,
+    ) -> Result<(Vec<SettingResult>, super::generalize::GeneralizeSummary)> {
         let mut s: GeneralizeSettings = self.config(name)?;
         s.out = Some(self.out.join(name));
         s.policy = retarget(&s.policy, &self.out);
@@ -175,10 +178,6 @@ pub fn paired(a: &[f64], b: &[f64]) -> (f64, f64) {
 
 fn costs(r: &EvaluateResult) -> Vec<f64> {
     r.rollouts.iter().map(|x| x.cost.total()).collect()
-}
-
-fn f(v: &Value, key: &str) -> f64 {
-    v[key].as_f64().unwrap_or(f64::NAN)
 }
 
 fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel) {
@@ -422,7 +421,8 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     })?;
 
     // The report.
-    let pm = |v: &Value, a: &str, b: &str| format!("{:.1} ± {:.1}", f(v, a), f(v, b));
+    let pm =
+        |v: &evaluate::EvaluateSummary| format!("{:.1} ± {:.1}", v.cost.cost_mean, v.cost.cost_std);
     let fin = |t: &TrainSummary| format!("{:.1} ± {:.1}", t.final_cost_mean, t.final_cost_std);
     let e5 = |t: &TrainSummary| t.episodes_to_5pct_of_final_median.unwrap_or(f64::NAN);
     let within = |r: &TrainResult| {
@@ -435,12 +435,12 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
         [
             "Fig. 3: optimal PMP, 1000 roll-outs".into(),
             paper("via-point/fig3/pmp-optimal"),
-            pm(&pmp3s, "cost_mean", "cost_std"),
+            pm(&pmp3s),
         ],
         [
             "Fig. 3: optimal DMP, 1000 roll-outs".into(),
             paper("via-point/fig3/dmp-optimal"),
-            pm(&dmp3s, "cost_mean", "cost_std"),
+            pm(&dmp3s),
         ],
         [
             "Fig. 3: DMP worse than PMP (t-test)".into(),
@@ -517,14 +517,14 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
         [
             "best learned PMP, 1000 roll-outs".into(),
             paper("via-point/best/pmp"),
-            pm(&bps, "cost_mean", "cost_std"),
+            pm(&bps),
         ],
         [
             "best learned DMP, 1000 roll-outs".into(),
             paper("via-point/best/dmp"),
             format!(
                 "{} (paired t against the PMP = {tb:.1}, p = {pb:.1e})",
-                pm(&bds, "cost_mean", "cost_std")
+                pm(&bds)
             ),
         ],
         [
