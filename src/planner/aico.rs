@@ -20,7 +20,7 @@
 //! exact and the controller is the finite-horizon LQR controller.
 
 use super::linalg::Lu;
-use super::{LinearFeedback, Plan, PlanError, StageCost, total_cost};
+use super::{LinearFeedback, Plan, PlanError, StageCost, rollout_model_into, total_cost};
 use crate::dynamics::Dynamics;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -499,15 +499,14 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         D: Dynamics<NX, NU> + ?Sized,
         C: StageCost<NX, NU> + ?Sized,
     {
-        let (horizon, steps) = (self.horizon, self.steps());
-        let mut x = *x1;
-        self.roll_x[0] = x;
-        for k in 0..steps {
-            let u = self.controller.control(k, &x);
-            x = model.step(&x, &u);
-            self.roll_u[k] = u;
-            self.roll_x[k + 1] = x;
-        }
+        let horizon = self.horizon;
+        rollout_model_into(
+            model,
+            &self.controller,
+            x1,
+            &mut self.roll_x,
+            &mut self.roll_u,
+        );
         let mut cost_now = total_cost(cost, &self.roll_x, &self.roll_u);
         if !cost_now.is_finite() {
             // The controller's roll-out on the model blew up: a bad sweep, not a failed

@@ -123,17 +123,30 @@ pub fn rollout_model<D, const NX: usize, const NU: usize>(
 where
     D: crate::dynamics::Dynamics<NX, NU> + ?Sized,
 {
-    let mut xs = Vec::with_capacity(controller.len() + 1);
-    let mut us = Vec::with_capacity(controller.len());
+    let mut xs = vec![SVector::zeros(); controller.len() + 1];
+    let mut us = vec![SVector::zeros(); controller.len()];
+    rollout_model_into(model, controller, x1, &mut xs, &mut us);
+    (xs, us)
+}
+
+/// [`rollout_model`] into buffers of `T` states and `T - 1` controls (no allocation).
+pub fn rollout_model_into<D, const NX: usize, const NU: usize>(
+    model: &D,
+    controller: &LinearFeedback<NX, NU>,
+    x1: &SVector<f64, NX>,
+    xs: &mut [SVector<f64, NX>],
+    us: &mut [SVector<f64, NU>],
+) where
+    D: crate::dynamics::Dynamics<NX, NU> + ?Sized,
+{
     let mut x = *x1;
-    xs.push(x);
+    xs[0] = x;
     for k in 0..controller.len() {
         let u = controller.control(k, &x);
         x = model.step(&x, &u);
-        us.push(u);
-        xs.push(x);
+        us[k] = u;
+        xs[k + 1] = x;
     }
-    (xs, us)
 }
 
 /// The total of a stage cost along a trajectory.
