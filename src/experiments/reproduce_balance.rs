@@ -381,7 +381,11 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         ],
         [
             "best PMP against best DMP, the same 100 noisy roll-outs".into(),
-            "PMP better (307 against 568)".into(),
+            format!(
+                "{} / {}",
+                paper("balance/fig7/pmp"),
+                paper("balance/fig7/dmp")
+            ),
             format!(
                 "paired t = {tp:.2}, p {}; Mann-Whitney z = {zb:.2}, p {}",
                 pv(pp),
