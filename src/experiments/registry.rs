@@ -91,6 +91,16 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
 
 /// The key of a training in the paper's table ([`super::paper`]), if the paper has one.
 pub fn paper_key(s: &TrainSettings) -> Option<String> {
+    // The spec's variants (a running pull, fixed via-point velocities, joint limits in the
+    // planner) are not the paper's experiments.
+    let d = TrainSettings::default();
+    if s.kappa != d.kappa
+        || s.via_velocities != d.via_velocities
+        || s.joint_limit_stiffness != d.joint_limit_stiffness
+        || s.ankle_range != d.ankle_range
+    {
+        return None;
+    }
     let figure = match s.task {
         TaskKind::ViaPoint if s.noise() == 0.0 => "fig4a",
         TaskKind::ViaPoint if s.noise() == 20.0 => "fig4b",
