@@ -764,11 +764,13 @@ pub struct GeneralizeSummary {
 }
 
 impl GeneralizeSummary {
-    /// The values of `setting` at which the noise-free roll-out kept balance, and every
-    /// value's fall rate under the noise.
-    pub fn kept(&self, setting: &str) -> (Vec<f64>, Vec<(f64, f64)>) {
+    /// The values of `setting` at which the robot kept balance in most noisy roll-outs,
+    /// those at which the noise-free roll-out kept it, and every value's fall rate under
+    /// the noise.
+    pub fn kept(&self, setting: &str) -> (Vec<f64>, Vec<f64>, Vec<(f64, f64)>) {
         let of = || self.settings.iter().filter(|x| x.setting == setting);
         (
+            of().filter(|x| !x.fallen).map(|x| x.value).collect(),
             of().filter(|x| !x.noise_free.fallen)
                 .map(|x| x.value)
                 .collect(),

@@ -187,17 +187,20 @@ fn evaluated(v: &balance::EvaluationSummary) -> String {
     )
 }
 
-/// The settings of a generalisation that kept balance (noise-free), and the noisy fall
-/// rates.
+/// The settings of a generalisation at which the robot kept balance in most noisy
+/// roll-outs and without noise, and the noisy fall rates.
 fn kept(v: &balance::GeneralizeSummary, key: &str) -> String {
-    let (clean, rates) = v.kept(key);
-    format!(
-        "noise-free kept balance at {{{}}}; falls under σ = 10: {}",
-        clean
-            .iter()
+    let (noisy, clean, rates) = v.kept(key);
+    let set = |x: &[f64]| {
+        x.iter()
             .map(|a| format!("{a}"))
             .collect::<Vec<_>>()
-            .join(", "),
+            .join(", ")
+    };
+    format!(
+        "kept balance in most of the noisy roll-outs at {{{}}} (noise-free: {{{}}}); falls under σ = 10: {}",
+        set(&noisy),
+        set(&clean),
         rates
             .iter()
             .map(|(a, r)| format!("{a}: {:.0} %", 100.0 * r))
@@ -238,19 +241,19 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
 /// PMP variants on Figure 9.
 fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()> {
     let mut bands = vec![];
-    for (name, label) in TRAININGS {
+    for ((name, label), summary) in TRAININGS.iter().zip(trained) {
         let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
-        bands.push(curve(&retarget(&t.out_dir(), &s.out), label)?);
+        let label = format!("{label} ({} runs)", summary.runs.len());
+        bands.push(curve(&retarget(&t.out_dir(), &s.out), &label)?);
     }
-    let runs = |i: usize| trained[i].runs.len();
     let pick = |is: &[usize]| is.iter().map(|&i| bands[i].clone()).collect::<Vec<_>>();
     let panels = [
         learning_panel(
-            &format!("Figure 9: F = 25 N s ({} runs each)", runs(0)),
+            "Figure 9: F = 25 N s (mean ± std over runs)",
             pick(&[0, 4, 6, 2, 3]),
         ),
         learning_panel(
-            &format!("Figure 13: F = -25 N s ({} runs each)", runs(1)),
+            "Figure 13: F = -25 N s (mean ± std over runs)",
             pick(&[1, 5, 7]),
         ),
     ];
