@@ -116,7 +116,8 @@ pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
 /// small ones (`2e5`); never "200.0" or "-0.0".
 pub fn tick_label(v: f64) -> String {
     let a = v.abs();
-    if a == 0.0 {
+    // A linear axis's key points land a rounding error off zero (-2e-16).
+    if a < 1e-12 {
         return "0".into();
     }
     if !(1e-3..1e4).contains(&a) {
@@ -449,6 +450,7 @@ mod band_tests {
         assert_eq!(tick_label(-0.0), "0");
         assert_eq!(tick_label(0.25), "0.25");
         assert_eq!(tick_label(-1e-9), "-1e-9");
+        assert_eq!(tick_label(-2.2e-16), "0");
     }
 
     #[test]
