@@ -19,6 +19,37 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// `pmp train --task balance --method dmp` with `alg`, `runs` runs of `episodes`
+/// episodes on `threads` threads (into `out`, or the default folder).
+fn train_dmp(
+    dir: &Path,
+    alg: &str,
+    runs: &str,
+    episodes: &str,
+    threads: &str,
+    out: Option<&str>,
+) -> Output {
+    let mut args = vec![
+        "train",
+        "--task",
+        "balance",
+        "--method",
+        "dmp",
+        "--algorithm",
+        alg,
+        "--runs",
+        runs,
+        "--episodes",
+        episodes,
+        "--threads",
+        threads,
+    ];
+    if let Some(o) = out {
+        args.extend(["--out", o]);
+    }
+    pmp_in(dir, &args)
+}
+
 fn json(path: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -132,24 +163,7 @@ fn balance_training_uses_the_balance_defaults() {
 fn the_balance_dmp_trains_evaluates_and_generalises() {
     let dir = scratch("dmp");
     for alg in ["cma", "pi2"] {
-        let o = pmp_in(
-            &dir,
-            &[
-                "train",
-                "--task",
-                "balance",
-                "--method",
-                "dmp",
-                "--algorithm",
-                alg,
-                "--runs",
-                "2",
-                "--episodes",
-                "20",
-                "--threads",
-                "2",
-            ],
-        );
+        let o = train_dmp(&dir, alg, "2", "20", "2", None);
         assert!(
             o.status.success(),
             "{alg}: {}",
@@ -278,26 +292,7 @@ fn balance_dmp_results_do_not_depend_on_the_thread_count() {
             .iter()
             .map(|t| {
                 let out = format!("t{t}-{alg}");
-                let o = pmp_in(
-                    &dir,
-                    &[
-                        "train",
-                        "--task",
-                        "balance",
-                        "--method",
-                        "dmp",
-                        "--algorithm",
-                        alg,
-                        "--runs",
-                        "3",
-                        "--episodes",
-                        "12",
-                        "--threads",
-                        t,
-                        "--out",
-                        &out,
-                    ],
-                );
+                let o = train_dmp(&dir, alg, "3", "12", t, Some(&out));
                 assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
                 std::fs::read_to_string(dir.join(&out).join("learning_curve.csv")).unwrap()
             })
