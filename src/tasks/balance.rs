@@ -64,7 +64,7 @@ pub struct BalanceTask {
     pub r_velocity: f64,
     /// H_E (5e-6).
     pub h_control: f64,
-    /// The stiffness of the planner's joint-limit pull (see [`Self::constrained`]); 0, the
+    /// The stiffness of the planner's joint-limit pull (see the PMP's `constrained`); 0, the
     /// default, leaves the joint ranges to learning. Measured (20 runs of 2000 episodes,
     /// seed 1): with the PMP's `JOINT_LIMIT_STIFFNESS` CMA-ES learns plans that swing the arm up to
     /// the planner's bound just inside -3.14, and the noise carries it over: every run's
