@@ -5,7 +5,7 @@ use nalgebra::Vector4;
 use pmp::primitives::inverse_dynamics::{Method, acceleration_error, limited_torques};
 use pmp::primitives::{BalanceDmp, Primitive};
 use pmp::rng;
-use pmp::tasks::{BalanceTask, Task};
+use pmp::tasks::BalanceTask;
 
 /// On random robot states and desired accelerations, the box-constrained solve never
 /// exceeds a limit, is never worse than clipping the unconstrained inverse dynamics, nor
@@ -118,5 +118,4 @@ fn the_dmp_generalises_by_moving_its_start_and_goal() {
     let c = dmp.controller(&still, &task).unwrap();
     let u = c.control(0, &nalgebra::SVector::<f64, 8>::zeros());
     assert!(u.norm() < 1e-9, "{u}");
-    assert_eq!(task.name(), "balance");
 }

@@ -248,25 +248,9 @@ pub fn inverse_dynamics_check(
     else {
         bail!("not a DMP policy");
     };
-    let dmp = BalanceDmp::new(&task);
-    let w = &theta[..theta.len() - 8];
-    let tracking = dmp.tracking(&theta, dmp.desired(&task, &|_| w), &task);
+    let tracking = BalanceDmp::new(&task).tracking_of(&theta, &task);
     let runs = super::rollouts::rollouts(&task, &tracking, rollouts, s.seed, &[]);
-    let states: Vec<_> = runs
-        .iter()
-        .map(|r| tracking.inverse_dynamics_errors(&r.states))
-        .collect();
-    let steps: usize = states.iter().map(|e| e.steps).sum();
-    let avg = |f: fn(&crate::primitives::balance_dmp::InverseDynamicsErrors) -> f64| {
-        states.iter().map(|e| f(e) * e.steps as f64).sum::<f64>() / steps.max(1) as f64
-    };
-    Ok(crate::primitives::balance_dmp::InverseDynamicsErrors {
-        box_least_squares: avg(|e| e.box_least_squares),
-        gradient: avg(|e| e.gradient),
-        clip: avg(|e| e.clip),
-        binding: avg(|e| e.binding),
-        steps,
-    })
+    Ok(tracking.inverse_dynamics_errors(runs.iter().map(|r| r.states.as_slice())))
 }
 
 /// A planner's outcome.

@@ -79,15 +79,19 @@ mod tests {
     use super::*;
     use crate::tasks::BalanceTask;
 
-    /// The same seed gives the same noise to any controller; the summary's components
-    /// add up to its mean cost.
+    /// The same seed gives the same noise to any controller (the applied torque minus the
+    /// command is the same draw), roll-outs differ from one another; the summary's
+    /// components add up to its mean cost.
     #[test]
     fn rollouts_share_their_noise_and_the_summary_adds_up() {
         let task = BalanceTask::default();
         let zero = |_: usize, _: &nalgebra::SVector<f64, 8>| nalgebra::Vector4::zeros();
+        let push =
+            |_: usize, _: &nalgebra::SVector<f64, 8>| nalgebra::Vector4::new(5.0, -5.0, 5.0, -5.0);
         let a = rollouts(&task, &zero, 3, 7, &[]);
-        let b = rollouts(&task, &zero, 3, 7, &[]);
-        assert_eq!(a[2].states, b[2].states);
+        let b = rollouts(&task, &push, 3, 7, &[]);
+        let noise_b = b[2].controls[0] - nalgebra::Vector4::new(5.0, -5.0, 5.0, -5.0);
+        assert!((a[2].controls[0] - noise_b).amax() < 1e-12);
         assert_ne!(a[0].controls[0], a[1].controls[0]);
         let s = CostSummary::of(&a);
         let parts: f64 = s.components_mean.values().sum();

@@ -110,8 +110,8 @@ impl TrainSettings {
         }
     }
 
-    /// Settings from a TOML config: its keys over the defaults of the task it names
-    /// (`task`, else `task` when the config names none).
+    /// Settings from a TOML config: its keys over the defaults of the task the config
+    /// names in its `task` key, else of `task`, else of the via-point task.
     pub fn from_config(path: &std::path::Path, task: Option<TaskKind>) -> Result<Self> {
         let task = super::config_task(path)?
             .or(task)

@@ -75,6 +75,12 @@ impl BalanceDmp {
         (y, yd)
     }
 
+    /// The controller of parameters `theta`: their desired trajectory, tracked.
+    pub fn tracking_of(&self, theta: &[f64], task: &BalanceTask) -> DmpTracking {
+        let w = &theta[..4 * self.basis()];
+        self.tracking(theta, self.desired(task, &|_| w), task)
+    }
+
     /// The tracking controller of a desired trajectory with the gains at the end of `theta`.
     pub fn tracking(
         &self,
@@ -141,30 +147,36 @@ pub struct InverseDynamicsErrors {
 }
 
 impl DmpTracking {
-    /// The acceleration errors of every method at the states `states[k]` (step `k`).
-    pub fn inverse_dynamics_errors(&self, states: &[State]) -> InverseDynamicsErrors {
+    /// The acceleration errors of every method at the states the trajectories visit
+    /// (state `k` of each is met at step `k`), averaged over all their steps.
+    pub fn inverse_dynamics_errors<'a>(
+        &self,
+        trajectories: impl IntoIterator<Item = &'a [State]>,
+    ) -> InverseDynamicsErrors {
         use super::inverse_dynamics::acceleration_error;
-        let (mut e, mut binding) = ([0.0; 3], 0usize);
-        let n = states.len().min(self.y.len() - 1);
-        for (k, x) in states.iter().take(n).enumerate() {
-            let q = [x[0], x[1], x[2], x[3]];
-            let qd = [x[4], x[5], x[6], x[7]];
-            let m = self.robot.mass(&q);
-            let bias = Vector4::from(self.robot.bias_torques(&q, &qd));
-            let a = self.desired_acceleration(k, x);
-            let Some(m_inv) = m.try_inverse() else {
-                continue;
-            };
-            let u_star = m * a + bias;
-            if (0..4).any(|j| u_star[j].abs() > self.limits[j]) {
-                binding += 1;
-            }
-            for (i, method) in [Method::BoxLeastSquares, Method::Gradient, Method::Clip]
-                .into_iter()
-                .enumerate()
-            {
-                let u = limited_torques(&m, &bias, &a, &self.limits, method);
-                e[i] += acceleration_error(&m_inv, &bias, &a, &u);
+        let (mut e, mut binding, mut n) = ([0.0; 3], 0usize, 0usize);
+        for states in trajectories {
+            for (k, x) in states.iter().take(self.y.len() - 1).enumerate() {
+                let q = [x[0], x[1], x[2], x[3]];
+                let qd = [x[4], x[5], x[6], x[7]];
+                let m = self.robot.mass(&q);
+                let bias = Vector4::from(self.robot.bias_torques(&q, &qd));
+                let a = self.desired_acceleration(k, x);
+                let Some(m_inv) = m.try_inverse() else {
+                    continue;
+                };
+                n += 1;
+                let u_star = m * a + bias;
+                if (0..4).any(|j| u_star[j].abs() > self.limits[j]) {
+                    binding += 1;
+                }
+                for (i, method) in [Method::BoxLeastSquares, Method::Gradient, Method::Clip]
+                    .into_iter()
+                    .enumerate()
+                {
+                    let u = limited_torques(&m, &bias, &a, &self.limits, method);
+                    e[i] += acceleration_error(&m_inv, &bias, &a, &u);
+                }
             }
         }
         let d = n.max(1) as f64;
@@ -195,10 +207,6 @@ impl Controller<8, 4> for DmpTracking {
 }
 
 impl Primitive<BalanceTask, 8, 4> for BalanceDmp {
-    fn name(&self) -> &'static str {
-        "dmp"
-    }
-
     fn space(&self, _task: &BalanceTask) -> ParamSpace {
         let names = self.names();
         let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
@@ -223,8 +231,7 @@ impl Primitive<BalanceTask, 8, 4> for BalanceDmp {
         theta: &[f64],
         task: &BalanceTask,
     ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
-        let w = &theta[..4 * self.basis()];
-        Ok(self.controller_with(theta, &|_| w, task))
+        Ok(Box::new(self.tracking_of(theta, task)))
     }
 }
 

@@ -221,10 +221,6 @@ impl BalancePmpPrimitive {
 }
 
 impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
-    fn name(&self) -> &'static str {
-        "pmp"
-    }
-
     fn space(&self, task: &BalanceTask) -> ParamSpace {
         let mut space = BalancePmp::space(task);
         if self.fixed_via_velocities {

@@ -32,8 +32,6 @@ use crate::tasks::{Task, ViaPointTask};
 /// parameters before learning, and parameters to controller for one task instance (the
 /// instance carries the start and goal, so the same parameters generalise).
 pub trait Primitive<T: Task<NX, NU>, const NX: usize, const NU: usize>: Sync {
-    /// The primitive's name on the command line (`pmp`, `dmp`).
-    fn name(&self) -> &'static str;
     /// The parameter box on `task`.
     fn space(&self, task: &T) -> ParamSpace;
     /// The parameters before learning.
@@ -142,10 +140,6 @@ pub struct ViaPointPmpPrimitive {
 }
 
 impl Primitive<ViaPointTask, 2, 1> for ViaPointPmpPrimitive {
-    fn name(&self) -> &'static str {
-        "pmp"
-    }
-
     fn space(&self, _task: &ViaPointTask) -> ParamSpace {
         ViaPointPmp::space()
     }
@@ -182,10 +176,6 @@ impl ViaPointDmpPrimitive {
 }
 
 impl Primitive<ViaPointTask, 2, 1> for ViaPointDmpPrimitive {
-    fn name(&self) -> &'static str {
-        "dmp"
-    }
-
     fn space(&self, _task: &ViaPointTask) -> ParamSpace {
         ViaPointDmp::space(self.dmp.constants.basis)
     }

@@ -215,22 +215,12 @@ impl BalanceTask {
 }
 
 impl Task<8, 4> for BalanceTask {
-    fn name(&self) -> &'static str {
-        "balance"
-    }
-
     fn horizon(&self) -> usize {
         self.horizon
     }
 
     fn dt(&self) -> f64 {
         self.dt
-    }
-
-    fn state_names(&self) -> Vec<String> {
-        let mut names: Vec<String> = JOINTS.iter().map(|j| j.to_string()).collect();
-        names.extend(JOINTS.iter().map(|j| format!("{j}_vel")));
-        names
     }
 
     fn start_state(&self) -> State {

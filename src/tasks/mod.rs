@@ -30,14 +30,6 @@ impl CostBreakdown {
     pub fn total(&self) -> f64 {
         self.values.iter().sum()
     }
-
-    /// The component named `label`, if there is one.
-    pub fn get(&self, label: &str) -> Option<f64> {
-        self.labels
-            .iter()
-            .position(|l| *l == label)
-            .map(|i| self.values[i])
-    }
 }
 
 /// One executed roll-out on the true plant.
@@ -58,14 +50,10 @@ pub struct Rollout<const NX: usize, const NU: usize> {
 /// A task: the plant, its start, its noise and its extrinsic cost (paper eq. 1 and the
 /// tasks' `C(τ)`), over `NX` states and `NU` controls.
 pub trait Task<const NX: usize, const NU: usize>: Sync {
-    /// The task's name on the command line (`via-point`, `balance`).
-    fn name(&self) -> &'static str;
     /// The number of states T.
     fn horizon(&self) -> usize;
     /// The control step Δt (s).
     fn dt(&self) -> f64;
-    /// The state names in files and plots.
-    fn state_names(&self) -> Vec<String>;
     /// The first state `x_1` for the task's settings.
     fn start_state(&self) -> SVector<f64, NX>;
     /// The labels of the extrinsic cost's components.

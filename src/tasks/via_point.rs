@@ -162,20 +162,12 @@ impl ViaPointTask {
 }
 
 impl Task<2, 1> for ViaPointTask {
-    fn name(&self) -> &'static str {
-        "via-point"
-    }
-
     fn horizon(&self) -> usize {
         self.horizon
     }
 
     fn dt(&self) -> f64 {
         self.dt
-    }
-
-    fn state_names(&self) -> Vec<String> {
-        vec!["position".into(), "velocity".into()]
     }
 
     fn start_state(&self) -> Vector2<f64> {
