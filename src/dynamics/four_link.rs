@@ -282,23 +282,42 @@ impl ContinuousDynamics<8, 4> for FourLink {
         x: &SVector<f64, 8>,
         u: &SVector<f64, 4>,
     ) -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
-        type D = Dual<12>;
+        let (_, fx, fu) = self.xdot_and_jacobians(x, u);
+        (fx, fu)
+    }
+
+    /// From the inverse dynamics `τ = ID(q, q̇, q̈) = M(q) q̈ + b(q, q̇)`: at the forward
+    /// dynamics' `q̈`, `∂q̈/∂(q, q̇) = -M⁻¹ ∂ID/∂(q, q̇)` (q̈ held) and `∂q̈/∂τ = M⁻¹`. One
+    /// Newton-Euler pass on 8-component dual numbers instead of the forward dynamics on 12.
+    fn xdot_and_jacobians(
+        &self,
+        x: &SVector<f64, 8>,
+        u: &SVector<f64, 4>,
+    ) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
+        type D = Dual<8>;
+        let qf = [x[0], x[1], x[2], x[3]];
+        let m = self.mass(&qf);
+        let bias = self.bias_torques(&qf, &[x[4], x[5], x[6], x[7]]);
+        let minv = m
+            .cholesky()
+            .map(|c| c.inverse())
+            .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
+        let qdd = minv * (u - SVector::<f64, 4>::from(bias));
         let v = |i: usize, val: f64| D::var(val, i);
-        let q = [v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])];
-        let qd = [v(4, x[4]), v(5, x[5]), v(6, x[6]), v(7, x[7])];
-        let tau = [v(8, u[0]), v(9, u[1]), v(10, u[2]), v(11, u[3])];
-        let a = self.accelerations(q, qd, tau);
+        let q = chain([v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])]);
+        let qd = chain([v(4, x[4]), v(5, x[5]), v(6, x[6]), v(7, x[7])]);
+        let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]].map(D::cst));
+        let id = chain(self.rnea(&q, &qd, &acc, self.gravity));
+        let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| id[i].d[j]);
+        let d_qdd = -(minv * d_id);
         let mut fx = SMatrix::<f64, 8, 8>::zeros();
         let mut fu = SMatrix::<f64, 8, 4>::zeros();
         for i in 0..4 {
             fx[(i, 4 + i)] = 1.0;
-            for j in 0..8 {
-                fx[(4 + i, j)] = a[i].d[j];
-            }
-            for j in 0..4 {
-                fu[(4 + i, j)] = a[i].d[8 + j];
-            }
         }
-        (fx, fu)
+        fx.fixed_view_mut::<4, 8>(4, 0).copy_from(&d_qdd);
+        fu.fixed_view_mut::<4, 4>(4, 0).copy_from(&minv);
+        let xdot = SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
+        (xdot, fx, fu)
     }
 }

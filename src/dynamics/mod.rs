@@ -109,6 +109,21 @@ pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
     ) -> (SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>);
+    /// `F(x, u)` and its Jacobians together (plants that share work between them
+    /// override this).
+    #[allow(clippy::type_complexity)]
+    fn xdot_and_jacobians(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> (
+        SVector<f64, NX>,
+        SMatrix<f64, NX, NX>,
+        SMatrix<f64, NX, NU>,
+    ) {
+        let (fx, fu) = self.jacobians(x, u);
+        (self.xdot(x, u), fx, fu)
+    }
     /// True when `F` is affine in `(x, u)`.
     fn is_linear(&self) -> bool {
         false
@@ -261,17 +276,13 @@ where
         let mut sx = id;
         let mut su = SMatrix::<f64, NX, NU>::zeros();
         for _ in 0..self.substeps {
-            let k1 = self.plant.xdot(&x, u);
-            let (a1, b1) = self.plant.jacobians(&x, u);
+            let (k1, a1, b1) = self.plant.xdot_and_jacobians(&x, u);
             let x2 = x + k1 * (0.5 * h);
-            let k2 = self.plant.xdot(&x2, u);
-            let (a2, b2) = self.plant.jacobians(&x2, u);
+            let (k2, a2, b2) = self.plant.xdot_and_jacobians(&x2, u);
             let x3 = x + k2 * (0.5 * h);
-            let k3 = self.plant.xdot(&x3, u);
-            let (a3, b3) = self.plant.jacobians(&x3, u);
+            let (k3, a3, b3) = self.plant.xdot_and_jacobians(&x3, u);
             let x4 = x + k3 * h;
-            let k4 = self.plant.xdot(&x4, u);
-            let (a4, b4) = self.plant.jacobians(&x4, u);
+            let (k4, a4, b4) = self.plant.xdot_and_jacobians(&x4, u);
             // Stage derivatives with respect to the sub-step's start state and the control.
             let d1x = a1;
             let d1u = b1;
