@@ -6,6 +6,7 @@
 use nalgebra::DVector;
 use pmp::planner::AicoSettings;
 use pmp::primitives::ViaPointPmp;
+use pmp::primitives::balance_pmp::TorqueLimits;
 use pmp::rng;
 use pmp::search::{CmaEs, CmaSettings, Optimizer};
 use pmp::tasks::{Task, ViaPointTask};
@@ -49,13 +50,13 @@ fn main() {
     let btask = pmp::tasks::BalanceTask::default();
     let bpmp = pmp::primitives::BalancePmp::upright_example(&btask);
     let bset = pmp::primitives::BalancePmpPrimitive::planner_settings();
-    let bplan = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
+    let bplan = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap();
     println!(
         "balance plan: {} sweeps, converged {}",
         bplan.sweeps, bplan.converged
     );
     median_time("balance AICO plan (T = 500, torque limits)", 20, || {
-        black_box(bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap());
+        black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap());
     });
     let mut br = rng::stream(2, &[]);
     median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
@@ -65,7 +66,7 @@ fn main() {
         "balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)",
         20,
         || {
-            let p = bpmp.plan(&btask, 0.1, 10.0, &bset).unwrap();
+            let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap();
             for _ in 0..10 {
                 black_box(btask.rollout(&p.controller, &mut br).cost.total());
             }

@@ -3,6 +3,7 @@
 use pmp::planner::AicoSettings;
 use pmp::planner::aico::LinearisationPoint;
 use pmp::primitives::BalancePmp;
+use pmp::primitives::balance_pmp::TorqueLimits;
 use pmp::rng;
 use pmp::tasks::{BalanceTask, Task};
 use std::process::Command;
@@ -20,7 +21,9 @@ fn settings() -> AicoSettings {
 fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
     let task = BalanceTask::default();
     let pmp = BalancePmp::upright_example(&task);
-    let plan = pmp.plan(&task, 0.0, 10.0, &settings()).unwrap();
+    let plan = pmp
+        .plan(&task, 0.0, TorqueLimits::Hard, &settings())
+        .unwrap();
     assert!(plan.converged, "not converged after {} sweeps", plan.sweeps);
     for u in &plan.controls {
         for j in 0..4 {
@@ -46,7 +49,7 @@ fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
         .plan(
             &task,
             0.0,
-            10.0,
+            TorqueLimits::Hard,
             &AicoSettings {
                 max_sweeps: plan.sweeps + 1,
                 ..settings()
@@ -346,7 +349,7 @@ fn the_planner_keeps_balance_from_new_arm_starts() {
             ..BalanceTask::default()
         };
         let plan = BalancePmp::upright_example(&task)
-            .plan(&task, 0.0, 10.0, &settings())
+            .plan(&task, 0.0, TorqueLimits::Hard, &settings())
             .unwrap();
         let r = task.rollout(&plan.controller, &mut rng::stream(0, &[]));
         assert!(!r.fallen, "arm start {a}: fell at t_s = {}", r.t_s);

@@ -53,7 +53,11 @@ fn the_constrained_cost_hands_the_planner_its_own_derivatives() {
         ..BalanceTask::default()
     };
     let pmp = BalancePmp::upright_example(&task);
-    let cost = pmp::primitives::balance_pmp::constrained(&task, pmp.cost(&task, 0.0), 10.0);
+    let cost = pmp::primitives::balance_pmp::constrained(
+        &task,
+        pmp.cost(&task, 0.0),
+        pmp::primitives::balance_pmp::TorqueLimits::Soft(10.0),
+    );
     // Inside every limit, on a via-point step and on an ordinary one.
     let inside = State::from([0.3, -0.4, 0.5, 0.1, 1.0, -2.0, 0.5, 0.2]);
     let u_in = Vector4::new(30.0, -100.0, 80.0, 20.0);

@@ -79,8 +79,24 @@ impl FourLink {
     /// Inverse dynamics in chain order: the joint torques for `q, qd, qdd`, with gravity
     /// scaled by `g` (0 to get the mass matrix).
     fn rnea<T: Scalar>(&self, q: &[T; 4], qd: &[T; 4], qdd: &[T; 4], g: f64) -> [T; 4] {
+        self.rnea_at(&Self::trig(q), qd, qdd, g)
+    }
+
+    /// The sines and cosines of the links' absolute angles (chain order), which every
+    /// Newton-Euler pass at the same posture shares.
+    fn trig<T: Scalar>(q: &[T; 4]) -> [(T, T); 4] {
+        let mut phi = T::cst(0.0);
+        let mut out = [(phi, phi); 4];
+        for i in 0..4 {
+            phi = phi + q[i];
+            out[i] = (phi.sin(), phi.cos());
+        }
+        out
+    }
+
+    /// [`Self::rnea`] at a posture given by [`Self::trig`].
+    fn rnea_at<T: Scalar>(&self, trig: &[(T, T); 4], qd: &[T; 4], qdd: &[T; 4], g: f64) -> [T; 4] {
         let zero = T::cst(0.0);
-        let mut phi = zero;
         let mut om = zero;
         let mut al = zero;
         let mut pa = (zero, zero); // joint acceleration
@@ -88,10 +104,9 @@ impl FourLink {
         let mut ac = [(zero, zero); 4];
         let mut acc = [zero; 4];
         for i in 0..4 {
-            phi = phi + q[i];
             om = om + qd[i];
             al = al + qdd[i];
-            let (s, c) = (phi.sin(), phi.cos());
+            let (s, c) = trig[i];
             let ei = (-s, c);
             let ni = (-c, -s);
             let l = &self.links[i];
@@ -127,12 +142,17 @@ impl FourLink {
 
     /// The mass matrix in chain order.
     fn mass_matrix<T: Scalar>(&self, q: &[T; 4]) -> [[T; 4]; 4] {
+        self.mass_matrix_at(&Self::trig(q))
+    }
+
+    /// [`Self::mass_matrix`] at a posture given by [`Self::trig`].
+    fn mass_matrix_at<T: Scalar>(&self, trig: &[(T, T); 4]) -> [[T; 4]; 4] {
         let zero = T::cst(0.0);
         let mut m = [[zero; 4]; 4];
         for j in 0..4 {
             let mut e = [zero; 4];
             e[j] = T::cst(1.0);
-            let col = self.rnea(q, &[zero; 4], &e, 0.0);
+            let col = self.rnea_at(trig, &[zero; 4], &e, 0.0);
             for i in 0..4 {
                 m[i][j] = col[i];
             }
@@ -144,8 +164,9 @@ impl FourLink {
     pub fn accelerations<T: Scalar>(&self, q: [T; 4], qd: [T; 4], tau: [T; 4]) -> [T; 4] {
         let (q, qd, tau) = (chain(q), chain(qd), chain(tau));
         let zero = T::cst(0.0);
-        let bias = self.rnea(&q, &qd, &[zero; 4], self.gravity);
-        let mut m = self.mass_matrix(&q);
+        let trig = Self::trig(&q);
+        let bias = self.rnea_at(&trig, &qd, &[zero; 4], self.gravity);
+        let mut m = self.mass_matrix_at(&trig);
         let mut b = [zero; 4];
         for i in 0..4 {
             b[i] = tau[i] - bias[i];
@@ -295,9 +316,16 @@ impl ContinuousDynamics<8, 4> for FourLink {
         u: &SVector<f64, 4>,
     ) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
         type D = Dual<8>;
-        let qf = [x[0], x[1], x[2], x[3]];
-        let m = self.mass(&qf);
-        let bias = self.bias_torques(&qf, &[x[4], x[5], x[6], x[7]]);
+        let qc = chain([x[0], x[1], x[2], x[3]]);
+        let trig = Self::trig(&qc);
+        let mc = self.mass_matrix_at(&trig);
+        let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
+        let bias = chain(self.rnea_at(
+            &trig,
+            &chain([x[4], x[5], x[6], x[7]]),
+            &[0.0; 4],
+            self.gravity,
+        ));
         let minv = m
             .cholesky()
             .map(|c| c.inverse())
@@ -317,7 +345,8 @@ impl ContinuousDynamics<8, 4> for FourLink {
         }
         fx.fixed_view_mut::<4, 8>(4, 0).copy_from(&d_qdd);
         fu.fixed_view_mut::<4, 4>(4, 0).copy_from(&minv);
-        let xdot = SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
+        let xdot =
+            SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
         (xdot, fx, fu)
     }
 }

@@ -116,11 +116,7 @@ pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
         &self,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
-    ) -> (
-        SVector<f64, NX>,
-        SMatrix<f64, NX, NX>,
-        SMatrix<f64, NX, NU>,
-    ) {
+    ) -> (SVector<f64, NX>, SMatrix<f64, NX, NX>, SMatrix<f64, NX, NU>) {
         let (fx, fu) = self.jacobians(x, u);
         (self.xdot(x, u), fx, fu)
     }

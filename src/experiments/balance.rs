@@ -7,7 +7,7 @@ use super::{MethodKind, Provenance, TaskKind};
 use crate::dynamics::Controller;
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::planner::Plan;
-use crate::primitives::balance_pmp::{constrained, extrinsic_stage_cost};
+use crate::primitives::balance_pmp::extrinsic_stage_cost;
 use crate::primitives::{BalanceDmp, BalancePmp, BalancePmpPrimitive, Primitive};
 use crate::rng::{self, purpose};
 use crate::tasks::Task;
@@ -218,18 +218,15 @@ impl Baseline {
                 crate::planner::plan(&model, &extrinsic_stage_cost(task, 1.0), &init, &settings)?
             }
             Self::Extrinsic => {
-                let cost = constrained(
+                let (init, controls) = crate::primitives::held_start(task);
+                crate::primitives::balance_pmp::plan_constrained(
                     task,
                     extrinsic_stage_cost(task, 0.0),
-                    BalancePmpPrimitive::STIFFNESS,
-                );
-                let (init, controls) = crate::primitives::held_start(task);
-                crate::planner::plan_around(
-                    &model,
-                    &cost,
+                    crate::primitives::balance_pmp::TorqueLimits::Hard,
+                    &BalancePmpPrimitive::planner_settings(),
                     &init,
                     &controls,
-                    &BalancePmpPrimitive::planner_settings(),
+                    false,
                 )?
             }
         })

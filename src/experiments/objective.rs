@@ -2,10 +2,15 @@
 //! cost out" (the dmpbbo split of task, task solver and updater), written once for every
 //! task and primitive.
 
-use crate::primitives::Primitive;
+use crate::dynamics::Controller;
+use crate::planner::PlanError;
+use crate::primitives::{Primitive, RunMemory};
 use crate::rng::Rng;
 use crate::search::ParamSpace;
 use crate::tasks::Task;
+
+/// One learning run's evaluator: parameters and noise streams in, the episode's cost out.
+pub type RunEvaluator<'a> = Box<dyn FnMut(&[f64], &dyn Fn(usize) -> Rng) -> f64 + 'a>;
 
 /// What episode-based policy search optimises.
 pub trait Objective: Sync {
@@ -20,6 +25,11 @@ pub trait Objective: Sync {
     /// The mean extrinsic cost of `theta` over the roll-outs of one episode; roll-out `i`
     /// draws its noise from `noise(i)`. A failed plan gets the task's failure cost.
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
+    /// The evaluator of one learning run: [`Objective::evaluate`] with what the primitive
+    /// keeps between the run's episodes (see [`Primitive::controller_in_run`]).
+    fn run_evaluator(&self) -> RunEvaluator<'_> {
+        Box::new(move |theta, noise| self.evaluate(theta, noise))
+    }
     /// A policy judged apart from learning: `rollouts` roll-outs on the evaluation noise
     /// streams of `seed` (the streams `pmp evaluate` uses).
     fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment;
@@ -75,6 +85,28 @@ where
     }
 }
 
+impl<T, P, const NX: usize, const NU: usize> Episodic<T, P, NX, NU>
+where
+    T: Task<NX, NU>,
+    P: Primitive<T, NX, NU>,
+{
+    /// The mean cost of one episode's roll-outs of `controller` (the failure cost when
+    /// there is none).
+    fn episode(
+        &self,
+        controller: Result<Box<dyn Controller<NX, NU>>, PlanError>,
+        noise: &dyn Fn(usize) -> Rng,
+    ) -> f64 {
+        let Ok(controller) = controller else {
+            return self.task.failure_cost();
+        };
+        let total: f64 = (0..self.rollouts)
+            .map(|i| self.task.rollout(&*controller, &mut noise(i)).cost.total())
+            .sum();
+        total / self.rollouts as f64
+    }
+}
+
 impl<T, P, const NX: usize, const NU: usize> Objective for Episodic<T, P, NX, NU>
 where
     T: Task<NX, NU>,
@@ -97,13 +129,17 @@ where
     }
 
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64 {
-        let Ok(controller) = self.primitive.controller(theta, &self.task) else {
-            return self.task.failure_cost();
-        };
-        let total: f64 = (0..self.rollouts)
-            .map(|i| self.task.rollout(&*controller, &mut noise(i)).cost.total())
-            .sum();
-        total / self.rollouts as f64
+        self.episode(self.primitive.controller(theta, &self.task), noise)
+    }
+
+    fn run_evaluator(&self) -> RunEvaluator<'_> {
+        let mut memory: RunMemory = None;
+        Box::new(move |theta, noise| {
+            let controller = self
+                .primitive
+                .controller_in_run(theta, &self.task, &mut memory);
+            self.episode(controller, noise)
+        })
     }
 
     fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment {

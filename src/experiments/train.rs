@@ -162,11 +162,12 @@ pub fn run_one(
     let mut rec = CurveRecorder::default();
     let mut bar = Progress(progress);
     let seed = settings.seed;
+    let mut evaluate = obj.run_evaluator();
     learn(
         &mut es,
         |episode, z| {
             let theta = space.from_unit(z);
-            obj.evaluate(&theta, &|i| {
+            evaluate(&theta, &|i| {
                 rng::stream(
                     seed,
                     &[

@@ -44,6 +44,13 @@ pub struct AicoSettings {
     pub min_step: f64,
     /// Where the dynamics and the cost are re-linearised after a sweep.
     pub linearise_on: LinearisationPoint,
+    /// Roll-out mode's stopping rule: converged when the decrease of the cost that the
+    /// backward pass expects of a full step is below `stop` times the cost (a stationary
+    /// point of the planner's own cost: with the controls' box, of the projected gradient).
+    pub stop: f64,
+    /// Whether to compute the belief covariances of the plan (roll-out mode computes them
+    /// once, after the last sweep; learning, which needs only the controller, skips them).
+    pub covariance: bool,
 }
 
 /// Where AICO re-linearises after a sweep.
@@ -55,7 +62,10 @@ pub enum LinearisationPoint {
     /// The roll-out of the new controller on the model, with a line search on the
     /// controller's change (as iLQG does): every linearisation point is a trajectory
     /// the model can follow, which keeps strongly unstable plants (the balancing robot)
-    /// from being linearised far from anything reachable.
+    /// from being linearised far from anything reachable. With zero transition noise the
+    /// backward message is then the Riccati cost-to-go of the local LQ problem, computed
+    /// in that form ([`Aico::riccati`]: 4×4 solves for 4 controls, box-constrained
+    /// controls as in Box-DDP); forward messages are needed only for the covariances.
     Rollout,
 }
 
@@ -68,6 +78,8 @@ impl Default for AicoSettings {
             step: 1.0,
             min_step: 1.0 / 64.0,
             linearise_on: LinearisationPoint::Beliefs,
+            stop: 1e-9,
+            covariance: true,
         }
     }
 }
@@ -158,10 +170,19 @@ pub struct Aico<const NX: usize, const NU: usize> {
     roll_x: Vec<SVector<f64, NX>>,
     roll_u: Vec<SVector<f64, NU>>,
     controller: LinearFeedback<NX, NU>,
+    /// Roll-out mode: the gaps `f(x̂_t, û_t) − x̂_{t+1}` of a first linearisation point
+    /// the model cannot follow, the feed-forward steps `k_t`, the controls' box.
+    gaps: Vec<SVector<f64, NX>>,
+    kff: Vec<SVector<f64, NU>>,
+    bounds: Option<(SVector<f64, NU>, SVector<f64, NU>)>,
     /// The step size of the belief update.
     alpha: f64,
     best: Best<NX, NU>,
 }
+
+/// What one Riccati pass returns: the decrease of the cost a full step is expected to
+/// give, `−(Σ k'Q_u + ½ Σ k'Q_uu k)`.
+struct Expected(f64);
 
 impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     /// A solver for `horizon` states with `settings`.
@@ -213,8 +234,40 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 gains: vec![SMatrix::zeros(); steps],
                 offsets: vec![zu; steps],
             },
+            gaps: vec![zx; steps],
+            kff: vec![zu; steps],
+            bounds: None,
             best: Best::new(horizon),
         })
+    }
+
+    /// Hard bounds `lo ≤ u_t ≤ hi` on every control (roll-out mode only): the backward
+    /// pass solves a box QP for each step's control and feeds back only the free
+    /// components (Box-DDP, Tassa, Mansard and Todorov 2014); the forward pass clamps.
+    pub fn with_control_bounds(
+        mut self,
+        lo: SVector<f64, NU>,
+        hi: SVector<f64, NU>,
+    ) -> Result<Self, PlanError> {
+        if (0..NU).any(|i| lo[i].is_nan() || hi[i].is_nan() || lo[i] > hi[i]) {
+            return Err(PlanError::BadProblem(format!(
+                "control bounds must satisfy lo <= hi, not {lo:?} and {hi:?}"
+            )));
+        }
+        if self.settings.linearise_on != LinearisationPoint::Rollout {
+            return Err(PlanError::BadProblem(
+                "hard control bounds need the roll-out linearisation".into(),
+            ));
+        }
+        self.bounds = Some((lo, hi));
+        Ok(self)
+    }
+
+    fn clamp(&self, u: SVector<f64, NU>) -> SVector<f64, NU> {
+        match &self.bounds {
+            Some((lo, hi)) => SVector::from_fn(|i, _| u[i].clamp(lo[i], hi[i])),
+            None => u,
+        }
     }
 
     fn steps(&self) -> usize {
@@ -257,28 +310,20 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         self.alpha = self.settings.step;
         self.best.cost = f64::INFINITY;
         let x1 = init[0];
-        let roll_out =
-            self.settings.linearise_on == LinearisationPoint::Rollout && !model.is_linear();
+        if self.settings.linearise_on == LinearisationPoint::Rollout && !model.is_linear() {
+            return self.solve_rollout(model, cost, &x1);
+        }
         let mut converged = false;
         let mut sweeps = 0;
         while sweeps < self.settings.max_sweeps {
             sweeps += 1;
-            self.linearise(model, cost)?;
+            self.linearise(model, cost, true)?;
             let forward_ok = self.forward(&x1);
             self.backward(sweeps)?;
-            let beliefs_ok = self.beliefs(forward_ok);
-            if !roll_out && !beliefs_ok {
+            if !self.beliefs(forward_ok) || !self.controller_is_finite() {
                 return Err(PlanError::Diverged { sweep: sweeps });
             }
-            if !self.controller_is_finite() {
-                return Err(PlanError::Diverged { sweep: sweeps });
-            }
-            let step = if roll_out {
-                self.rollout_step(model, cost, &x1)
-            } else {
-                self.belief_step(model, cost, &x1)
-            };
-            if let Step::Stop(c) = step {
+            if let Step::Stop(c) = self.belief_step(model, cost, &x1) {
                 converged = c;
                 break;
             }
@@ -295,11 +340,240 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             cost: b.cost,
             sweeps,
             converged,
+            expected_decrease: f64::NAN,
         })
     }
 
-    /// Re-linearises the dynamics and quadratises the cost around `(x̂, û)`.
-    pub fn linearise<D, C>(&mut self, model: &D, cost: &C) -> Result<(), PlanError>
+    /// Roll-out mode: sweeps of linearisation, a Riccati pass and a line search on
+    /// roll-outs of the new controller, until the expected decrease of a full step is
+    /// below [`AicoSettings::stop`] (relative to the cost), or no step lowers the cost
+    /// under the largest regularisation.
+    fn solve_rollout<D, C>(
+        &mut self,
+        model: &D,
+        cost: &C,
+        x1: &SVector<f64, NX>,
+    ) -> Result<Plan<NX, NU>, PlanError>
+    where
+        D: Dynamics<NX, NU> + ?Sized,
+        C: StageCost<NX, NU> + ?Sized,
+    {
+        const MU_MAX: f64 = 1e8;
+        let steps = self.steps();
+        for k in 0..steps {
+            self.uhat[k] = self.clamp(self.uhat[k]);
+        }
+        // A first point the model follows is a roll-out already: its cost is comparable.
+        let mut feasible = (0..steps).all(|k| {
+            (model.step(&self.xhat[k], &self.uhat[k]) - self.xhat[k + 1]).amax()
+                <= 1e-12 * (1.0 + self.xhat[k + 1].amax())
+        });
+        let mut j_now = if feasible {
+            total_cost(cost, &self.xhat, &self.uhat)
+        } else {
+            f64::INFINITY
+        };
+        let mut mu = 0.0;
+        let mut sweeps = 0;
+        let mut converged = false;
+        let mut expected = f64::NAN;
+        while sweeps < self.settings.max_sweeps {
+            sweeps += 1;
+            self.linearise(model, cost, false)?;
+            let Some(Expected(e)) = self.riccati(mu) else {
+                mu = (mu * 10.0).max(1e-6);
+                if mu > MU_MAX {
+                    return Err(PlanError::NotPositiveDefinite {
+                        what: "the control Hessian Q_uu",
+                        step: 0,
+                    });
+                }
+                continue;
+            };
+            expected = e / j_now.abs().max(f64::MIN_POSITIVE);
+            if !self.controller_is_finite() {
+                return Err(diverged(sweeps));
+            }
+            if feasible && expected <= self.settings.stop {
+                converged = true;
+                break;
+            }
+            if sweeps == self.settings.max_sweeps {
+                break;
+            }
+            match self.line_search(model, cost, x1, j_now) {
+                Some(j) => {
+                    j_now = j;
+                    feasible = true;
+                    mu = if mu <= 1e-6 { 0.0 } else { mu / 10.0 };
+                }
+                None if !feasible => return Err(diverged(sweeps)),
+                None => {
+                    mu = (mu * 10.0).max(1e-6);
+                    if mu > MU_MAX {
+                        break;
+                    }
+                }
+            }
+        }
+        if !feasible || !j_now.is_finite() {
+            return Err(diverged(sweeps));
+        }
+        // The controller around the final point: u_t = û_t + K_t (x_t − x̂_t).
+        for k in 0..steps {
+            let gain = self.controller.gains[k];
+            self.controller.offsets[k] = self.uhat[k] - gain * self.xhat[k];
+        }
+        let covariance = if self.settings.covariance {
+            self.covariances()
+        } else {
+            vec![SMatrix::from_element(f64::NAN); self.horizon]
+        };
+        Ok(Plan {
+            controller: self.controller.clone(),
+            mean: self.xhat.clone(),
+            covariance,
+            controls: self.uhat.clone(),
+            cost: j_now,
+            sweeps,
+            converged,
+            expected_decrease: expected,
+        })
+    }
+
+    /// The Riccati form of the backward message at zero transition noise: the local LQ
+    /// problem's cost-to-go `V_t` (gradient and Hessian, kept in `v_info`, `v_prec`), the
+    /// feed-forward steps `k_t` and the gains `O_t = K_t` (only the free components of a
+    /// box-bound control are fed back). `Q_uu` is regularised by `mu` times its diagonal
+    /// (Levenberg-Marquardt). `None` when a `Q_uu` is not positive definite.
+    fn riccati(&mut self, mu: f64) -> Option<Expected> {
+        let steps = self.steps();
+        let t = steps;
+        self.v_prec[t] = self.r_hat[t];
+        self.v_info[t] = self.r_hat[t] * self.xhat[t] - self.r_lin[t];
+        let (mut d1, mut d2) = (0.0, 0.0);
+        for k in (0..steps).rev() {
+            let (a, b) = (&self.a_mats[k], &self.b_mats[k]);
+            let vxx = &self.v_prec[k + 1];
+            // The cost-to-go's gradient where the model lands, across a gap.
+            let vx = self.v_info[k + 1] + vxx * self.gaps[k];
+            let qx = self.r_hat[k] * self.xhat[k] - self.r_lin[k] + a.transpose() * vx;
+            let qu = self.h_hat[k] * self.uhat[k] - self.h_lin[k] + b.transpose() * vx;
+            let vb = vxx * b;
+            let va = vxx * a;
+            let mut quu = sym(self.h_hat[k] + b.transpose() * vb);
+            for i in 0..NU {
+                quu[(i, i)] *= 1.0 + mu;
+            }
+            let qux = vb.transpose() * a;
+            let qxx = self.r_hat[k] + a.transpose() * va;
+            let (kff, gain) = match &self.bounds {
+                None => {
+                    let chol = quu.cholesky()?;
+                    (-chol.solve(&qu), -chol.solve(&qux))
+                }
+                Some((lo, hi)) => {
+                    let qp = super::box_qp::box_qp(
+                        &quu,
+                        &(-qu),
+                        &(lo - self.uhat[k]),
+                        &(hi - self.uhat[k]),
+                        &self.kff[k],
+                    )?;
+                    let mut rhs = qux;
+                    for i in 0..NU {
+                        if qp.is_bound(i) {
+                            rhs.row_mut(i).fill(0.0);
+                        }
+                    }
+                    (qp.x, -qp.free_block(&quu)?.solve(&rhs))
+                }
+            };
+            d1 += kff.dot(&qu);
+            d2 += 0.5 * kff.dot(&(quu * kff));
+            let kt_quu = gain.transpose() * quu;
+            self.v_info[k] = qx + kt_quu * kff + gain.transpose() * qu + qux.transpose() * kff;
+            self.v_prec[k] =
+                sym(qxx + kt_quu * gain + gain.transpose() * qux + qux.transpose() * gain);
+            self.kff[k] = kff;
+            self.controller.gains[k] = gain;
+        }
+        Some(Expected(-(d1 + d2)))
+    }
+
+    /// The forward pass: roll-outs of `u_t = û_t + a k_t + K_t (x_t − x̂_t)` (clamped to the
+    /// box) for `a = 1, 1/2, …` down to [`AicoSettings::min_step`]; the first whose cost is
+    /// below `j_now` becomes the new point. Returns its cost.
+    fn line_search<D, C>(
+        &mut self,
+        model: &D,
+        cost: &C,
+        x1: &SVector<f64, NX>,
+        j_now: f64,
+    ) -> Option<f64>
+    where
+        D: Dynamics<NX, NU> + ?Sized,
+        C: StageCost<NX, NU> + ?Sized,
+    {
+        let steps = self.steps();
+        let mut a = self.settings.step;
+        while a >= self.settings.min_step {
+            let mut x = *x1;
+            let mut c = 0.0;
+            for k in 0..steps {
+                let du = self.kff[k] * a + self.controller.gains[k] * (x - self.xhat[k]);
+                let u = self.clamp(self.uhat[k] + du);
+                c += cost.cost(k, &x, Some(&u));
+                self.roll_u[k] = u;
+                self.roll_x[k] = x;
+                x = model.step(&x, &u);
+            }
+            self.roll_x[steps] = x;
+            c += cost.cost(steps, &x, None);
+            if c.is_finite() && c < j_now {
+                self.xhat.copy_from_slice(&self.roll_x);
+                self.uhat.copy_from_slice(&self.roll_u);
+                return Some(c);
+            }
+            a *= 0.5;
+        }
+        None
+    }
+
+    /// The belief covariances at the final point of roll-out mode: forward messages
+    /// `α_t` with the control prior `Ĥ⁻¹`, combined with the cost-to-go's Hessian (the
+    /// backward message times the task message at zero transition noise).
+    fn covariances(&self) -> Vec<SMatrix<f64, NX, NX>> {
+        let id_x = SMatrix::<f64, NX, NX>::identity();
+        let w = self.w();
+        let mut out = vec![SMatrix::from_element(f64::NAN); self.horizon];
+        let mut s_cov = SMatrix::<f64, NX, NX>::zeros();
+        for (k, out_k) in out.iter_mut().enumerate() {
+            let Some(lu) = Lu::new(&(id_x + s_cov * self.v_prec[k])) else {
+                break;
+            };
+            *out_k = sym(lu.solve(&s_cov));
+            if k + 1 == self.horizon {
+                break;
+            }
+            let Some(lu) = Lu::new(&(id_x + s_cov * self.r_hat[k])) else {
+                break;
+            };
+            let c = sym(lu.solve(&s_cov));
+            let Some(chol) = self.h_hat[k].cholesky() else {
+                break;
+            };
+            let b = &self.b_mats[k];
+            let q = sym(w + b * chol.solve(&b.transpose()));
+            s_cov = sym(self.a_mats[k] * c * self.a_mats[k].transpose() + q);
+        }
+        out
+    }
+
+    /// Re-linearises the dynamics and quadratises the cost around `(x̂, û)`; with
+    /// `messages`, also the transition model with the controls integrated out, which the
+    /// message passes ([`Self::forward`], [`Self::backward`]) need.
+    pub fn linearise<D, C>(&mut self, model: &D, cost: &C, messages: bool) -> Result<(), PlanError>
     where
         D: Dynamics<NX, NU> + ?Sized,
         C: StageCost<NX, NU> + ?Sized,
@@ -314,15 +588,19 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             if k < steps {
                 let lin = model.linearise(&self.xhat[k], &self.uhat[k]);
                 let hh = sym(quad.h_mat) * 2.0;
-                let chol = hh.cholesky().ok_or(PlanError::NotPositiveDefinite {
-                    what: "the control cost H",
-                    step: k + 1,
-                })?;
-                let u_bar = chol.solve(&(quad.h_vec * 2.0));
-                let hinv_bt = chol.solve(&lin.b_mat.transpose());
                 self.a_off[k] = lin.offset(&self.xhat[k], &self.uhat[k]);
-                self.a_bar[k] = self.a_off[k] + lin.b_mat * u_bar;
-                self.q_mats[k] = sym(w + lin.b_mat * hinv_bt);
+                self.gaps[k] = lin.next - self.xhat[k + 1];
+                if messages {
+                    // The control prior integrated out: a_t + B ū and W + B Ĥ⁻¹ B'.
+                    let chol = hh.cholesky().ok_or(PlanError::NotPositiveDefinite {
+                        what: "the control cost H",
+                        step: k + 1,
+                    })?;
+                    let u_bar = chol.solve(&(quad.h_vec * 2.0));
+                    let hinv_bt = chol.solve(&lin.b_mat.transpose());
+                    self.a_bar[k] = self.a_off[k] + lin.b_mat * u_bar;
+                    self.q_mats[k] = sym(w + lin.b_mat * hinv_bt);
+                }
                 self.a_mats[k] = lin.a_mat;
                 self.b_mats[k] = lin.b_mat;
                 self.h_hat[k] = hh;
@@ -421,73 +699,6 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let c = &self.controller;
         c.gains.iter().all(|g| g.iter().all(|x| x.is_finite()))
             && c.offsets.iter().all(|o| o.iter().all(|x| x.is_finite()))
-    }
-
-    /// The roll-out update (iLQG-style): a line search on the controller's change,
-    /// `u_t = O_t x_t + o_t + (1 - a) (û_t - O_t x̂_t - o_t)` with `a = 1, 1/2, ...`,
-    /// rolled out on the model; the first roll-out that lowers the cost becomes the new
-    /// linearisation point.
-    pub fn rollout_step<D, C>(&mut self, model: &D, cost: &C, x1: &SVector<f64, NX>) -> Step
-    where
-        D: Dynamics<NX, NU> + ?Sized,
-        C: StageCost<NX, NU> + ?Sized,
-    {
-        let steps = self.steps();
-        let mut a = 1.0;
-        let mut accepted = None;
-        while a >= self.settings.min_step {
-            let mut x = *x1;
-            let mut c = 0.0;
-            for k in 0..steps {
-                let nominal = self.controller.control(k, &self.xhat[k]);
-                let u = self.controller.control(k, &x) + (self.uhat[k] - nominal) * (1.0 - a);
-                c += cost.cost(k, &x, Some(&u));
-                self.roll_u[k] = u;
-                self.roll_x[k] = x;
-                x = model.step(&x, &u);
-            }
-            self.roll_x[steps] = x;
-            c += cost.cost(steps, &x, None);
-            if c.is_finite() && c < self.best.cost {
-                accepted = Some(c);
-                break;
-            }
-            a *= 0.5;
-        }
-        let Some(c) = accepted else {
-            // No step lowers the cost: the best controller is a local optimum.
-            return Step::Stop(self.best.cost.is_finite());
-        };
-        let change = self
-            .roll_x
-            .iter()
-            .zip(&self.xhat)
-            .map(|(r, x)| (r - x).amax())
-            .fold(0.0, f64::max);
-        // The offsets of a partial step are folded into the stored controller.
-        if a < 1.0 {
-            for k in 0..steps {
-                let nominal = self.controller.control(k, &self.xhat[k]);
-                let shift = (self.uhat[k] - nominal) * (1.0 - a);
-                self.controller.offsets[k] += shift;
-            }
-        }
-        self.best.keep(
-            &self.controller,
-            &self.roll_x,
-            &self.b_cov,
-            &self.roll_u,
-            &self.roll_x,
-            &self.roll_u,
-            c,
-        );
-        self.xhat.copy_from_slice(&self.roll_x);
-        self.uhat.copy_from_slice(&self.roll_u);
-        if change < self.settings.tolerance {
-            Step::Stop(true)
-        } else {
-            Step::Again
-        }
     }
 
     /// Toussaint's update: re-linearise on the belief means, damped. After a sweep that

@@ -5,6 +5,7 @@
 //! here are 0-based, so `xs[k]` is `x_{k+1}` and the controller's `gains[k]` acts on `xs[k]`.
 
 pub mod aico;
+pub mod box_qp;
 pub mod limits;
 pub mod linalg;
 pub mod phase_cost;
@@ -77,8 +78,13 @@ pub struct Plan<const NX: usize, const NU: usize> {
     pub cost: f64,
     /// The number of message-passing sweeps made.
     pub sweeps: usize,
-    /// Whether the largest change of a belief mean fell below the tolerance.
+    /// Whether the planner's stopping rule was met: the largest change of a belief mean
+    /// below the tolerance (belief mode), or the expected decrease below
+    /// [`AicoSettings::stop`] (roll-out mode).
     pub converged: bool,
+    /// Roll-out mode: the last backward pass's expected decrease of the cost of a full
+    /// step, relative to the cost (NaN in belief mode).
+    pub expected_decrease: f64,
 }
 
 /// Why a plan failed.

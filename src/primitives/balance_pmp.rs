@@ -6,14 +6,16 @@
 //! valid joint ranges, its velocities by ±5 rad/s (our choice: the push gives at most about
 //! 2 rad/s); r and h are log10 precisions with the bounds of Table A5.
 
-use super::Primitive;
+use super::{Primitive, RunMemory};
 use crate::dynamics::Controller;
+use crate::planner::aico::Aico;
 use crate::planner::{
     self, AicoSettings, ControlLimited, Phase, Plan, PlanError, StateLimited, ViaPointCost,
 };
 use crate::search::ParamSpace;
 use crate::tasks::balance::{BalanceTask, JOINTS, State, Torques};
 use nalgebra::{SVector, Vector4};
+use serde::{Deserialize, Serialize};
 
 /// The planner's first linearisation trajectory.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -141,10 +143,10 @@ impl BalancePmp {
         &self,
         task: &BalanceTask,
         kappa: f64,
-        stiffness: f64,
+        limits: TorqueLimits,
         settings: &AicoSettings,
     ) -> Result<Plan<8, 4>, PlanError> {
-        self.plan_from(task, kappa, stiffness, settings, InitialGuess::HeldStart)
+        self.plan_from(task, kappa, limits, settings, InitialGuess::HeldStart)
     }
 
     /// [`BalancePmp::plan`] from a chosen first linearisation trajectory.
@@ -152,7 +154,7 @@ impl BalancePmp {
         &self,
         task: &BalanceTask,
         kappa: f64,
-        stiffness: f64,
+        limits: TorqueLimits,
         settings: &AicoSettings,
         guess: InitialGuess,
     ) -> Result<Plan<8, 4>, PlanError> {
@@ -165,37 +167,105 @@ impl BalancePmp {
             ),
             InitialGuess::HeldStart => held_start(task),
         };
-        let cost = constrained(task, inner, stiffness);
-        planner::plan_around(&task.planning_model(), &cost, &init, &controls, settings)
+        plan_constrained(task, inner, limits, settings, &init, &controls, false)
     }
 }
 
-/// The balancing PMP as a primitive: AICO with the torque limits (stiffness
-/// `stiffness`) on the task's planning model, within-phase state weight `kappa`, and,
+/// How the balancing planner keeps the torque limits (`shared/spec/algorithms.md`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TorqueLimits {
+    /// Hard bounds: a box-constrained backward pass (Box-DDP); planned torques never
+    /// exceed a limit.
+    Hard,
+    /// A stiff quadratic pull `k (|u_i| − L_i)²` on torques beyond their limits (the
+    /// known constraint cost `c_p` of paper eq. 2), stiffness `k`.
+    Soft(f64),
+}
+
+/// Plans `inner` plus the task's known constraints (see [`constrained`]) on the task's
+/// planning model from the linearisation point `(init, controls)`. With hard limits from
+/// a point the model cannot follow (the held start), the plan first solves the soft-limit
+/// problem to a relative expected decrease of 1e-4 and then the hard one from there: the
+/// box-constrained pass from the held start feeds back none of the torques that start at
+/// a limit, and the robot falls in its first roll-out (the hand-set example costs 4.6e8
+/// there, against 2.08 after the soft start). A `warm` start, the plan of a nearby
+/// parameter vector, goes to the hard problem at once.
+pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
+    task: &BalanceTask,
+    inner: C,
+    limits: TorqueLimits,
+    settings: &AicoSettings,
+    init: &[State],
+    controls: &[Torques],
+    warm: bool,
+) -> Result<Plan<8, 4>, PlanError> {
+    let model = task.planning_model();
+    let TorqueLimits::Hard = limits else {
+        let cost = constrained(task, inner, limits);
+        return Aico::new(task.horizon, settings.clone())?.solve(&model, &cost, init, controls);
+    };
+    let l = Torques::from(task.torque_limits);
+    let hard = |init: &[State], controls: &[Torques]| {
+        let cost = constrained(task, inner.clone(), limits);
+        Aico::new(task.horizon, settings.clone())?
+            .with_control_bounds(-l, l)?
+            .solve(&model, &cost, init, controls)
+    };
+    if warm {
+        return hard(init, controls);
+    }
+    let soft = {
+        let cost = constrained(
+            task,
+            inner.clone(),
+            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
+        );
+        let coarse = AicoSettings {
+            stop: 1e-4,
+            covariance: false,
+            ..settings.clone()
+        };
+        Aico::new(task.horizon, coarse)?.solve(&model, &cost, init, controls)?
+    };
+    hard(&soft.mean, &soft.controls)
+}
+
+/// The last plan of a learning run: the warm start of the next episode's.
+struct WarmStart {
+    mean: Vec<State>,
+    controls: Vec<Torques>,
+}
+
+/// The balancing PMP as a primitive: AICO with the torque limits on the task's planning model, within-phase state weight `kappa`, and,
 /// with `fixed_via_velocities`, the first via-point's velocities fixed at 0 (29 learned
 /// parameters instead of 33; `shared/spec/balance.md` asks which works better).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BalancePmpPrimitive {
     /// κ.
     pub kappa: f64,
-    /// The stiffness of the planner's torque-limit pull.
-    pub stiffness: f64,
+    /// How the planner keeps the torque limits.
+    pub torque_limits: TorqueLimits,
     /// The planner's settings.
     pub aico: AicoSettings,
     /// Fix the first via-point's velocities at 0.
     pub fixed_via_velocities: bool,
+    /// In a learning run, start each plan from the run's previous plan.
+    pub warm_start: bool,
 }
 
 impl BalancePmpPrimitive {
-    /// The torque-limit stiffness used by default.
+    /// The stiffness of the soft torque-limit pull ([`TorqueLimits::Soft`]).
     pub const STIFFNESS: f64 = 10.0;
 
-    /// The planner settings for the balancing robot: roll-out line search, at most 50
-    /// sweeps, converged when the planned trajectory moves less than 1e-3.
+    /// The planner settings for the balancing robot: roll-out linearisation with the
+    /// Riccati pass, converged when a full step is expected to lower the cost by less than
+    /// 1e-6 of it (on the hand-set example 2.080504, against 2.080503 at 1e-9 in twice the
+    /// sweeps), at most 100 sweeps.
     pub fn planner_settings() -> AicoSettings {
         AicoSettings {
-            max_sweeps: 50,
-            tolerance: 1e-3,
+            max_sweeps: 100,
+            stop: 1e-6,
             linearise_on: planner::aico::LinearisationPoint::Rollout,
             ..Default::default()
         }
@@ -205,10 +275,44 @@ impl BalancePmpPrimitive {
     pub fn new(kappa: f64) -> Self {
         Self {
             kappa,
-            stiffness: Self::STIFFNESS,
+            torque_limits: TorqueLimits::Hard,
             aico: Self::planner_settings(),
             fixed_via_velocities: false,
+            warm_start: true,
         }
+    }
+
+    /// The plan behind a controller (no covariances), from `warm` if given; a warm start
+    /// that fails falls back to the cold one.
+    fn controller_plan(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        warm: Option<&WarmStart>,
+    ) -> Result<Plan<8, 4>, PlanError> {
+        let pmp = BalancePmp {
+            theta: theta.to_vec(),
+        };
+        let settings = AicoSettings {
+            covariance: false,
+            ..self.aico.clone()
+        };
+        if let Some(w) = warm {
+            let cost = pmp.cost(task, self.kappa);
+            let warm_plan = plan_constrained(
+                task,
+                cost,
+                self.torque_limits,
+                &settings,
+                &w.mean,
+                &w.controls,
+                true,
+            );
+            if warm_plan.is_ok() {
+                return warm_plan;
+            }
+        }
+        pmp.plan(task, self.kappa, self.torque_limits, &settings)
     }
 
     /// The plan of parameters `theta` on `task`.
@@ -216,7 +320,7 @@ impl BalancePmpPrimitive {
         BalancePmp {
             theta: theta.to_vec(),
         }
-        .plan(task, self.kappa, self.stiffness, &self.aico)
+        .plan(task, self.kappa, self.torque_limits, &self.aico)
     }
 }
 
@@ -247,7 +351,27 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         theta: &[f64],
         task: &BalanceTask,
     ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
-        Ok(Box::new(self.plan(theta, task)?.controller))
+        Ok(Box::new(
+            self.controller_plan(theta, task, None)?.controller,
+        ))
+    }
+
+    fn controller_in_run(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        memory: &mut RunMemory,
+    ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
+        if !self.warm_start {
+            return self.controller(theta, task);
+        }
+        let warm = memory.as_ref().and_then(|m| m.downcast_ref::<WarmStart>());
+        let plan = self.controller_plan(theta, task, warm)?;
+        *memory = Some(Box::new(WarmStart {
+            mean: plan.mean,
+            controls: plan.controls,
+        }));
+        Ok(Box::new(plan.controller))
     }
 }
 
@@ -304,10 +428,15 @@ pub fn planner_joint_limits(task: &BalanceTask) -> (State, State) {
     (lo, hi)
 }
 
-/// `inner` with the task's known constraints `c_p` (paper eq. 2): the torque limits
-/// (stiffness `torque_stiffness`) and the valid joint ranges (see
-/// [`planner_joint_limits`], stiffness [`BalanceTask::joint_limit_stiffness`]).
-pub fn constrained<C>(task: &BalanceTask, inner: C, torque_stiffness: f64) -> Constrained<C> {
+/// `inner` with the task's known constraints `c_p` (paper eq. 2): the torque limits as
+/// a cost when they are [`TorqueLimits::Soft`] (hard limits are the solver's, and cost
+/// nothing here) and the valid joint ranges (see [`planner_joint_limits`], stiffness
+/// [`BalanceTask::joint_limit_stiffness`]).
+pub fn constrained<C>(task: &BalanceTask, inner: C, limits: TorqueLimits) -> Constrained<C> {
+    let torque_stiffness = match limits {
+        TorqueLimits::Hard => 0.0,
+        TorqueLimits::Soft(k) => k,
+    };
     let (lo, hi) = planner_joint_limits(task);
     StateLimited {
         inner: ControlLimited {

@@ -65,128 +65,16 @@ pub fn limited_torques(
             }
             u
         }
-        _ => active_set(&q, &c, limits, clipped),
+        _ => crate::planner::box_qp::box_qp(&q, &c, &(-limits), limits, &clipped)
+            .map_or(clipped, |s| s.x),
     }
-}
-
-/// The primal active-set method for `min ½u'Qu − c'u` over `|u_i| ≤ limits_i` from the
-/// feasible point `u0`: solve for the free torques with the others at their bounds, step
-/// as far as the box allows, free the bound torque whose multiplier has the wrong sign.
-fn active_set(
-    q: &Matrix4<f64>,
-    c: &Vector4<f64>,
-    limits: &Vector4<f64>,
-    u0: Vector4<f64>,
-) -> Vector4<f64> {
-    let mut u = u0;
-    let mut at_bound = [false; 4];
-    for i in 0..4 {
-        at_bound[i] = u[i].abs() >= limits[i];
-    }
-    for _ in 0..32 {
-        // The reduced system: free rows of Q, identity rows for the bound torques.
-        let mut k = Matrix4::<f64>::identity();
-        let mut rhs = Vector4::<f64>::zeros();
-        for i in 0..4 {
-            if at_bound[i] {
-                rhs[i] = u[i];
-                continue;
-            }
-            rhs[i] = c[i];
-            for j in 0..4 {
-                if at_bound[j] {
-                    rhs[i] -= q[(i, j)] * u[j];
-                } else {
-                    k[(i, j)] = q[(i, j)];
-                }
-            }
-        }
-        let Some(p) = k.cholesky().map(|ch| ch.solve(&rhs)) else {
-            return u;
-        };
-        // The largest step towards p that stays in the box; the torque that blocks it.
-        let mut alpha = 1.0;
-        let mut block = None;
-        for i in 0..4 {
-            let d = p[i] - u[i];
-            if !at_bound[i] && p[i].abs() > limits[i] {
-                let bound = limits[i].copysign(d);
-                let a = ((bound - u[i]) / d).clamp(0.0, 1.0);
-                if a < alpha {
-                    alpha = a;
-                    block = Some(i);
-                }
-            }
-        }
-        u += (p - u) * alpha;
-        if let Some(i) = block {
-            u[i] = limits[i].copysign(u[i]);
-            at_bound[i] = true;
-            continue;
-        }
-        // At the minimiser for this working set: are the bound torques' multipliers right?
-        let g = q * u - c;
-        let mut release = None;
-        let mut worst = 0.0;
-        for i in 0..4 {
-            // At the upper bound the gradient must point out (g ≤ 0); at the lower, g ≥ 0.
-            let wrong = if u[i] > 0.0 { g[i] } else { -g[i] };
-            if at_bound[i] && wrong > worst {
-                worst = wrong;
-                release = Some(i);
-            }
-        }
-        match release {
-            Some(i) => at_bound[i] = false,
-            None => return u,
-        }
-    }
-    u
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::planner::box_qp::tests::brute_force;
     use crate::rng;
-
-    /// The global minimiser by enumeration of all 3⁴ active sets (each torque at its lower
-    /// bound, free or at its upper bound), the reference the active set must match.
-    fn brute_force(q: &Matrix4<f64>, c: &Vector4<f64>, lim: &Vector4<f64>) -> Vector4<f64> {
-        let f = |u: &Vector4<f64>| 0.5 * u.dot(&(q * u)) - c.dot(u);
-        let mut best = Vector4::zeros();
-        let mut best_f = f64::INFINITY;
-        for code in 0..81 {
-            let mut state = [0usize; 4];
-            let mut x = code;
-            for s in state.iter_mut() {
-                *s = x % 3;
-                x /= 3;
-            }
-            let mut k = Matrix4::<f64>::identity();
-            let mut rhs = Vector4::<f64>::zeros();
-            let val = |i: usize| if state[i] == 0 { -lim[i] } else { lim[i] };
-            for i in 0..4 {
-                if state[i] != 1 {
-                    rhs[i] = val(i);
-                    continue;
-                }
-                rhs[i] = c[i];
-                for j in 0..4 {
-                    if state[j] != 1 {
-                        rhs[i] -= q[(i, j)] * val(j);
-                    } else {
-                        k[(i, j)] = q[(i, j)];
-                    }
-                }
-            }
-            let u = k.lu().solve(&rhs).unwrap();
-            if (0..4).all(|i| u[i].abs() <= lim[i] * (1.0 + 1e-12)) && f(&u) < best_f {
-                best_f = f(&u);
-                best = u;
-            }
-        }
-        best
-    }
 
     #[test]
     fn the_active_set_finds_the_global_minimiser_of_random_box_problems() {
@@ -200,7 +88,7 @@ mod tests {
             let u = limited_torques(&m, &bias, &a, &lim, Method::BoxLeastSquares);
             let m_inv = m.try_inverse().unwrap();
             let q = m_inv * m_inv;
-            let reference = brute_force(&q, &(q * (m * a + bias)), &lim);
+            let reference = brute_force(&q, &(q * (m * a + bias)), &(-lim), &lim);
             let (e, e_ref) = (
                 acceleration_error(&m_inv, &bias, &a, &u),
                 acceleration_error(&m_inv, &bias, &a, &reference),

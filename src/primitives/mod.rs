@@ -40,7 +40,22 @@ pub trait Primitive<T: Task<NX, NU>, const NX: usize, const NU: usize>: Sync {
     /// failure cost when learning).
     fn controller(&self, theta: &[f64], task: &T)
     -> Result<Box<dyn Controller<NX, NU>>, PlanError>;
+    /// [`Primitive::controller`] inside a learning run, which keeps `memory` from one
+    /// episode to the next (a planner's warm start from the last plan); the default keeps
+    /// nothing. A run is sequential, so its results do not depend on the thread count.
+    fn controller_in_run(
+        &self,
+        theta: &[f64],
+        task: &T,
+        memory: &mut RunMemory,
+    ) -> Result<Box<dyn Controller<NX, NU>>, PlanError> {
+        let _ = memory;
+        self.controller(theta, task)
+    }
 }
+
+/// What a learning run carries from one episode to the next, the primitive's own.
+pub type RunMemory = Option<Box<dyn std::any::Any + Send>>;
 
 /// A primitive whose forcing terms are linear in its weights (a DMP), as step-based
 /// search (PI²) needs: the weights are `dofs` blocks of [`Dmp::constants`]`.basis`,

@@ -113,14 +113,14 @@ impl BalanceTask {
         }
     }
 
-    /// The planner's model of the plant: RK4 with `planner_substeps` sub-steps and frozen
-    /// Jacobians (see [`StepJacobian::Frozen`]).
+    /// The planner's model of the plant: RK4 with `planner_substeps` sub-steps and exact
+    /// step Jacobians (frozen ones stop the planner short of the optimum).
     pub fn planning_model(&self) -> Rk4<FourLink> {
         Rk4 {
             plant: self.robot.clone(),
             dt: self.dt,
             substeps: self.planner_substeps,
-            jacobian: StepJacobian::Frozen,
+            jacobian: StepJacobian::Exact,
         }
     }
 
