@@ -51,13 +51,121 @@ fn main() {
     let bpmp = pmp::primitives::BalancePmp::upright_example(&btask);
     let bset = pmp::primitives::BalancePmpPrimitive::planner_settings();
     let bplan = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap();
-    println!(
-        "balance plan: {} sweeps, converged {}",
-        bplan.sweeps, bplan.converged
-    );
-    median_time("balance AICO plan (T = 500, torque limits)", 20, || {
-        black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap());
-    });
+    // The planner's three problems (issue 9): b, the hand-set upright PMP (κ = 0.1);
+    // a1, the extrinsic cost alone; a2, a1 with a running state cost (κ = 1). Each with
+    // its cost, sweeps, stopping rule and the largest |u| / limit, so that speed is never
+    // bought with quality.
+    {
+        use pmp::primitives::balance_pmp::{extrinsic_stage_cost, plan_constrained};
+        let (init, controls) = pmp::primitives::held_start(&btask);
+        let quiet = pmp::planner::AicoSettings {
+            covariance: false,
+            ..bset.clone()
+        };
+        let problems: [(&str, Box<dyn Fn(&pmp::planner::AicoSettings) -> _>); 3] = [
+            (
+                "b ",
+                Box::new(|s: &pmp::planner::AicoSettings| {
+                    bpmp.plan(&btask, 0.1, TorqueLimits::Hard, s)
+                }),
+            ),
+            (
+                "a1",
+                Box::new(|s: &pmp::planner::AicoSettings| {
+                    plan_constrained(
+                        &btask,
+                        extrinsic_stage_cost(&btask, 0.0),
+                        TorqueLimits::Hard,
+                        s,
+                        &init,
+                        &controls,
+                        false,
+                    )
+                }),
+            ),
+            (
+                "a2",
+                Box::new(|s: &pmp::planner::AicoSettings| {
+                    plan_constrained(
+                        &btask,
+                        extrinsic_stage_cost(&btask, 1.0),
+                        TorqueLimits::Hard,
+                        s,
+                        &init,
+                        &controls,
+                        false,
+                    )
+                }),
+            ),
+        ];
+        for (name, solve) in &problems {
+            for stop in [1e-4, 1e-6] {
+                let s = pmp::planner::AicoSettings {
+                    stop,
+                    ..quiet.clone()
+                };
+                match solve(&s) {
+                    Ok(p) => {
+                        let ratio = p
+                            .controls
+                            .iter()
+                            .flat_map(|u| (0..4).map(move |j| u[j].abs() / btask.torque_limits[j]))
+                            .fold(0.0, f64::max);
+                        println!(
+                            "plan {name} (stop {stop:.0e}): cost {:.6}, {} sweeps, converged {}, max |u|/limit {ratio:.4}",
+                            p.cost, p.sweeps, p.converged
+                        );
+                        median_time(&format!("  plan {name}, stop {stop:.0e}"), 5, || {
+                            black_box(solve(&s).unwrap());
+                        });
+                    }
+                    Err(e) => println!("plan {name} (stop {stop:.0e}): {e}"),
+                }
+            }
+        }
+        // A warm start from the plan of a nearby parameter vector (every parameter moved
+        // by 0.02 of its range), as inside a learning run.
+        let prim = pmp::primitives::BalancePmpPrimitive::new(0.1);
+        let space = pmp::primitives::Primitive::space(&prim, &btask);
+        let mut near = space.to_unit(&bpmp.theta);
+        let mut r = rng::stream(4, &[]);
+        for v in near.iter_mut() {
+            *v = (*v + 0.02 * r.normal()).clamp(0.0, 1.0);
+        }
+        let near = pmp::primitives::BalancePmp {
+            theta: space.from_unit(&near),
+        };
+        let from = near.plan(&btask, 0.1, TorqueLimits::Hard, &quiet).unwrap();
+        let cold = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &quiet).unwrap();
+        let warm = plan_constrained(
+            &btask,
+            bpmp.cost(&btask, 0.1),
+            TorqueLimits::Hard,
+            &quiet,
+            &from.mean,
+            &from.controls,
+            true,
+        )
+        .unwrap();
+        println!(
+            "plan b warm-started from a nearby plan: {} sweeps (cold {}), cost {:.6} (cold {:.6})",
+            warm.sweeps, cold.sweeps, warm.cost, cold.cost
+        );
+        median_time("  plan b, warm start", 10, || {
+            black_box(
+                plan_constrained(
+                    &btask,
+                    bpmp.cost(&btask, 0.1),
+                    TorqueLimits::Hard,
+                    &quiet,
+                    &from.mean,
+                    &from.controls,
+                    true,
+                )
+                .unwrap(),
+            );
+        });
+    }
     let mut br = rng::stream(2, &[]);
     median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
         black_box(btask.rollout(&bplan.controller, &mut br).cost.total());
@@ -85,7 +193,7 @@ fn main() {
             }
         });
     }
-    for n in [8usize, 48] {
+    for n in [8usize, 33, 48] {
         let mut es = CmaEs::new(
             DVector::from_element(n, 0.5),
             0.1,

@@ -1,7 +1,6 @@
 //! The balancing task and the torque-limited planner on the 4-link robot.
 
 use pmp::planner::AicoSettings;
-use pmp::planner::aico::LinearisationPoint;
 use pmp::primitives::BalancePmp;
 use pmp::primitives::balance_pmp::TorqueLimits;
 use pmp::rng;
@@ -9,29 +8,34 @@ use pmp::tasks::{BalanceTask, Task};
 use std::process::Command;
 
 fn settings() -> AicoSettings {
-    AicoSettings {
-        max_sweeps: 100,
-        tolerance: 1e-3,
-        linearise_on: LinearisationPoint::Rollout,
-        ..Default::default()
-    }
+    pmp::primitives::BalancePmpPrimitive::planner_settings()
 }
 
+/// Problem b of the planner's benchmark: the hand-set upright PMP with κ = 0.1 after the
+/// push F = 25. Its optimum is 2.0805 (pmp with exact Jacobians and soft limits to a
+/// relative expected decrease of 1e-9; Crocoddyl's FDDP reaches 2.082 on the same model).
+const OPTIMUM_B: f64 = 2.0805;
+
 #[test]
-fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
+fn the_plan_reaches_the_optimum_inside_the_hard_torque_limits_and_the_model_follows_it() {
     let task = BalanceTask::default();
     let pmp = BalancePmp::upright_example(&task);
-    let plan = pmp
-        .plan(&task, 0.0, TorqueLimits::Hard, &settings())
-        .unwrap();
+    let tight = AicoSettings {
+        stop: 1e-6,
+        ..settings()
+    };
+    let plan = pmp.plan(&task, 0.1, TorqueLimits::Hard, &tight).unwrap();
     assert!(plan.converged, "not converged after {} sweeps", plan.sweeps);
+    assert!(plan.expected_decrease <= 1e-6);
+    assert!(
+        (plan.cost - OPTIMUM_B).abs() <= 1e-3 * OPTIMUM_B,
+        "cost {} against the optimum {OPTIMUM_B}",
+        plan.cost
+    );
+    // Hard limits: no planned torque beyond its limit, not even by rounding.
     for u in &plan.controls {
         for j in 0..4 {
-            assert!(
-                u[j].abs() <= 1.01 * task.torque_limits[j],
-                "torque {j}: {}",
-                u[j]
-            );
+            assert!(u[j].abs() <= task.torque_limits[j], "torque {j}: {}", u[j]);
         }
     }
     // The controller's noise-free, clipped roll-out on the planning model is the plan.
@@ -43,20 +47,45 @@ fn planned_torques_respect_the_limits_and_the_model_follows_the_plan() {
         let u = task.clip(&plan.controller.control(k, &x));
         x = pmp::dynamics::Dynamics::step(&model, &x, &u);
     }
-    assert!(worst < 1e-2, "roll-out leaves the plan by {worst}");
-    // Another sweep changes nothing: the plan is a fixed point of the planner.
-    let again = pmp
-        .plan(
-            &task,
-            0.0,
-            TorqueLimits::Hard,
-            &AicoSettings {
-                max_sweeps: plan.sweeps + 1,
-                ..settings()
-            },
-        )
+    assert!(worst < 1e-9, "roll-out leaves the plan by {worst}");
+    // The soft penalty alone lets the same plan ride past the limits less exactly, and
+    // reaches the same optimum.
+    let soft = pmp
+        .plan(&task, 0.1, TorqueLimits::Soft(10.0), &tight)
         .unwrap();
-    assert!((again.cost - plan.cost).abs() <= 1e-6 * plan.cost.abs().max(1.0));
+    assert!((soft.cost - plan.cost).abs() <= 1e-3 * plan.cost);
+}
+
+#[test]
+fn a_warm_start_from_a_nearby_plan_reaches_the_cold_plan() {
+    let task = BalanceTask::default();
+    let pmp = BalancePmp::upright_example(&task);
+    let mut near = pmp.clone();
+    // Move the via-point's time and the first phase's precisions a little.
+    near.theta[0] += 0.05;
+    for v in near.theta[9..17].iter_mut() {
+        *v += 0.1;
+    }
+    let s = settings();
+    let from = near.plan(&task, 0.1, TorqueLimits::Hard, &s).unwrap();
+    let cold = pmp.plan(&task, 0.1, TorqueLimits::Hard, &s).unwrap();
+    let warm = pmp::primitives::balance_pmp::plan_constrained(
+        &task,
+        pmp.cost(&task, 0.1),
+        TorqueLimits::Hard,
+        &s,
+        &from.mean,
+        &from.controls,
+        true,
+    )
+    .unwrap();
+    assert!(warm.converged);
+    assert!(
+        (warm.cost - cold.cost).abs() <= 1e-3 * cold.cost,
+        "warm {} cold {}",
+        warm.cost,
+        cold.cost
+    );
 }
 
 #[test]

@@ -231,6 +231,13 @@ pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
     hard(&soft.mean, &soft.controls)
 }
 
+/// The sweeps a warm start may take before the plan starts cold instead. Measured on
+/// samples around a learned policy (exploration 0.02 of the box): warm plans converge in
+/// 4-25 sweeps to the cold plans' cost (within 1e-4) in a quarter of their time; around
+/// the initial parameters (exploration 0.1) they rarely converge and end in plans 10-1000x
+/// costlier than the cold ones, so a warm start that has not converged is dropped.
+pub const WARM_SWEEPS: usize = 15;
+
 /// The last plan of a learning run: the warm start of the next episode's.
 struct WarmStart {
     mean: Vec<State>,
@@ -260,12 +267,12 @@ impl BalancePmpPrimitive {
 
     /// The planner settings for the balancing robot: roll-out linearisation with the
     /// Riccati pass, converged when a full step is expected to lower the cost by less than
-    /// 1e-6 of it (on the hand-set example 2.080504, against 2.080503 at 1e-9 in twice the
-    /// sweeps), at most 100 sweeps.
+    /// 1e-4 of it (on the hand-set example 2.080528, against 2.080503 at 1e-9 in three
+    /// times the sweeps), at most 50 sweeps per stage.
     pub fn planner_settings() -> AicoSettings {
         AicoSettings {
-            max_sweeps: 100,
-            stop: 1e-6,
+            max_sweeps: 50,
+            stop: 1e-4,
             linearise_on: planner::aico::LinearisationPoint::Rollout,
             ..Default::default()
         }
@@ -299,16 +306,20 @@ impl BalancePmpPrimitive {
         };
         if let Some(w) = warm {
             let cost = pmp.cost(task, self.kappa);
+            let quick = AicoSettings {
+                max_sweeps: WARM_SWEEPS,
+                ..settings.clone()
+            };
             let warm_plan = plan_constrained(
                 task,
                 cost,
                 self.torque_limits,
-                &settings,
+                &quick,
                 &w.mean,
                 &w.controls,
                 true,
             );
-            if warm_plan.is_ok() {
+            if warm_plan.as_ref().is_ok_and(|p| p.converged) {
                 return warm_plan;
             }
         }

@@ -47,8 +47,13 @@ pub struct CmaEs {
     ps: DVector<f64>,
     pc: DVector<f64>,
     generation: usize,
+    /// Evaluations told since `B` and `D` were last computed from `C`.
+    since_decomposition: usize,
     bounds: Option<(DVector<f64>, DVector<f64>)>,
     rng: Rng,
+    /// Working memory: a standard normal sample and the rank-μ update.
+    z: DVector<f64>,
+    rank_mu: DMatrix<f64>,
     /// How many times the covariance had to be reset after a numerical breakdown.
     pub breakdowns: usize,
 }
@@ -129,8 +134,11 @@ impl CmaEs {
             ps: DVector::zeros(n),
             pc: DVector::zeros(n),
             generation: 0,
+            since_decomposition: 0,
             bounds,
             rng,
+            z: DVector::zeros(n),
+            rank_mu: DMatrix::zeros(n, n),
             breakdowns: 0,
         }
     }
@@ -152,6 +160,7 @@ impl CmaEs {
 
     fn reset_covariance(&mut self) {
         self.breakdowns += 1;
+        self.since_decomposition = 0;
         self.cov = DMatrix::identity(self.n, self.n);
         self.basis = DMatrix::identity(self.n, self.n);
         self.scales = DVector::from_element(self.n, 1.0);
@@ -165,8 +174,11 @@ impl CmaEs {
     fn sample(&mut self) -> DVector<f64> {
         let mut tries = 0;
         loop {
-            let z = DVector::from_fn(self.n, |i, _| self.scales[i] * self.rng.normal());
-            let x = &self.mean + (&self.basis * z) * self.sigma;
+            for i in 0..self.n {
+                self.z[i] = self.scales[i] * self.rng.normal();
+            }
+            let mut x = self.mean.clone();
+            x.gemv(self.sigma, &self.basis, &self.z, 1.0);
             let Some((lo, hi)) = &self.bounds else {
                 return x;
             };
@@ -176,7 +188,10 @@ impl CmaEs {
                 .all(|(v, (l, h))| v >= l && v <= h);
             tries += 1;
             if inside || tries > Self::RESAMPLES {
-                return x.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h));
+                for (v, (l, h)) in x.iter_mut().zip(lo.iter().zip(hi.iter())) {
+                    *v = v.clamp(*l, *h);
+                }
+                return x;
             }
         }
     }
@@ -239,22 +254,23 @@ impl Optimizer for CmaEs {
             + &yw * (hs * (self.cc * (2.0 - self.cc) * self.mueff).sqrt());
 
         // Rank-μ update; negative weights are rescaled by n / |C^{-1/2} y|² (tutorial eq. 46).
-        let mut rank_mu = DMatrix::zeros(self.n, self.n);
+        self.rank_mu.fill(0.0);
         for (&w, y) in self.weights.iter().zip(&ys) {
             let w = if w >= 0.0 {
                 w
             } else {
-                let z = (self.basis.transpose() * y).component_div(&self.scales);
-                w * n / z.norm_squared().max(1e-300)
+                self.z.gemv_tr(1.0, &self.basis, y, 0.0);
+                self.z.component_div_assign(&self.scales);
+                w * n / self.z.norm_squared().max(1e-300)
             };
-            rank_mu += (y * y.transpose()) * w;
+            self.rank_mu.ger(w, y, y, 1.0);
         }
         let wsum: f64 = self.weights.iter().sum();
         let decay =
             1.0 - self.c1 - self.cmu * wsum + (1.0 - hs) * self.c1 * self.cc * (2.0 - self.cc);
-        self.cov =
-            &self.cov * decay + (&self.pc * self.pc.transpose()) * self.c1 + rank_mu * self.cmu;
-        self.cov = (&self.cov + self.cov.transpose()) * 0.5;
+        self.cov *= decay;
+        self.cov.ger(self.c1, &self.pc, &self.pc, 1.0);
+        self.cov += &self.rank_mu * self.cmu;
         self.sigma *= ((self.cs / self.ds) * (ps_norm / self.chi_n - 1.0)).exp();
         self.generation += 1;
 
@@ -262,7 +278,19 @@ impl Optimizer for CmaEs {
         if !mean_ok {
             self.mean = old;
         }
-        if !(mean_ok && self.sigma.is_finite() && self.sigma > 0.0 && self.decompose()) {
+        // B and D only as often as they pay (Hansen's purecma, pycma's lazy gap): after
+        // 0.5 λ / ((c1 + cμ) n) evaluations; C itself is updated every generation.
+        self.since_decomposition += points.len();
+        let due =
+            self.since_decomposition as f64 > 0.5 * self.lambda as f64 / ((self.c1 + self.cmu) * n);
+        let decomposed_ok = if due {
+            self.since_decomposition = 0;
+            self.cov = (&self.cov + self.cov.transpose()) * 0.5;
+            self.decompose()
+        } else {
+            self.cov.iter().all(|c| c.is_finite())
+        };
+        if !(mean_ok && self.sigma.is_finite() && self.sigma > 0.0 && decomposed_ok) {
             self.reset_covariance();
         }
     }
