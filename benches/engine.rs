@@ -13,6 +13,10 @@ use pmp::tasks::{Task, ViaPointTask};
 use std::hint::black_box;
 use std::time::Instant;
 
+/// One of the planner's benchmark problems, solved with the given settings.
+type Solve<'a> = dyn Fn(&pmp::planner::AicoSettings) -> Result<pmp::planner::Plan<8, 4>, pmp::planner::PlanError>
+    + 'a;
+
 fn median_time(label: &str, reps: usize, mut f: impl FnMut()) {
     for _ in 0..reps / 10 + 1 {
         f();
@@ -62,7 +66,7 @@ fn main() {
             covariance: false,
             ..bset.clone()
         };
-        let problems: [(&str, Box<dyn Fn(&pmp::planner::AicoSettings) -> _>); 3] = [
+        let problems: [(&str, Box<Solve>); 3] = [
             (
                 "b ",
                 Box::new(|s: &pmp::planner::AicoSettings| {
