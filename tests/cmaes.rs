@@ -103,3 +103,39 @@ fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
         es.mean()
     );
 }
+
+#[test]
+fn restarts_keep_the_best_restart_as_the_result() {
+    // A run that stalls (σ below tol_x) starts again from x0; its result, the mean it
+    // reports, stays the best restart's even while the new restart explores.
+    let settings = CmaSettings {
+        restarts: 2,
+        tol_x: 1e-4,
+        ..CmaSettings::default()
+    };
+    let mut es = CmaEs::new(
+        DVector::from_element(4, 1.0),
+        0.5,
+        None,
+        &settings,
+        rng::stream(7, &[]),
+    );
+    let mut best = f64::INFINITY;
+    let mut worst_reported_after_first: f64 = 0.0;
+    for _ in 0..2000 {
+        let xs = es.ask();
+        let fs: Vec<f64> = xs.iter().map(sphere).collect();
+        best = fs.iter().copied().fold(best, f64::min);
+        es.tell(&xs, &fs);
+        if es.restarts > 0 {
+            worst_reported_after_first = worst_reported_after_first.max(sphere(&es.mean()));
+        }
+    }
+    assert_eq!(es.restarts, 2, "two stalls, two restarts");
+    // The sphere's stalled run ends with σ below 1e-4: its mean within about 1e-6 of 0.
+    assert!(
+        worst_reported_after_first < 1e-6,
+        "reported a mean costing {worst_reported_after_first}"
+    );
+    assert!(sphere(&es.mean()) < 1e-6 && best < 1e-6);
+}

@@ -18,11 +18,32 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use serde::{Deserialize, Serialize};
 
 /// User settings of CMA-ES; everything else is Hansen's default.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CmaSettings {
     /// Population size λ; `None` is the default `4 + floor(3 ln n)`.
     pub population: Option<usize>,
+    /// Restarts from the initial mean and step size, with the same population, when a
+    /// run has stalled: at most this many (default none). The run's result is its best
+    /// restart.
+    pub restarts: usize,
+    /// Stalled when `σ √λ_max(C)` falls below this (in the normalised box).
+    pub tol_x: f64,
+    /// Stalled when the median costs of the last `10 + ⌈30 n / λ⌉` generations lie
+    /// within this fraction of their least (a noise-free run in a local optimum; noisy
+    /// costs do not settle so).
+    pub stagnation: f64,
+}
+
+impl Default for CmaSettings {
+    fn default() -> Self {
+        Self {
+            population: None,
+            restarts: 0,
+            tol_x: 1e-8,
+            stagnation: 1e-3,
+        }
+    }
 }
 
 /// The state of one CMA-ES run.
@@ -54,6 +75,15 @@ pub struct CmaEs {
     /// Working memory: a standard normal sample and the rank-μ update.
     z: DVector<f64>,
     rank_mu: DMatrix<f64>,
+    /// Restarts: the settings, the start, the restarts made, the median costs of the
+    /// recent generations, and the best restart so far (its mean and best cost).
+    settings: CmaSettings,
+    x0: DVector<f64>,
+    /// How many restarts were made.
+    pub restarts: usize,
+    recent_medians: std::collections::VecDeque<f64>,
+    this_best: f64,
+    best_restart: Option<(DVector<f64>, f64)>,
     /// How many times the covariance had to be reset after a numerical breakdown.
     pub breakdowns: usize,
 }
@@ -114,6 +144,7 @@ impl CmaEs {
             Some((lo, hi)) => x0.zip_zip_map(lo, hi, |x, l, h| x.clamp(l, h)),
             None => x0,
         };
+        let x0_kept = mean.clone();
         Self {
             n,
             lambda,
@@ -139,6 +170,12 @@ impl CmaEs {
             rng,
             z: DVector::zeros(n),
             rank_mu: DMatrix::zeros(n, n),
+            settings: settings.clone(),
+            x0: x0_kept,
+            restarts: 0,
+            recent_medians: std::collections::VecDeque::new(),
+            this_best: f64::INFINITY,
+            best_restart: None,
             breakdowns: 0,
         }
     }
@@ -156,6 +193,46 @@ impl CmaEs {
     /// The number of completed generations.
     pub fn generation(&self) -> usize {
         self.generation
+    }
+
+    /// Whether this run has stalled (see [`CmaSettings::tol_x`], [`CmaSettings::stagnation`]).
+    fn stalled(&self, history: usize) -> bool {
+        if self.sigma * self.scales.max() < self.settings.tol_x {
+            return true;
+        }
+        if self.recent_medians.len() < history {
+            return false;
+        }
+        let (lo, hi) = self
+            .recent_medians
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| {
+                (a.min(c), b.max(c))
+            });
+        hi.is_finite() && hi - lo <= self.settings.stagnation * lo.abs().max(f64::MIN_POSITIVE)
+    }
+
+    /// Start again from the initial mean and step size; the best restart so far is kept
+    /// for [`Optimizer::mean`].
+    fn restart(&mut self) {
+        if self
+            .best_restart
+            .as_ref()
+            .is_none_or(|(_, c)| self.this_best < *c)
+        {
+            self.best_restart = Some((self.mean.clone(), self.this_best));
+        }
+        let mut next = Self::new(
+            self.x0.clone(),
+            self.sigma0,
+            self.bounds.clone(),
+            &self.settings,
+            self.rng.clone(),
+        );
+        next.restarts = self.restarts + 1;
+        next.best_restart = self.best_restart.take();
+        next.breakdowns = self.breakdowns;
+        *self = next;
     }
 
     fn reset_covariance(&mut self) {
@@ -293,9 +370,24 @@ impl Optimizer for CmaEs {
         if !(mean_ok && self.sigma.is_finite() && self.sigma > 0.0 && decomposed_ok) {
             self.reset_covariance();
         }
+        let gen_best = costs.iter().copied().fold(f64::INFINITY, f64::min);
+        self.this_best = self.this_best.min(gen_best);
+        let mut sorted: Vec<f64> = costs.iter().map(|&c| key(c)).collect();
+        sorted.sort_by(f64::total_cmp);
+        self.recent_medians.push_back(sorted[sorted.len() / 2]);
+        let history = 10 + (30.0 * n / self.lambda as f64).ceil() as usize;
+        if self.recent_medians.len() > history {
+            self.recent_medians.pop_front();
+        }
+        if self.restarts < self.settings.restarts && self.stalled(history) {
+            self.restart();
+        }
     }
 
     fn mean(&self) -> DVector<f64> {
-        self.mean.clone()
+        match &self.best_restart {
+            Some((m, c)) if *c < self.this_best => m.clone(),
+            _ => self.mean.clone(),
+        }
     }
 }
