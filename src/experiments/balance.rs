@@ -621,10 +621,12 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         cost: task.cost(&plan.mean, &plan.controls, plan.mean.len()),
     };
     write_trajectory(dir, "trajectory.csv", &r)?;
-    let within = plan
+    let torque_ratio = plan
         .controls
         .iter()
-        .all(|u| (0..4).all(|j| u[j].abs() <= 1.01 * task.torque_limits[j]));
+        .flat_map(|u| (0..4).map(move |j| u[j].abs() / task.torque_limits[j]))
+        .fold(0.0, f64::max);
+    let within = torque_ratio <= 1.0;
     // The controller on the plant itself (clipped, noise-free) against the planned mean.
     let quiet = BalanceTask {
         noise: 0.0,
@@ -667,8 +669,10 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         "force": task.force,
         "sweeps": plan.sweeps,
         "converged": plan.converged,
+        "expected_decrease_relative": plan.expected_decrease,
         "intrinsic_cost": plan.cost,
         "planned_torques_within_limits": within,
+        "largest_planned_torque_over_limit": torque_ratio,
         "planned_mean_fallen": plan.mean.iter().any(|x| task.fallen(x)),
         "noise_free_rollout": {
             "fallen": check.fallen,

@@ -228,7 +228,9 @@ pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
         };
         Aico::new(task.horizon, coarse)?.solve(&model, &cost, init, controls)?
     };
-    hard(&soft.mean, &soft.controls)
+    let mut plan = hard(&soft.mean, &soft.controls)?;
+    plan.sweeps += soft.sweeps;
+    Ok(plan)
 }
 
 /// The sweeps a warm start may take before the plan starts cold instead. Measured on
