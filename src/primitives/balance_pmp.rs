@@ -237,7 +237,9 @@ pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
 /// samples around a learned policy (exploration 0.02 of the box): warm plans converge in
 /// 4-25 sweeps to the cold plans' cost (within 1e-4) in a quarter of their time; around
 /// the initial parameters (exploration 0.1) they rarely converge and end in plans 10-1000x
-/// costlier than the cold ones, so a warm start that has not converged is dropped.
+/// costlier than the cold ones, so a warm start that has not converged is dropped. In a
+/// learning run (seed 1, 400 episodes) 85 % of warm starts were dropped, and the run took
+/// 40 % longer than with cold plans only: warm starts are off by default.
 pub const WARM_SWEEPS: usize = 15;
 
 /// The last plan of a learning run: the warm start of the next episode's.
@@ -259,7 +261,8 @@ pub struct BalancePmpPrimitive {
     pub aico: AicoSettings,
     /// Fix the first via-point's velocities at 0.
     pub fixed_via_velocities: bool,
-    /// In a learning run, start each plan from the run's previous plan.
+    /// In a learning run, start each plan from the run's previous plan (off by default:
+    /// see [`WARM_SWEEPS`]).
     pub warm_start: bool,
 }
 
@@ -287,7 +290,7 @@ impl BalancePmpPrimitive {
             torque_limits: TorqueLimits::Hard,
             aico: Self::planner_settings(),
             fixed_via_velocities: false,
-            warm_start: true,
+            warm_start: false,
         }
     }
 
