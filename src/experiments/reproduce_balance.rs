@@ -71,9 +71,11 @@ fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSumma
     if reuse && file.exists() {
         let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
             .with_context(|| format!("{} is not a training summary", file.display()))?;
-        // The thread count does not change the results; every other setting must match.
+        // The thread count and the folder do not change the results; every other
+        // setting must match.
         let made = TrainSettings {
             threads: t.threads,
+            out: t.out.clone(),
             ..summary.settings.clone()
         };
         if made != t {
