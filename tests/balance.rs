@@ -384,3 +384,29 @@ fn the_planner_keeps_balance_from_new_arm_starts() {
         assert!(!r.fallen, "arm start {a}: fell at t_s = {}", r.t_s);
     }
 }
+
+#[test]
+fn pmp_plan_solves_problem_b_from_its_config() {
+    let out = std::env::temp_dir().join(format!("pmp-plan-b-{}", std::process::id()));
+    let o = pmp_bin(&[
+        "plan",
+        "--task",
+        "balance",
+        "--policy",
+        concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/experiments/planner_b_upright.json"
+        ),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let cost = s["intrinsic_cost"].as_f64().unwrap();
+    assert!((cost - OPTIMUM_B).abs() <= 1e-3 * OPTIMUM_B, "cost {cost}");
+    assert_eq!(s["converged"], true);
+    assert!(s["largest_planned_torque_over_limit"].as_f64().unwrap() <= 1.0);
+    assert_eq!(s["noise_free_rollout"]["fallen"], false);
+    let _ = std::fs::remove_dir_all(&out);
+}
