@@ -66,6 +66,11 @@ fn main() {
             covariance: false,
             ..bset.clone()
         };
+        // Converged by the stopping rule, not by a cap: the cap is only a safety net.
+        let uncapped = pmp::planner::AicoSettings {
+            max_sweeps: 1000,
+            ..quiet.clone()
+        };
         let problems: [(&str, Box<Solve>); 3] = [
             (
                 "b ",
@@ -106,7 +111,7 @@ fn main() {
             for stop in [1e-4, 1e-6] {
                 let s = pmp::planner::AicoSettings {
                     stop,
-                    ..quiet.clone()
+                    ..uncapped.clone()
                 };
                 match solve(&s) {
                     Ok(p) => {
