@@ -410,3 +410,50 @@ fn pmp_plan_solves_problem_b_from_its_config() {
     assert_eq!(s["noise_free_rollout"]["fallen"], false);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn a_running_state_cost_that_wants_more_torque_than_the_limits_give_is_planned_inside_them() {
+    // Problem a2 of the planner benchmark: the extrinsic cost with κ = 1 on every step.
+    // Its unconstrained plan needs torques far beyond the limits (the linear controller of
+    // the same cost falls); with hard limits the plan converges by the stopping rule and
+    // no torque leaves its box; the soft penalty's plan rides up to 5.5 % past them.
+    let task = BalanceTask::default();
+    let (init, controls) = pmp::primitives::held_start(&task);
+    let uncapped = AicoSettings {
+        max_sweeps: 1000,
+        stop: 1e-6,
+        covariance: false,
+        ..settings()
+    };
+    let cost = pmp::primitives::balance_pmp::extrinsic_stage_cost(&task, 1.0);
+    let plan = |limits| {
+        pmp::primitives::balance_pmp::plan_constrained(
+            &task,
+            cost.clone(),
+            limits,
+            &uncapped,
+            &init,
+            &controls,
+            false,
+        )
+        .unwrap()
+    };
+    let ratio = |p: &pmp::planner::Plan<8, 4>| {
+        p.controls
+            .iter()
+            .flat_map(|u| (0..4).map(move |j| u[j].abs() / task.torque_limits[j]))
+            .fold(0.0, f64::max)
+    };
+    let hard = plan(TorqueLimits::Hard);
+    assert!(hard.converged, "{} sweeps", hard.sweeps);
+    assert!(ratio(&hard) <= 1.0);
+    let soft = plan(TorqueLimits::Soft(10.0));
+    assert!(soft.converged);
+    assert!(
+        ratio(&soft) > 1.01,
+        "the soft plan keeps the limits: {}",
+        ratio(&soft)
+    );
+    // Keeping the limits exactly costs more than bending them.
+    assert!(hard.cost > soft.cost);
+}
