@@ -120,6 +120,26 @@ fn flags_that_do_not_apply_are_refused_by_name() {
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
         assert!(!dir.join("results").exists(), "{args:?} wrote results");
     }
+    // Config-only settings: the planner's sweep cap belongs to the balancing PMP.
+    for (config, flag) in [
+        (
+            "task = \"via-point\"\nplanner_sweeps = 20\n",
+            "planner_sweeps",
+        ),
+        (
+            "task = \"balance\"\nmethod = \"dmp\"\nplanner_sweeps = 20\n",
+            "planner_sweeps",
+        ),
+        ("task = \"balance\"\nplanner_sweeps = 0\n", "planner_sweeps"),
+    ] {
+        let file = dir.join("config.toml");
+        std::fs::write(&file, config).unwrap();
+        let o = pmp_in(&dir, &["train", "--config", file.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{config} succeeded");
+        assert!(err.contains(flag), "{config}: {err}");
+        assert!(!dir.join("results").exists(), "{config} wrote results");
+    }
 }
 
 /// `pmp train --task balance` takes the balancing study's size (10 runs of 1000

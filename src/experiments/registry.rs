@@ -68,6 +68,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
                 "joint_limit_stiffness",
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
             ),
+            ("planner_sweeps", s.planner_sweeps.is_some()),
         ],
         TaskKind::Balance => vec![],
     }
@@ -85,6 +86,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
         MethodKind::Dmp => vec![
             ("--kappa", s.kappa != 0.0),
             ("--fix-via-velocities", !s.via_velocities),
+            ("planner_sweeps", s.planner_sweeps.is_some()),
         ],
     }
 }
@@ -176,10 +178,13 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
             task.validate().map_err(anyhow::Error::msg)?;
             match s.method {
                 MethodKind::Pmp => {
-                    let p = BalancePmpPrimitive {
+                    let mut p = BalancePmpPrimitive {
                         fixed_via_velocities: !s.via_velocities,
                         ..BalancePmpPrimitive::new(s.kappa)
                     };
+                    if let Some(n) = s.planner_sweeps {
+                        p.aico.max_sweeps = n;
+                    }
                     Learner {
                         objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
                         steps: None,

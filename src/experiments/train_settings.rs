@@ -65,6 +65,10 @@ pub struct TrainSettings {
     /// CMA-ES exploration rate, relative to the width of the parameter box; `None`: the
     /// paper's (0.1 for PMPs, 0.05 for DMPs).
     pub exploration: Option<f64>,
+    /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits);
+    /// `None`: 50. A plan that hits it is used as it stands. The training's own
+    /// assessment plans with it; `pmp evaluate` and `generalize` plan with the default.
+    pub planner_sweeps: Option<usize>,
     /// CMA-ES settings.
     pub cma: CmaSettings,
     /// PI² settings.
@@ -91,6 +95,7 @@ impl Default for TrainSettings {
             threads: None,
             kappa: 0.0,
             exploration: None,
+            planner_sweeps: None,
             cma: CmaSettings::default(),
             pi2: Pi2Settings::default(),
             out: None,
@@ -182,6 +187,11 @@ impl TrainSettings {
                     self.method.to_string().to_uppercase()
                 );
             }
+        }
+        if let Some(n) = self.planner_sweeps
+            && !(1..=10_000).contains(&n)
+        {
+            bail!("planner_sweeps must be in 1..=10000, not {n}");
         }
         if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
             bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
