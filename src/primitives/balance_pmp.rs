@@ -188,9 +188,8 @@ pub enum TorqueLimits {
 /// a point the model cannot follow (the held start), the plan first solves the soft-limit
 /// problem to a relative expected decrease of 1e-4 and then the hard one from there: the
 /// box-constrained pass from the held start feeds back none of the torques that start at
-/// a limit, and the robot falls in its first roll-out (the hand-set example costs 4.6e8
-/// there, against 2.08 after the soft start). A `warm` start, the plan of a nearby
-/// parameter vector, goes to the hard problem at once.
+/// a limit, and the robot falls in its first roll-out. A `warm` start, the plan of a
+/// nearby parameter vector, goes to the hard problem at once.
 pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
     task: &BalanceTask,
     inner: C,
@@ -233,13 +232,9 @@ pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
     Ok(plan)
 }
 
-/// The sweeps a warm start may take before the plan starts cold instead. Measured on
-/// samples around a learned policy (exploration 0.02 of the box): warm plans converge in
-/// 4-25 sweeps to the cold plans' cost (within 1e-4) in a quarter of their time; around
-/// the initial parameters (exploration 0.1) they rarely converge and end in plans 10-1000x
-/// costlier than the cold ones, so a warm start that has not converged is dropped. In a
-/// learning run (seed 1, 400 episodes) 85 % of warm starts were dropped, and the run took
-/// 40 % longer than with cold plans only: warm starts are off by default.
+/// The sweeps a warm start may take before the plan starts cold instead: a warm start
+/// that has not converged is dropped (far from the last plan it ends in a costlier local
+/// optimum). Off by default; README, "Speed", has the measurements.
 pub const WARM_SWEEPS: usize = 15;
 
 /// The last plan of a learning run: the warm start of the next episode's.
@@ -272,8 +267,7 @@ impl BalancePmpPrimitive {
 
     /// The planner settings for the balancing robot: roll-out linearisation with the
     /// Riccati pass, converged when a full step is expected to lower the cost by less than
-    /// 1e-4 of it (on the hand-set example 2.080528, against 2.080503 at 1e-9 in three
-    /// times the sweeps), at most 50 sweeps per stage.
+    /// 1e-4 of it, at most 50 sweeps per stage (README, "Speed").
     pub fn planner_settings() -> AicoSettings {
         AicoSettings {
             max_sweeps: 50,
