@@ -267,10 +267,10 @@ impl BalancePmpPrimitive {
 
     /// The planner settings for the balancing robot: roll-out linearisation with the
     /// Riccati pass, converged when a full step is expected to lower the cost by less than
-    /// 1e-4 of it, at most 50 sweeps per stage (README, "Speed").
+    /// 1e-4 of it, at most 20 sweeps per stage (README, "Speed").
     pub fn planner_settings() -> AicoSettings {
         AicoSettings {
-            max_sweeps: 50,
+            max_sweeps: 20,
             stop: 1e-4,
             linearise_on: planner::aico::LinearisationPoint::Rollout,
             ..Default::default()
