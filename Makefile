@@ -34,9 +34,9 @@ figures-quick: build
 # The balancing robot (section 4.2, PMP and DMP), from the configs experiments/balance_*.toml:
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
-# ours. Long: about 110 minutes on 2 cores (measured, one training at a time: PMP 20 runs x
-# 1000 episodes 26 min, F = -25 10 x 1000 12 min, DMP-CMA and DMP-PI2 20 x 4000 12-18 min
-# each, the two PMP variants 2-4 min each, evaluations and generalisation under a minute).
+# ours. Long: about 90 minutes on 2 cores (measured, one training at a time: PMP 20 runs x
+# 1000 episodes 17 min, F = -25 10 x 1000 8.5 min, DMP-CMA and DMP-PI2 20 x 4000 12-18 min
+# each, the two PMP variants 2-3 min each, evaluations and generalisation under a minute).
 # `pmp reproduce --task balance --reuse` keeps trainings already done.
 figures-balance: build
 	$(PMP) reproduce --task balance --experiments experiments --out results
