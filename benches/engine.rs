@@ -71,6 +71,22 @@ fn main() {
             max_sweeps: 1000,
             ..quiet.clone()
         };
+        // a1 and a2: the extrinsic cost with within-phase weight κ, from the held start.
+        let extrinsic = |kappa: f64| -> Box<Solve> {
+            let (init, controls) = (&init, &controls);
+            let btask = &btask;
+            Box::new(move |s: &pmp::planner::AicoSettings| {
+                plan_constrained(
+                    btask,
+                    extrinsic_stage_cost(btask, kappa),
+                    TorqueLimits::Hard,
+                    s,
+                    init,
+                    controls,
+                    false,
+                )
+            })
+        };
         let problems: [(&str, Box<Solve>); 3] = [
             (
                 "b ",
@@ -78,34 +94,8 @@ fn main() {
                     bpmp.plan(&btask, 0.1, TorqueLimits::Hard, s)
                 }),
             ),
-            (
-                "a1",
-                Box::new(|s: &pmp::planner::AicoSettings| {
-                    plan_constrained(
-                        &btask,
-                        extrinsic_stage_cost(&btask, 0.0),
-                        TorqueLimits::Hard,
-                        s,
-                        &init,
-                        &controls,
-                        false,
-                    )
-                }),
-            ),
-            (
-                "a2",
-                Box::new(|s: &pmp::planner::AicoSettings| {
-                    plan_constrained(
-                        &btask,
-                        extrinsic_stage_cost(&btask, 1.0),
-                        TorqueLimits::Hard,
-                        s,
-                        &init,
-                        &controls,
-                        false,
-                    )
-                }),
-            ),
+            ("a1", extrinsic(0.0)),
+            ("a2", extrinsic(1.0)),
         ];
         for (name, solve) in &problems {
             for stop in [1e-4, 1e-6] {
@@ -115,11 +105,7 @@ fn main() {
                 };
                 match solve(&s) {
                     Ok(p) => {
-                        let ratio = p
-                            .controls
-                            .iter()
-                            .flat_map(|u| (0..4).map(move |j| u[j].abs() / btask.torque_limits[j]))
-                            .fold(0.0, f64::max);
+                        let ratio = btask.torque_ratio(&p.controls);
                         println!(
                             "plan {name} (stop {stop:.0e}): cost {:.6}, {} sweeps, converged {}, max |u|/limit {ratio:.4}",
                             p.cost, p.sweeps, p.converged

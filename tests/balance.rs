@@ -438,12 +438,7 @@ fn a_running_state_cost_that_wants_more_torque_than_the_limits_give_is_planned_i
         )
         .unwrap()
     };
-    let ratio = |p: &pmp::planner::Plan<8, 4>| {
-        p.controls
-            .iter()
-            .flat_map(|u| (0..4).map(move |j| u[j].abs() / task.torque_limits[j]))
-            .fold(0.0, f64::max)
-    };
+    let ratio = |p: &pmp::planner::Plan<8, 4>| task.torque_ratio(&p.controls);
     let hard = plan(TorqueLimits::Hard);
     assert!(hard.converged, "{} sweeps", hard.sweeps);
     assert!(ratio(&hard) <= 1.0);

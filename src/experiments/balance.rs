@@ -621,11 +621,7 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         cost: task.cost(&plan.mean, &plan.controls, plan.mean.len()),
     };
     write_trajectory(dir, "trajectory.csv", &r)?;
-    let torque_ratio = plan
-        .controls
-        .iter()
-        .flat_map(|u| (0..4).map(move |j| u[j].abs() / task.torque_limits[j]))
-        .fold(0.0, f64::max);
+    let torque_ratio = task.torque_ratio(&plan.controls);
     let within = torque_ratio <= 1.0;
     // The controller on the plant itself (clipped, noise-free) against the planned mean.
     let quiet = BalanceTask {

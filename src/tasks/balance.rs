@@ -194,6 +194,14 @@ impl BalanceTask {
         Torques::from_fn(|j, _| u[j].clamp(-self.torque_limits[j], self.torque_limits[j]))
     }
 
+    /// The largest `|u_j| / limit_j` over a sequence of torques (at most 1: within limits).
+    pub fn torque_ratio(&self, controls: &[Torques]) -> f64 {
+        controls
+            .iter()
+            .flat_map(|u| (0..4).map(move |j| u[j].abs() / self.torque_limits[j]))
+            .fold(0.0, f64::max)
+    }
+
     /// The extrinsic cost of a (possibly truncated) trajectory.
     pub fn cost(&self, states: &[State], applied: &[Torques], t_s: usize) -> CostBreakdown {
         let last = states[t_s - 1] - self.rest_state();
