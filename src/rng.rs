@@ -18,6 +18,8 @@ pub mod purpose {
     pub const TRAIN_NOISE: u64 = 2;
     /// The task noise of `evaluate` roll-outs.
     pub const EVAL_NOISE: u64 = 3;
+    /// The task noise of a PMP-M run's babbling roll-outs.
+    pub const BABBLING: u64 = 4;
 }
 
 /// SplitMix64 finaliser: a bijective 64-bit mix.

@@ -22,6 +22,15 @@ struct Cli {
     command: Command,
 }
 
+/// The model a balancing PMP plans with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum ModelChoice {
+    /// The robot's known equations of motion.
+    Analytic,
+    /// PMP-M: a model each learning run learns by locally weighted regression.
+    Lwr,
+}
+
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Learn a primitive's parameters with CMA-ES in independent runs (learning curves,
@@ -165,6 +174,11 @@ struct TrainArgs {
     /// Balance: fix the first via-point's velocities at 0 instead of learning them.
     #[arg(long)]
     fix_via_velocities: bool,
+    /// Balance PMP: the model the planner plans with; `lwr` is PMP-M, each run learning
+    /// its own by locally weighted regression (a config's `[model_learning]` sets its
+    /// details) [default: analytic].
+    #[arg(long, value_enum, value_name = "MODEL")]
+    model: Option<ModelChoice>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_negative_numbers = true)]
     ankle_range: Option<f64>,
@@ -314,6 +328,13 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     }
     if a.fix_via_velocities {
         s.via_velocities = false;
+    }
+    match a.model {
+        Some(ModelChoice::Lwr) if s.model_learning.is_none() => {
+            s.model_learning = Some(Default::default());
+        }
+        Some(ModelChoice::Analytic) => s.model_learning = None,
+        _ => {}
     }
     if a.rollouts_per_eval.is_some() {
         s.rollouts_per_eval = a.rollouts_per_eval;

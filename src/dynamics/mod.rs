@@ -8,6 +8,7 @@
 
 pub mod dual;
 mod four_link;
+pub mod lwr;
 mod point_mass;
 
 pub use four_link::{FourLink, Link};

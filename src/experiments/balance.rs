@@ -616,6 +616,7 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
     let r = BalanceRollout {
         states: plan.mean.clone(),
         controls: plan.controls.clone(),
+        commands: plan.controls.clone(),
         fallen: false,
         t_s: plan.mean.len(),
         cost: task.cost(&plan.mean, &plan.controls, plan.mean.len()),

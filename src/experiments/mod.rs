@@ -5,6 +5,7 @@
 pub mod balance;
 pub mod evaluate;
 pub mod generalize;
+pub mod model;
 pub mod objective;
 pub use registry::{Learner, learner, policy_space};
 pub mod optimal;

@@ -7,10 +7,19 @@ use crate::planner::PlanError;
 use crate::primitives::{Primitive, RunMemory};
 use crate::rng::Rng;
 use crate::search::ParamSpace;
-use crate::tasks::Task;
+use crate::tasks::{Rollout, Task};
 
-/// One learning run's evaluator: parameters and noise streams in, the episode's cost out.
-pub type RunEvaluator<'a> = Box<dyn FnMut(&[f64], &dyn Fn(usize) -> Rng) -> f64 + 'a>;
+/// One learning run: what the primitive carries from episode to episode (a warm start,
+/// a learned model), its episodes, and the judgement of its result with what it learned.
+pub trait LearningRun {
+    /// The episode of `theta`: its cost; roll-out `i` draws its noise from `noise(i)`.
+    fn episode(&mut self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
+    /// [`Objective::assess`] with what the run has learned (PMP-M: its model).
+    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment;
+    /// What the run learned besides its parameters, as a CSV table (PMP-M: the model's
+    /// data), to be saved beside its policy.
+    fn learned(&self) -> Option<crate::primitives::Table>;
+}
 
 /// What episode-based policy search optimises.
 pub trait Objective: Sync {
@@ -25,11 +34,9 @@ pub trait Objective: Sync {
     /// The mean extrinsic cost of `theta` over the roll-outs of one episode; roll-out `i`
     /// draws its noise from `noise(i)`. A failed plan gets the task's failure cost.
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
-    /// The evaluator of one learning run: [`Objective::evaluate`] with what the primitive
-    /// keeps between the run's episodes (see [`Primitive::controller_in_run`]).
-    fn run_evaluator(&self) -> RunEvaluator<'_> {
-        Box::new(move |theta, noise| self.evaluate(theta, noise))
-    }
+    /// One learning run: [`Objective::evaluate`] with what the primitive keeps between
+    /// the run's episodes (see [`Primitive::controller_in_run`]).
+    fn learning_run(&self) -> Box<dyn LearningRun + '_>;
     /// A policy judged apart from learning: `rollouts` roll-outs on the evaluation noise
     /// streams of `seed` (the streams `pmp evaluate` uses).
     fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment;
@@ -91,19 +98,97 @@ where
     P: Primitive<T, NX, NU>,
 {
     /// The mean cost of one episode's roll-outs of `controller` (the failure cost when
-    /// there is none).
+    /// there is none), each roll-out shown to `seen`.
     fn episode(
         &self,
         controller: Result<Box<dyn Controller<NX, NU>>, PlanError>,
         noise: &dyn Fn(usize) -> Rng,
+        mut seen: impl FnMut(&Rollout<NX, NU>),
     ) -> f64 {
         let Ok(controller) = controller else {
             return self.task.failure_cost();
         };
         let total: f64 = (0..self.rollouts)
-            .map(|i| self.task.rollout(&*controller, &mut noise(i)).cost.total())
+            .map(|i| {
+                let r = self.task.rollout(&*controller, &mut noise(i));
+                seen(&r);
+                r.cost.total()
+            })
             .sum();
         total / self.rollouts as f64
+    }
+
+    /// The assessment of `controller` (see [`Objective::assess`]).
+    fn assess_controller(
+        &self,
+        controller: Result<Box<dyn Controller<NX, NU>>, PlanError>,
+        rollouts: usize,
+        seed: u64,
+    ) -> Assessment {
+        let Ok(controller) = controller else {
+            return Assessment {
+                cost_mean: self.task.failure_cost(),
+                cost_std: 0.0,
+                falls: rollouts,
+                rollouts,
+                source: "search mean".into(),
+            };
+        };
+        let r = super::rollouts::CostSummary::of(&super::rollouts::rollouts(
+            &self.task,
+            &*controller,
+            rollouts,
+            seed,
+            &[],
+        ));
+        Assessment {
+            cost_mean: r.cost_mean,
+            cost_std: r.cost_std,
+            falls: r.fallen,
+            rollouts,
+            source: "search mean".into(),
+        }
+    }
+}
+
+/// A learning run of an [`Episodic`] objective.
+struct EpisodicRun<'a, T, P, const NX: usize, const NU: usize> {
+    objective: &'a Episodic<T, P, NX, NU>,
+    memory: RunMemory,
+}
+
+impl<T, P, const NX: usize, const NU: usize> LearningRun for EpisodicRun<'_, T, P, NX, NU>
+where
+    T: Task<NX, NU>,
+    P: Primitive<T, NX, NU>,
+{
+    fn episode(&mut self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64 {
+        let o = self.objective;
+        let controller = o
+            .primitive
+            .controller_in_run(theta, &o.task, &mut self.memory);
+        let mut seen = Vec::new();
+        let cost = o.episode(controller, noise, |r| {
+            if o.primitive.learns_from_rollouts() {
+                seen.push(r.clone());
+            }
+        });
+        if !seen.is_empty() {
+            o.primitive.observe_in_run(&o.task, &seen, &mut self.memory);
+        }
+        cost
+    }
+
+    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment {
+        let o = self.objective;
+        let controller = o
+            .primitive
+            .controller_after_run(theta, &o.task, &self.memory);
+        o.assess_controller(controller, rollouts, seed)
+    }
+
+    fn learned(&self) -> Option<crate::primitives::Table> {
+        self.objective.primitive.learned_in_run(&self.memory)
     }
 }
 
@@ -129,42 +214,17 @@ where
     }
 
     fn evaluate(&self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64 {
-        self.episode(self.primitive.controller(theta, &self.task), noise)
+        self.episode(self.primitive.controller(theta, &self.task), noise, |_| {})
     }
 
-    fn run_evaluator(&self) -> RunEvaluator<'_> {
-        let mut memory: RunMemory = None;
-        Box::new(move |theta, noise| {
-            let controller = self
-                .primitive
-                .controller_in_run(theta, &self.task, &mut memory);
-            self.episode(controller, noise)
+    fn learning_run(&self) -> Box<dyn LearningRun + '_> {
+        Box::new(EpisodicRun {
+            objective: self,
+            memory: None,
         })
     }
 
     fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment {
-        let Ok(controller) = self.primitive.controller(theta, &self.task) else {
-            return Assessment {
-                cost_mean: self.task.failure_cost(),
-                cost_std: 0.0,
-                falls: rollouts,
-                rollouts,
-                source: "search mean".into(),
-            };
-        };
-        let r = super::rollouts::CostSummary::of(&super::rollouts::rollouts(
-            &self.task,
-            &*controller,
-            rollouts,
-            seed,
-            &[],
-        ));
-        Assessment {
-            cost_mean: r.cost_mean,
-            cost_std: r.cost_std,
-            falls: r.fallen,
-            rollouts,
-            source: "search mean".into(),
-        }
+        self.assess_controller(self.primitive.controller(theta, &self.task), rollouts, seed)
     }
 }

@@ -69,6 +69,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
             ),
             ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("--model lwr", s.model_learning.is_some()),
         ],
         TaskKind::Balance => vec![],
     }
@@ -87,6 +88,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--kappa", s.kappa != 0.0),
             ("--fix-via-velocities", !s.via_velocities),
             ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("--model lwr", s.model_learning.is_some()),
         ],
     }
 }
@@ -100,6 +102,7 @@ pub fn paper_key(s: &TrainSettings) -> Option<String> {
         || s.via_velocities != d.via_velocities
         || s.joint_limit_stiffness != d.joint_limit_stiffness
         || s.ankle_range != d.ankle_range
+        || s.model_learning.is_some()
     {
         return None;
     }
@@ -185,6 +188,7 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
                     if let Some(n) = s.planner_sweeps {
                         p.aico.max_sweeps = n;
                     }
+                    p.model_learning = s.model_learning.clone();
                     Learner {
                         objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
                         steps: None,

@@ -45,6 +45,11 @@ pub struct RunResult {
     pub final_mean: Vec<f64>,
     /// Episodes until the best cost came within 1 % of the optimum.
     pub episodes_to_1pct: Option<usize>,
+    /// Balance (CMA-ES): the learned policy judged with what the run learned (see
+    /// [`TrainResult::assessed`]).
+    pub assessment: Option<Assessment>,
+    /// What the run learned besides its parameters (PMP-M: its model's data).
+    pub learned: Option<crate::primitives::Table>,
 }
 
 /// All runs of one `train`.
@@ -138,6 +143,26 @@ fn finish_run(
         best_cost,
         final_mean,
         episodes_to_1pct: episodes_to_1pct.map(|p| p + 1),
+        assessment: None,
+        learned: None,
+    }
+}
+
+/// A balance run's learned policy: the better, over fresh roll-outs, of CMA-ES's final
+/// mean and its best evaluated point. Measured (10 runs of 1000 episodes, one roll-out per
+/// evaluation): the final mean fell in most roll-outs in 6 runs and the best point in 2 of
+/// those (and 5-43 % in the other 4), so neither alone is the run's result.
+fn choose_learned_policy(r: &mut RunResult, assess: impl Fn(&[f64]) -> Assessment) -> Assessment {
+    let mean = assess(&r.final_mean);
+    let best = assess(&r.best_theta);
+    if best.cost_mean < mean.cost_mean {
+        r.final_mean = r.best_theta.clone();
+        Assessment {
+            source: "best evaluated point".into(),
+            ..best
+        }
+    } else {
+        mean
     }
 }
 
@@ -162,12 +187,12 @@ pub fn run_one(
     let mut rec = CurveRecorder::default();
     let mut bar = Progress(progress);
     let seed = settings.seed;
-    let mut evaluate = obj.run_evaluator();
+    let mut learning = obj.learning_run();
     learn(
         &mut es,
         |episode, z| {
             let theta = space.from_unit(z);
-            evaluate(&theta, &|i| {
+            learning.episode(&theta, &|i| {
                 rng::stream(
                     seed,
                     &[
@@ -183,7 +208,15 @@ pub fn run_one(
         &mut [&mut rec, &mut bar],
     );
     let final_mean = space.from_unit(&es.mean());
-    finish_run(obj, rec, final_mean, |z| space.from_unit(z))
+    let mut result = finish_run(obj, rec, final_mean, |z| space.from_unit(z));
+    if registry::assesses_learned_policies(settings.task) {
+        let a = choose_learned_policy(&mut result, |theta| {
+            learning.assess(theta, ASSESS_ROLLOUTS, settings.seed)
+        });
+        result.assessment = Some(a);
+    }
+    result.learned = learning.learned();
+    result
 }
 
 /// Runs every learning run (in parallel over `threads`), with a progress bar.
@@ -233,25 +266,15 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         .into_iter()
         .map(|r| r.expect("every run finished"))
         .collect();
-    // Balance: a run's learned policy is the better, over fresh roll-outs, of CMA-ES's
-    // final mean and its best evaluated point. Measured (10 runs of 1000 episodes, one
-    // roll-out per evaluation): the final mean fell in most roll-outs in 6 runs and the
-    // best point in 2 of those (and 5-43 % in the other 4), so neither alone is the run's result.
+    // Balance: each run's learned policy (CMA-ES runs choose theirs with what they
+    // learned, inside the run).
     let assessed = registry::assesses_learned_policies(settings.task).then(|| {
-        let b = obj;
         runs.iter_mut()
-            .map(|r| {
-                let mean = b.assess(&r.final_mean, ASSESS_ROLLOUTS, settings.seed);
-                let best = b.assess(&r.best_theta, ASSESS_ROLLOUTS, settings.seed);
-                if best.cost_mean < mean.cost_mean {
-                    r.final_mean = r.best_theta.clone();
-                    Assessment {
-                        source: "best evaluated point".into(),
-                        ..best
-                    }
-                } else {
-                    mean
-                }
+            .map(|r| match r.assessment.clone() {
+                Some(a) => a,
+                None => choose_learned_policy(r, |theta| {
+                    obj.assess(theta, ASSESS_ROLLOUTS, settings.seed)
+                }),
             })
             .collect()
     });
@@ -519,6 +542,17 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
                 p,
             ),
         )?;
+    }
+    // What the runs learned besides their policies (PMP-M: each run's model, its data).
+    for (r, run) in result.runs.iter().enumerate() {
+        if let Some(t) = &run.learned {
+            let header: Vec<&str> = t.header.iter().map(String::as_str).collect();
+            dir.write_csv(
+                &format!("models/run_{r:02}_{}", t.name),
+                &header,
+                t.rows.iter().map(|row| row.iter().map(|v| num(*v))),
+            )?;
+        }
     }
     let best = &result.runs[summary.best_run];
     dir.write_json(

@@ -3,6 +3,7 @@
 
 use super::registry;
 use super::{MethodKind, TaskKind};
+use crate::primitives::balance_pmp::ModelLearning;
 use crate::search::{CmaSettings, Pi2Settings};
 use crate::tasks::BalanceTask;
 use anyhow::{Result, bail};
@@ -70,6 +71,10 @@ pub struct TrainSettings {
     /// that hits it is used as it stands. The training's own assessment plans with it;
     /// `pmp evaluate` and `generalize` plan with the default.
     pub planner_sweeps: Option<usize>,
+    /// Balance PMP: PMP-M, each run learns its own model of the robot by LWR and plans
+    /// on it (paper section 3.3); `None`: the analytic model. `--model lwr` or a
+    /// `[model_learning]` table.
+    pub model_learning: Option<ModelLearning>,
     /// CMA-ES settings.
     pub cma: CmaSettings,
     /// PI² settings.
@@ -97,6 +102,7 @@ impl Default for TrainSettings {
             kappa: 0.0,
             exploration: None,
             planner_sweeps: None,
+            model_learning: None,
             cma: CmaSettings::default(),
             pi2: Pi2Settings::default(),
             out: None,
@@ -193,6 +199,15 @@ impl TrainSettings {
             && !(1..=10_000).contains(&n)
         {
             bail!("planner_sweeps must be in 1..=10000, not {n}");
+        }
+        if let Some(m) = &self.model_learning {
+            m.lwr.validate().map_err(anyhow::Error::msg)?;
+            if m.babbling_rollouts > 10_000 {
+                bail!(
+                    "model_learning babbling_rollouts must be at most 10000, not {}",
+                    m.babbling_rollouts
+                );
+            }
         }
         if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
             bail!("--kappa must be a finite number >= 0, not {}", self.kappa);

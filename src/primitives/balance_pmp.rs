@@ -6,14 +6,16 @@
 //! valid joint ranges, its velocities by ±5 rad/s (our choice: the push gives at most about
 //! 2 rad/s); r and h are log10 precisions with the bounds of Table A5.
 
-use super::{Primitive, RunMemory};
-use crate::dynamics::Controller;
+use super::{Primitive, RunMemory, Table};
+use crate::dynamics::lwr::{LearnedRobot, LwrSettings, RobotLwr};
+use crate::dynamics::{Controller, Dynamics};
 use crate::planner::aico::Aico;
 use crate::planner::{
     self, AicoSettings, ControlLimited, Phase, Plan, PlanError, StateLimited, ViaPointCost,
 };
 use crate::search::ParamSpace;
 use crate::tasks::balance::{BalanceTask, JOINTS, State, Torques};
+use crate::tasks::{Rollout, Task};
 use nalgebra::{SVector, Vector4};
 use serde::{Deserialize, Serialize};
 
@@ -149,6 +151,22 @@ impl BalancePmp {
         self.plan_from(task, kappa, limits, settings, InitialGuess::HeldStart)
     }
 
+    /// [`BalancePmp::plan`] on another model of the robot (a learned one, PMP-M).
+    pub fn plan_on<D: Dynamics<8, 4>>(
+        &self,
+        model: &D,
+        task: &BalanceTask,
+        kappa: f64,
+        limits: TorqueLimits,
+        settings: &AicoSettings,
+    ) -> Result<Plan<8, 4>, PlanError> {
+        let (init, controls) = held_start(task);
+        let inner = self.cost(task, kappa);
+        plan_constrained_on(
+            model, task, inner, limits, settings, &init, &controls, false,
+        )
+    }
+
     /// [`BalancePmp::plan`] from a chosen first linearisation trajectory.
     pub fn plan_from(
         &self,
@@ -200,16 +218,35 @@ pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
     warm: bool,
 ) -> Result<Plan<8, 4>, PlanError> {
     let model = task.planning_model();
+    plan_constrained_on(&model, task, inner, limits, settings, init, controls, warm)
+}
+
+/// [`plan_constrained`] on `model` instead of the task's planning model.
+#[allow(clippy::too_many_arguments)]
+pub fn plan_constrained_on<D, C>(
+    model: &D,
+    task: &BalanceTask,
+    inner: C,
+    limits: TorqueLimits,
+    settings: &AicoSettings,
+    init: &[State],
+    controls: &[Torques],
+    warm: bool,
+) -> Result<Plan<8, 4>, PlanError>
+where
+    D: Dynamics<8, 4>,
+    C: crate::planner::StageCost<8, 4> + Clone,
+{
     let TorqueLimits::Hard = limits else {
         let cost = constrained(task, inner, limits);
-        return Aico::new(task.horizon, settings.clone())?.solve(&model, &cost, init, controls);
+        return Aico::new(task.horizon, settings.clone())?.solve(model, &cost, init, controls);
     };
     let l = Torques::from(task.torque_limits);
     let hard = |init: &[State], controls: &[Torques]| {
         let cost = constrained(task, inner.clone(), limits);
         Aico::new(task.horizon, settings.clone())?
             .with_control_bounds(-l, l)?
-            .solve(&model, &cost, init, controls)
+            .solve(model, &cost, init, controls)
     };
     if warm {
         return hard(init, controls);
@@ -225,7 +262,7 @@ pub fn plan_constrained<C: crate::planner::StageCost<8, 4> + Clone>(
             covariance: false,
             ..settings.clone()
         };
-        Aico::new(task.horizon, coarse)?.solve(&model, &cost, init, controls)?
+        Aico::new(task.horizon, coarse)?.solve(model, &cost, init, controls)?
     };
     let mut plan = hard(&soft.mean, &soft.controls)?;
     plan.sweeps += soft.sweeps;
@@ -246,7 +283,7 @@ struct WarmStart {
 /// The balancing PMP as a primitive: AICO with the torque limits on the task's planning model, within-phase state weight `kappa`, and,
 /// with `fixed_via_velocities`, the first via-point's velocities fixed at 0 (29 learned
 /// parameters instead of 33; `shared/spec/balance.md` asks which works better).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct BalancePmpPrimitive {
     /// κ.
     pub kappa: f64,
@@ -259,6 +296,88 @@ pub struct BalancePmpPrimitive {
     /// In a learning run, start each plan from the run's previous plan (off by default:
     /// see [`WARM_SWEEPS`]).
     pub warm_start: bool,
+    /// PMP-M (paper section 3.3): each learning run learns its own model of the robot and
+    /// plans on it; `None` plans on the analytic model.
+    pub model_learning: Option<ModelLearning>,
+    /// A learned model to plan with outside a learning run (`None`: the analytic one).
+    pub model: Option<std::sync::Arc<LearnedRobot>>,
+}
+
+/// How a PMP-M run learns its model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelLearning {
+    /// The regression.
+    pub lwr: LwrSettings,
+    /// Which torques enter the data.
+    pub torques: TorqueSignal,
+    /// Roll-outs of a joint-space PD controller before the first episode, whose data start
+    /// the buffer (0: the first plan is made on the empty model).
+    pub babbling_rollouts: usize,
+}
+
+impl Default for ModelLearning {
+    fn default() -> Self {
+        Self {
+            lwr: LwrSettings::default(),
+            torques: TorqueSignal::Measured,
+            babbling_rollouts: 10,
+        }
+    }
+}
+
+/// Which torque a PMP-M run's data record (README, "PMP-M", has the measurements).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TorqueSignal {
+    /// The torque the joints' torque sensors measure: the command plus the torque noise,
+    /// clipped by the motors (the task's applied torque).
+    Measured,
+    /// The commanded torque only: the commands are a function of the state along the
+    /// controller's trajectories, so the torques' effect is not identifiable from them.
+    Commanded,
+}
+
+/// The joint-space PD controller of the babbling roll-outs, `u = −K_p q − K_d q̇` (the
+/// robot needs no model to run it): `K_p` the torque limit per 0.5 rad, `K_d = K_p / 10` s.
+pub fn babbling_controller(task: &BalanceTask) -> impl Fn(usize, &State) -> Torques + Sync {
+    let kp = Torques::from(task.torque_limits) / 0.5;
+    move |_, x: &State| Torques::from_fn(|i, _| -kp[i] * x[i] - 0.1 * kp[i] * x[4 + i])
+}
+
+/// What a PMP-M run carries between its episodes.
+struct ModelRun {
+    model: LearnedRobot,
+}
+
+impl ModelLearning {
+    /// The model of a new run: empty, or seeded with the babbling roll-outs (their noise
+    /// from the task's own stream family `seed`).
+    fn start(&self, task: &BalanceTask) -> Result<LearnedRobot, PlanError> {
+        let lwr = RobotLwr::new(self.lwr.clone()).map_err(PlanError::BadProblem)?;
+        let mut model = LearnedRobot::new(lwr, task.dt);
+        let pd = babbling_controller(task);
+        let data: Vec<_> = (0..self.babbling_rollouts)
+            .map(|i| {
+                task.rollout(
+                    &pd,
+                    &mut crate::rng::stream(0, &[crate::rng::purpose::BABBLING, i as u64]),
+                )
+            })
+            .collect();
+        self.learn(&mut model, &data);
+        Ok(model)
+    }
+
+    fn learn(&self, model: &mut LearnedRobot, rollouts: &[Rollout<8, 4>]) {
+        model.learn(rollouts.iter().map(|r| {
+            let torques = match self.torques {
+                TorqueSignal::Measured => &r.controls,
+                TorqueSignal::Commanded => &r.commands,
+            };
+            (r.states.as_slice(), torques.as_slice())
+        }));
+    }
 }
 
 impl BalancePmpPrimitive {
@@ -285,6 +404,8 @@ impl BalancePmpPrimitive {
             aico: Self::planner_settings(),
             fixed_via_velocities: false,
             warm_start: false,
+            model_learning: None,
+            model: None,
         }
     }
 
@@ -296,6 +417,9 @@ impl BalancePmpPrimitive {
         task: &BalanceTask,
         warm: Option<&WarmStart>,
     ) -> Result<Plan<8, 4>, PlanError> {
+        if let Some(model) = &self.model {
+            return self.plan_on_learned(theta, task, model);
+        }
         let pmp = BalancePmp {
             theta: theta.to_vec(),
         };
@@ -325,8 +449,31 @@ impl BalancePmpPrimitive {
         pmp.plan(task, self.kappa, self.torque_limits, &settings)
     }
 
+    /// The plan of `theta` on a learned model (no covariances).
+    fn plan_on_learned(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        model: &LearnedRobot,
+    ) -> Result<Plan<8, 4>, PlanError> {
+        let settings = AicoSettings {
+            covariance: false,
+            ..self.aico.clone()
+        };
+        BalancePmp {
+            theta: theta.to_vec(),
+        }
+        .plan_on(model, task, self.kappa, self.torque_limits, &settings)
+    }
+
     /// The plan of parameters `theta` on `task`.
     pub fn plan(&self, theta: &[f64], task: &BalanceTask) -> Result<Plan<8, 4>, PlanError> {
+        if let Some(model) = &self.model {
+            return BalancePmp {
+                theta: theta.to_vec(),
+            }
+            .plan_on(&**model, task, self.kappa, self.torque_limits, &self.aico);
+        }
         BalancePmp {
             theta: theta.to_vec(),
         }
@@ -372,6 +519,20 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         task: &BalanceTask,
         memory: &mut RunMemory,
     ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
+        if let Some(learning) = &self.model_learning {
+            if memory.is_none() {
+                *memory = Some(Box::new(ModelRun {
+                    model: learning.start(task)?,
+                }));
+            }
+            let run = memory
+                .as_ref()
+                .and_then(|m| m.downcast_ref::<ModelRun>())
+                .expect("a PMP-M run's memory");
+            return Ok(Box::new(
+                self.plan_on_learned(theta, task, &run.model)?.controller,
+            ));
+        }
         if !self.warm_start {
             return self.controller(theta, task);
         }
@@ -382,6 +543,76 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
             controls: plan.controls,
         }));
         Ok(Box::new(plan.controller))
+    }
+
+    fn learns_from_rollouts(&self) -> bool {
+        self.model_learning.is_some()
+    }
+
+    fn observe_in_run(
+        &self,
+        _task: &BalanceTask,
+        rollouts: &[Rollout<8, 4>],
+        memory: &mut RunMemory,
+    ) {
+        let (Some(learning), Some(run)) = (
+            &self.model_learning,
+            memory.as_mut().and_then(|m| m.downcast_mut::<ModelRun>()),
+        ) else {
+            return;
+        };
+        learning.learn(&mut run.model, rollouts);
+    }
+
+    fn controller_after_run(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        memory: &RunMemory,
+    ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
+        match memory.as_ref().and_then(|m| m.downcast_ref::<ModelRun>()) {
+            Some(run) => Ok(Box::new(
+                self.plan_on_learned(theta, task, &run.model)?.controller,
+            )),
+            None => self.controller(theta, task),
+        }
+    }
+
+    fn learned_in_run(&self, memory: &RunMemory) -> Option<Table> {
+        let run = memory.as_ref()?.downcast_ref::<ModelRun>()?;
+        Some(model_table(&run.model))
+    }
+}
+
+/// A learned model's data as a table (`x`, `u`, `q̈` per point, oldest first).
+pub fn model_table(model: &LearnedRobot) -> Table {
+    let mut header: Vec<String> = Vec::new();
+    for j in JOINTS {
+        header.push(j.to_string());
+    }
+    for j in JOINTS {
+        header.push(format!("{j}_vel"));
+    }
+    for j in JOINTS {
+        header.push(format!("{j}_torque"));
+    }
+    for j in JOINTS {
+        header.push(format!("{j}_acc"));
+    }
+    Table {
+        name: "model.csv".into(),
+        header,
+        rows: model
+            .lwr
+            .samples()
+            .map(|s| {
+                s.x.iter()
+                    .chain(s.u.iter())
+                    .chain(s.accel.iter())
+                    .copied()
+                    .collect()
+            })
+            .collect(),
     }
 }
 

@@ -26,7 +26,7 @@ use crate::dynamics::Controller;
 use crate::planner::{AicoSettings, LinearFeedback, PlanError};
 use crate::rng::Rng;
 use crate::search::{ParamSpace, StepObjective};
-use crate::tasks::{Task, ViaPointTask};
+use crate::tasks::{Rollout, Task, ViaPointTask};
 
 /// A movement primitive on task `T` (states `NX`, controls `NU`): its parameter box, its
 /// parameters before learning, and parameters to controller for one task instance (the
@@ -52,6 +52,42 @@ pub trait Primitive<T: Task<NX, NU>, const NX: usize, const NU: usize>: Sync {
         let _ = memory;
         self.controller(theta, task)
     }
+    /// True when the primitive learns from its run's roll-outs ([`Primitive::observe_in_run`]).
+    fn learns_from_rollouts(&self) -> bool {
+        false
+    }
+    /// Takes in one episode's executed roll-outs (PMP-M: the model's data); the default
+    /// ignores them.
+    fn observe_in_run(&self, task: &T, rollouts: &[Rollout<NX, NU>], memory: &mut RunMemory) {
+        let _ = (task, rollouts, memory);
+    }
+    /// The controller of `theta` with what the run learned (PMP-M: planned on its model),
+    /// for judging a run's result; the default is [`Primitive::controller`].
+    fn controller_after_run(
+        &self,
+        theta: &[f64],
+        task: &T,
+        memory: &RunMemory,
+    ) -> Result<Box<dyn Controller<NX, NU>>, PlanError> {
+        let _ = memory;
+        self.controller(theta, task)
+    }
+    /// What the run learned besides its parameters, as a table to save beside its policy.
+    fn learned_in_run(&self, memory: &RunMemory) -> Option<Table> {
+        let _ = memory;
+        None
+    }
+}
+
+/// A table to write as CSV: its header and rows.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Table {
+    /// The file's name, without folder.
+    pub name: String,
+    /// The column names.
+    pub header: Vec<String>,
+    /// The rows.
+    pub rows: Vec<Vec<f64>>,
 }
 
 /// What a learning run carries from one episode to the next, the primitive's own.

@@ -250,6 +250,7 @@ impl Task<8, 4> for BalanceTask {
         let mut x = self.start_state();
         let mut states = Vec::with_capacity(self.horizon);
         let mut controls = Vec::with_capacity(self.horizon - 1);
+        let mut commands = Vec::with_capacity(self.horizon - 1);
         states.push(x);
         let mut fallen = self.fallen(&x);
         for k in 0..self.horizon - 1 {
@@ -257,9 +258,11 @@ impl Task<8, 4> for BalanceTask {
                 break;
             }
             let noise = Torques::from_fn(|_, _| self.noise * rng.normal());
-            let u = self.clip(&(controller.control(k, &x) + noise));
+            let command = controller.control(k, &x);
+            let u = self.clip(&(command + noise));
             let next = plant.step(&x, &u);
             controls.push(u);
+            commands.push(command);
             if self.fallen(&next) || !next.iter().all(|v| v.is_finite()) {
                 fallen = true;
                 break;
@@ -272,6 +275,7 @@ impl Task<8, 4> for BalanceTask {
         Rollout {
             states,
             controls,
+            commands,
             fallen,
             t_s,
             cost,

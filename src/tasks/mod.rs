@@ -39,6 +39,9 @@ pub struct Rollout<const NX: usize, const NU: usize> {
     pub states: Vec<SVector<f64, NX>>,
     /// The applied controls (command plus noise, after the plant's limits).
     pub controls: Vec<SVector<f64, NU>>,
+    /// The commanded controls, what the controller asked for (what a robot knows of the
+    /// torques it applied: the noise is not observed).
+    pub commands: Vec<SVector<f64, NU>>,
     /// Whether the roll-out ended early in failure (the robot fell).
     pub fallen: bool,
     /// The last time index (1-based) at which it had not failed: T for a whole roll-out.

@@ -189,18 +189,22 @@ impl Task<2, 1> for ViaPointTask {
         let plant = self.plant();
         let mut states = Vec::with_capacity(self.horizon);
         let mut controls = Vec::with_capacity(self.horizon - 1);
+        let mut commands = Vec::with_capacity(self.horizon - 1);
         let mut x = self.start_state();
         states.push(x);
         for k in 0..self.horizon - 1 {
-            let u = controller.control(k, &x) + Vector1::new(self.noise * rng.normal());
+            let command = controller.control(k, &x);
+            let u = command + Vector1::new(self.noise * rng.normal());
             x = plant.step(&x, &u);
             controls.push(u);
+            commands.push(command);
             states.push(x);
         }
         let cost = self.cost(&states, &controls);
         Rollout {
             states,
             controls,
+            commands,
             fallen: false,
             t_s: self.horizon,
             cost,

@@ -1,0 +1,679 @@
+//! A learned model of a second-order plant: locally weighted regression of its
+//! accelerations (paper section 3.3; Atkeson, Moore and Schaal 1997, chapter 4;
+//! `shared/spec/algorithms.md`).
+//!
+//! - The data are one point per executed control step, `([x_t, u_t], q̈_t)`, in a
+//!   first-in-first-out buffer ([`Lwr::capacity`], 10^5 in the paper). Of `ẋ_t = [q̇_t;
+//!   q̈_t]` the velocities are the measured state's own; the accelerations are what a
+//!   robot measures with its encoders: `(q̇_{t+1} − q̇_t) / Δt`, the mean acceleration over
+//!   the step during which the command `u_t` was held. `u_t` is the commanded torque (the
+//!   torque noise is not observable).
+//! - A query at `x` weighs the data by a Gaussian kernel on the state alone,
+//!   `w_i = exp(−½ Σ_j ((x_ij − x_j) / h_j)²)` (bandwidths 0.25 for angles, 0.5 for
+//!   velocities; controls out of the distance, the paper's `h_u = 0`), and fits
+//!   `q̈ ≈ c + A (x' − x) + B (u' − u)` by weighted least squares with a small ridge on the
+//!   slopes: `c` is the prediction, `A` and `B` the Jacobians the planner linearises with.
+//! - Our choices where the paper is silent (README, "PMP-M", has the measurements): only
+//!   the `neighbours` nearest points (in the kernel's metric) enter a fit, found by a
+//!   [`NeighbourSearch`]; and a guard when a query is far from the data: while the kernel
+//!   weight of those points is below `min_support`, the bandwidths double (at most
+//!   [`MAX_WIDENINGS`] times), so that a fit always rests on data; with no data at all the
+//!   model predicts no acceleration and no response.
+
+use super::{Dynamics, Linearisation};
+use nalgebra::{SMatrix, SVector};
+use serde::{Deserialize, Serialize};
+
+/// How often the guard may double the bandwidths.
+pub const MAX_WIDENINGS: usize = 4;
+
+/// The settings of the regression.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LwrSettings {
+    /// The kernel's bandwidth on joint angles (rad).
+    pub bandwidth_angle: f64,
+    /// The kernel's bandwidth on joint velocities (rad/s).
+    pub bandwidth_velocity: f64,
+    /// The ridge on the slopes, in units of one point's kernel weight; the slopes are
+    /// scaled by the bandwidths and by `control_scale` before it is applied.
+    pub ridge: f64,
+    /// The scale of a control (N m) for the ridge.
+    pub control_scale: f64,
+    /// The points a fit uses at most: the nearest in the kernel's metric.
+    pub neighbours: usize,
+    /// The kernel weight below which the bandwidths widen.
+    pub min_support: f64,
+    /// The buffer's size (the oldest point leaves first).
+    pub capacity: usize,
+    /// How the nearest points are found.
+    pub search: SearchKind,
+}
+
+impl Default for LwrSettings {
+    fn default() -> Self {
+        Self {
+            bandwidth_angle: 0.25,
+            bandwidth_velocity: 0.5,
+            ridge: 1e-3,
+            control_scale: 100.0,
+            neighbours: 256,
+            min_support: 26.0,
+            capacity: 100_000,
+            search: SearchKind::KdTree,
+        }
+    }
+}
+
+impl LwrSettings {
+    /// Checks the settings, naming the first that is off.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [
+            ("bandwidth_angle", self.bandwidth_angle),
+            ("bandwidth_velocity", self.bandwidth_velocity),
+            ("control_scale", self.control_scale),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("lwr {name} must be positive and finite, got {v}"));
+            }
+        }
+        if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
+            return Err(format!("lwr ridge must be >= 0, got {}", self.ridge));
+        }
+        if !(self.min_support >= 0.0 && self.min_support.is_finite()) {
+            return Err(format!(
+                "lwr min_support must be >= 0, got {}",
+                self.min_support
+            ));
+        }
+        if !(1..=1_000_000).contains(&self.neighbours) {
+            return Err(format!(
+                "lwr neighbours must be in 1..=1000000, got {}",
+                self.neighbours
+            ));
+        }
+        if !(1..=10_000_000).contains(&self.capacity) {
+            return Err(format!(
+                "lwr capacity must be in 1..=10000000, got {}",
+                self.capacity
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Which [`NeighbourSearch`] a model uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SearchKind {
+    /// Every point's distance ([`Exhaustive`]).
+    Exhaustive,
+    /// A k-d tree ([`KdTree`], the `kiddo` crate).
+    KdTree,
+}
+
+/// The nearest points of a fixed set to a query, in the kernel's scaled coordinates.
+pub trait NeighbourSearch<const K: usize>: Send + Sync {
+    /// Indexes `points` (called whenever the data change).
+    fn rebuild(&mut self, points: &[[f64; K]]);
+    /// Writes to `out` the up to `k` points of `points` nearest to `q` as `(index,
+    /// squared distance)`, sorted by index (ties in distance go to the lower index).
+    fn nearest(&self, points: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>);
+}
+
+fn squared_distance<const K: usize>(a: &[f64; K], b: &[f64; K]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// The exhaustive search: every point's distance, then a selection of the nearest.
+#[derive(Clone, Debug, Default)]
+pub struct Exhaustive;
+
+impl<const K: usize> NeighbourSearch<K> for Exhaustive {
+    fn rebuild(&mut self, _points: &[[f64; K]]) {}
+
+    fn nearest(&self, points: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>) {
+        out.clear();
+        out.extend(
+            points
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, squared_distance(p, q))),
+        );
+        if out.len() > k {
+            out.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+            out.truncate(k);
+        }
+        out.sort_unstable_by_key(|p| p.0);
+    }
+}
+
+/// A k-d tree over the points (`kiddo`'s immutable tree), rebuilt when the data change.
+#[derive(Default)]
+pub struct KdTree<const K: usize> {
+    tree: Option<kiddo::ImmutableKdTree<f64, K>>,
+}
+
+impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
+    fn rebuild(&mut self, points: &[[f64; K]]) {
+        // Construction fails only on coordinates at `f64::MAX`, which no scaled state is.
+        self.tree = kiddo::ImmutableKdTree::new_from_slice(points).ok();
+    }
+
+    fn nearest(&self, points: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>) {
+        out.clear();
+        let (Some(tree), Some(n)) = (&self.tree, std::num::NonZero::new(k)) else {
+            return;
+        };
+        out.extend(
+            tree.query(q)
+                .nearest_n::<kiddo::SquaredEuclidean<f64>>(n)
+                .execute()
+                .into_iter()
+                .map(|nb| {
+                    let i = nb.item as usize;
+                    (i, squared_distance(&points[i], q))
+                }),
+        );
+        out.sort_unstable_by_key(|p| p.0);
+    }
+}
+
+/// One fit: the predicted acceleration at `(x, u)` and its slopes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LocalFit<const NQ: usize, const NX: usize, const NU: usize> {
+    /// `q̈` predicted at the query.
+    pub accel: SVector<f64, NQ>,
+    /// `∂q̈/∂x`.
+    pub d_state: SMatrix<f64, NQ, NX>,
+    /// `∂q̈/∂u`.
+    pub d_control: SMatrix<f64, NQ, NU>,
+    /// The kernel weight of the points used (after any widening).
+    pub support: f64,
+    /// How often the guard doubled the bandwidths.
+    pub widenings: usize,
+}
+
+/// One stored transition: the state, the commanded control and the measured
+/// acceleration.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample<const NQ: usize, const NX: usize, const NU: usize> {
+    /// `x_t`.
+    pub x: SVector<f64, NX>,
+    /// `u_t` as commanded.
+    pub u: SVector<f64, NU>,
+    /// `(q̇_{t+1} − q̇_t) / Δt`.
+    pub accel: SVector<f64, NQ>,
+}
+
+/// LWR of the accelerations of a plant with `NQ` joints, state `NX = 2 NQ` (angles, then
+/// velocities), `NU` controls and `P = NX + NU + 1` regressors.
+pub struct Lwr<const NQ: usize, const NX: usize, const NU: usize, const P: usize> {
+    settings: LwrSettings,
+    samples: Vec<Sample<NQ, NX, NU>>,
+    points: Vec<[f64; NX]>,
+    /// Where the next sample goes once the buffer is full.
+    next: usize,
+    inv_h: SVector<f64, NX>,
+    search: Box<dyn NeighbourSearch<NX>>,
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Clone
+    for Lwr<NQ, NX, NU, P>
+{
+    fn clone(&self) -> Self {
+        let mut out = Self::new(self.settings.clone()).expect("valid when first made");
+        out.samples = self.samples.clone();
+        out.points = self.points.clone();
+        out.next = self.next;
+        out.search.rebuild(&out.points);
+        out
+    }
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> std::fmt::Debug
+    for Lwr<NQ, NX, NU, P>
+{
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Lwr")
+            .field("settings", &self.settings)
+            .field("points", &self.samples.len())
+            .finish()
+    }
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, NX, NU, P> {
+    /// An empty model; the dimensions must fit together (`NX = 2 NQ`, `P = NX + NU + 1`).
+    pub fn new(settings: LwrSettings) -> Result<Self, String> {
+        if NX != 2 * NQ || P != NX + NU + 1 {
+            return Err(format!(
+                "LWR dimensions: need NX = 2 NQ and P = NX + NU + 1, got NQ {NQ}, NX {NX}, NU {NU}, P {P}"
+            ));
+        }
+        settings.validate()?;
+        let inv_h = SVector::<f64, NX>::from_fn(|i, _| {
+            1.0 / if i < NQ {
+                settings.bandwidth_angle
+            } else {
+                settings.bandwidth_velocity
+            }
+        });
+        let search: Box<dyn NeighbourSearch<NX>> = match settings.search {
+            SearchKind::Exhaustive => Box::new(Exhaustive),
+            SearchKind::KdTree => Box::new(KdTree::<NX>::default()),
+        };
+        Ok(Self {
+            settings,
+            samples: Vec::new(),
+            points: Vec::new(),
+            next: 0,
+            inv_h,
+            search,
+        })
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &LwrSettings {
+        &self.settings
+    }
+
+    /// The number of stored points.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// True when there is no data.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// The stored samples, oldest first.
+    pub fn samples(&self) -> impl Iterator<Item = &Sample<NQ, NX, NU>> {
+        let (new, old) = self.samples.split_at(self.next.min(self.samples.len()));
+        old.iter().chain(new)
+    }
+
+    fn scaled(&self, x: &SVector<f64, NX>) -> [f64; NX] {
+        std::array::from_fn(|i| x[i] * self.inv_h[i])
+    }
+
+    /// Adds one sample (the oldest leaves a full buffer); call [`Lwr::reindex`] after a
+    /// batch of additions.
+    pub fn push(&mut self, s: Sample<NQ, NX, NU>) {
+        let p = self.scaled(&s.x);
+        if self.samples.len() < self.settings.capacity {
+            self.samples.push(s);
+            self.points.push(p);
+        } else {
+            self.samples[self.next] = s;
+            self.points[self.next] = p;
+            self.next = (self.next + 1) % self.settings.capacity;
+        }
+    }
+
+    /// The transitions of one executed trajectory: `states[t]` and `commands[t]` for
+    /// `t < states.len() − 1`, the acceleration from the velocities of `states[t]` and
+    /// `states[t + 1]` over `dt`.
+    pub fn push_trajectory(
+        &mut self,
+        states: &[SVector<f64, NX>],
+        commands: &[SVector<f64, NU>],
+        dt: f64,
+    ) {
+        for (w, u) in states.windows(2).zip(commands) {
+            let accel = SVector::<f64, NQ>::from_fn(|j, _| (w[1][NQ + j] - w[0][NQ + j]) / dt);
+            if accel.iter().all(|a| a.is_finite()) {
+                self.push(Sample {
+                    x: w[0],
+                    u: *u,
+                    accel,
+                });
+            }
+        }
+    }
+
+    /// Rebuilds the neighbour index after [`Lwr::push`].
+    pub fn reindex(&mut self) {
+        self.search.rebuild(&self.points);
+    }
+
+    /// The fit at `(x, u)`, using `scratch` for the neighbour list.
+    pub fn fit_with(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        scratch: &mut Vec<(usize, f64)>,
+    ) -> LocalFit<NQ, NX, NU> {
+        let empty = LocalFit {
+            accel: SVector::zeros(),
+            d_state: SMatrix::zeros(),
+            d_control: SMatrix::zeros(),
+            support: 0.0,
+            widenings: 0,
+        };
+        if self.samples.is_empty() {
+            return empty;
+        }
+        let q = self.scaled(x);
+        self.search
+            .nearest(&self.points, &q, self.settings.neighbours, scratch);
+        // The guard: widen until the chosen points carry enough kernel weight.
+        let mut widenings = 0;
+        let mut scale = 1.0;
+        let mut support: f64 = scratch.iter().map(|p| (-0.5 * p.1).exp()).sum();
+        while support < self.settings.min_support && widenings < MAX_WIDENINGS {
+            widenings += 1;
+            scale *= 0.25;
+            support = scratch.iter().map(|p| (-0.5 * p.1 * scale).exp()).sum();
+        }
+        if support.is_nan() || support <= 0.0 {
+            // Everything beyond the widest kernel: the nearest points alike.
+            scale = 0.0;
+            support = scratch.len() as f64;
+        }
+        let su = 1.0 / self.settings.control_scale;
+        let mut g = SMatrix::<f64, P, P>::zeros();
+        let mut b = SMatrix::<f64, P, NQ>::zeros();
+        let mut phi = SVector::<f64, P>::zeros();
+        for &(i, d2) in scratch.iter() {
+            let w = (-0.5 * d2 * scale).exp();
+            if w == 0.0 {
+                continue;
+            }
+            let s = &self.samples[i];
+            for j in 0..NX {
+                phi[j] = (s.x[j] - x[j]) * self.inv_h[j];
+            }
+            for j in 0..NU {
+                phi[NX + j] = (s.u[j] - u[j]) * su;
+            }
+            phi[P - 1] = 1.0;
+            g.syger(w, &phi, &phi, 1.0);
+            b.ger(w, &phi, &s.accel, 1.0);
+        }
+        for j in 0..P - 1 {
+            g[(j, j)] += self.settings.ridge.max(1e-12 * support);
+        }
+        g.fill_upper_triangle_with_lower_triangle();
+        let Some(chol) = nalgebra::Cholesky::new(g) else {
+            return LocalFit { support, ..empty };
+        };
+        let beta = chol.solve(&b);
+        LocalFit {
+            accel: SVector::from_fn(|r, _| beta[(P - 1, r)]),
+            d_state: SMatrix::from_fn(|r, c| beta[(c, r)] * self.inv_h[c]),
+            d_control: SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su),
+            support,
+            widenings,
+        }
+    }
+
+    /// The fit at `(x, u)`.
+    pub fn fit(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> LocalFit<NQ, NX, NU> {
+        self.fit_with(x, u, &mut Vec::with_capacity(self.settings.neighbours))
+    }
+}
+
+/// The learned plant as a discrete model: each step integrates the fitted acceleration
+/// held over the step, `q' = q + Δt q̇ + ½Δt² q̈`, `q̇' = q̇ + Δt q̈` (exact for the data's
+/// mean acceleration over a step), and linearises with the fit's slopes.
+///
+/// The kernel ignores the controls, so a fit at `x` serves every `u` (`q̈(u') = q̈(u) +
+/// B (u' − u)`): fits are kept by state, and the planner's linearisation at the
+/// trajectory its line search just rolled out costs no new fit.
+#[derive(Clone, Debug)]
+pub struct LearnedDynamics<const NQ: usize, const NX: usize, const NU: usize, const P: usize> {
+    /// The regression.
+    pub lwr: Lwr<NQ, NX, NU, P>,
+    /// The control step Δt (s).
+    pub dt: f64,
+    cache: FitCache<NQ, NX, NU>,
+}
+
+/// Fits by the bits of their state, with the control they were made at.
+type FitMap<const NQ: usize, const NX: usize, const NU: usize> =
+    std::collections::HashMap<[u64; NX], (SVector<f64, NU>, LocalFit<NQ, NX, NU>)>;
+
+/// The fits of one model; a copy starts empty.
+#[derive(Default)]
+struct FitCache<const NQ: usize, const NX: usize, const NU: usize>(
+    std::sync::Mutex<FitMap<NQ, NX, NU>>,
+);
+
+impl<const NQ: usize, const NX: usize, const NU: usize> Clone for FitCache<NQ, NX, NU> {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize> std::fmt::Debug for FitCache<NQ, NX, NU> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("FitCache")
+    }
+}
+
+/// The fits a model keeps at most (then it forgets them all).
+const CACHE_LIMIT: usize = 1 << 15;
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize>
+    LearnedDynamics<NQ, NX, NU, P>
+{
+    /// The model of `lwr` at control step `dt`.
+    pub fn new(lwr: Lwr<NQ, NX, NU, P>, dt: f64) -> Self {
+        Self {
+            lwr,
+            dt,
+            cache: FitCache::default(),
+        }
+    }
+
+    /// Adds executed trajectories (see [`Lwr::push_trajectory`]) and re-indexes.
+    pub fn learn<'a>(
+        &mut self,
+        trajectories: impl IntoIterator<Item = (&'a [SVector<f64, NX>], &'a [SVector<f64, NU>])>,
+    ) {
+        for (states, controls) in trajectories {
+            self.lwr.push_trajectory(states, controls, self.dt);
+        }
+        self.lwr.reindex();
+        self.cache
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .clear();
+    }
+
+    /// The fit at `(x, u)`, from the cache when `x` was fitted before.
+    pub fn fit(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> LocalFit<NQ, NX, NU> {
+        let key: [u64; NX] = std::array::from_fn(|i| x[i].to_bits());
+        let shift = |(u0, fit): &(SVector<f64, NU>, LocalFit<NQ, NX, NU>)| LocalFit {
+            accel: fit.accel + fit.d_control * (u - u0),
+            ..*fit
+        };
+        if let Some(hit) = self
+            .cache
+            .0
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get(&key)
+        {
+            return shift(hit);
+        }
+        let fit = SCRATCH.with_borrow_mut(|s| self.lwr.fit_with(x, u, s));
+        let mut map = self.cache.0.lock().unwrap_or_else(|e| e.into_inner());
+        if map.len() >= CACHE_LIMIT {
+            map.clear();
+        }
+        map.insert(key, (*u, fit));
+        fit
+    }
+
+    fn advance(&self, x: &SVector<f64, NX>, a: &SVector<f64, NQ>) -> SVector<f64, NX> {
+        let dt = self.dt;
+        SVector::from_fn(|i, _| {
+            if i < NQ {
+                x[i] + dt * x[NQ + i] + 0.5 * dt * dt * a[i]
+            } else {
+                x[i] + dt * a[i - NQ]
+            }
+        })
+    }
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Vec<(usize, f64)>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Dynamics<NX, NU>
+    for LearnedDynamics<NQ, NX, NU, P>
+{
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        self.advance(x, &self.fit(x, u).accel)
+    }
+
+    fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU> {
+        let fit = self.fit(x, u);
+        let dt = self.dt;
+        let mut a_mat = SMatrix::<f64, NX, NX>::identity();
+        let mut b_mat = SMatrix::<f64, NX, NU>::zeros();
+        for i in 0..NQ {
+            a_mat[(i, NQ + i)] += dt;
+            for c in 0..NX {
+                a_mat[(i, c)] += 0.5 * dt * dt * fit.d_state[(i, c)];
+                a_mat[(NQ + i, c)] += dt * fit.d_state[(i, c)];
+            }
+            for c in 0..NU {
+                b_mat[(i, c)] = 0.5 * dt * dt * fit.d_control[(i, c)];
+                b_mat[(NQ + i, c)] = dt * fit.d_control[(i, c)];
+            }
+        }
+        Linearisation {
+            a_mat,
+            b_mat,
+            next: self.advance(x, &fit.accel),
+        }
+    }
+}
+
+/// LWR for the four-link robot: 4 joints, 8 states, 4 torques.
+pub type RobotLwr = Lwr<4, 8, 4, 13>;
+/// The four-link robot's learned model.
+pub type LearnedRobot = LearnedDynamics<4, 8, 4, 13>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    type Lwr1 = Lwr<1, 2, 1, 4>;
+
+    fn settings(search: SearchKind) -> LwrSettings {
+        LwrSettings {
+            search,
+            neighbours: 50,
+            ..Default::default()
+        }
+    }
+
+    /// On data from a linear plant `q̈ = k x + b u + c` the fit is exact everywhere.
+    #[test]
+    fn exact_on_a_linear_plant() {
+        let (k, bu, c) = ([-3.0, 0.5], 0.02, 1.5);
+        for search in [SearchKind::Exhaustive, SearchKind::KdTree] {
+            let mut lwr = Lwr1::new(LwrSettings {
+                ridge: 0.0,
+                ..settings(search)
+            })
+            .unwrap();
+            let mut rng = crate::rng::stream(1, &[]);
+            for _ in 0..400 {
+                let x = SVector::<f64, 2>::new(rng.normal(), rng.normal());
+                let u = SVector::<f64, 1>::new(100.0 * rng.normal());
+                let a = k[0] * x[0] + k[1] * x[1] + bu * u[0] + c;
+                lwr.push(Sample {
+                    x,
+                    u,
+                    accel: SVector::<f64, 1>::new(a),
+                });
+            }
+            lwr.reindex();
+            let x = SVector::<f64, 2>::new(0.3, -0.7);
+            let u = SVector::<f64, 1>::new(20.0);
+            let fit = lwr.fit(&x, &u);
+            let want = k[0] * x[0] + k[1] * x[1] + bu * u[0] + c;
+            assert!((fit.accel[0] - want).abs() < 1e-9, "{search:?}");
+            assert!((fit.d_state[(0, 0)] - k[0]).abs() < 1e-9);
+            assert!((fit.d_state[(0, 1)] - k[1]).abs() < 1e-9);
+            assert!((fit.d_control[(0, 0)] - bu).abs() < 1e-9);
+        }
+    }
+
+    /// The two searches choose the same points, so the fits agree to the last bit.
+    #[test]
+    fn exhaustive_and_kd_tree_agree() {
+        let mut models: Vec<Lwr1> = [SearchKind::Exhaustive, SearchKind::KdTree]
+            .into_iter()
+            .map(|s| Lwr1::new(settings(s)).unwrap())
+            .collect();
+        let mut rng = crate::rng::stream(2, &[]);
+        for _ in 0..2000 {
+            let x = SVector::<f64, 2>::new(rng.normal(), 3.0 * rng.normal());
+            let u = SVector::<f64, 1>::new(rng.normal());
+            let accel = SVector::<f64, 1>::new((x[0]).sin() * 9.81 + u[0]);
+            for m in &mut models {
+                m.push(Sample { x, u, accel });
+            }
+        }
+        for m in &mut models {
+            m.reindex();
+        }
+        for i in 0..50 {
+            let x = SVector::<f64, 2>::new(0.1 * i as f64 - 2.0, 0.5);
+            let u = SVector::<f64, 1>::new(0.0);
+            assert_eq!(models[0].fit(&x, &u), models[1].fit(&x, &u));
+        }
+    }
+
+    /// The buffer keeps the newest `capacity` points, oldest first.
+    #[test]
+    fn the_buffer_is_first_in_first_out() {
+        let mut lwr = Lwr1::new(LwrSettings {
+            capacity: 3,
+            ..Default::default()
+        })
+        .unwrap();
+        for i in 0..5 {
+            lwr.push(Sample {
+                x: SVector::<f64, 2>::new(i as f64, 0.0),
+                u: SVector::zeros(),
+                accel: SVector::zeros(),
+            });
+        }
+        let kept: Vec<f64> = lwr.samples().map(|s| s.x[0]).collect();
+        assert_eq!(kept, [2.0, 3.0, 4.0]);
+    }
+
+    /// Far from the data the guard widens the kernel, and the fit still rests on data.
+    #[test]
+    fn the_guard_widens_far_from_the_data() {
+        let mut lwr = Lwr1::new(settings(SearchKind::Exhaustive)).unwrap();
+        let mut rng = crate::rng::stream(3, &[]);
+        for _ in 0..100 {
+            let x = SVector::<f64, 2>::new(0.1 * rng.normal(), 0.1 * rng.normal());
+            lwr.push(Sample {
+                x,
+                u: SVector::zeros(),
+                accel: SVector::<f64, 1>::new(2.0),
+            });
+        }
+        lwr.reindex();
+        let near = lwr.fit(&SVector::<f64, 2>::zeros(), &SVector::zeros());
+        assert_eq!(near.widenings, 0);
+        let far = lwr.fit(&SVector::<f64, 2>::new(1.0, 0.0), &SVector::zeros());
+        assert!(far.widenings > 0);
+        assert!((far.accel[0] - 2.0).abs() < 1e-6);
+    }
+}
