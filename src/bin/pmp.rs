@@ -49,6 +49,22 @@ enum Command {
     Reproduce(ReproduceArgs),
     /// Balancing task: replay open-loop torques after the push (trajectory, fall, cost).
     Simulate(SimulateArgs),
+    /// Balancing task: check the learned (LWR) model against the analytic robot, its
+    /// q̈ and Jacobians on held-out roll-outs as the buffer grows, and a PMP planned on it.
+    Model(ModelArgs),
+}
+
+#[derive(Args, Debug)]
+struct ModelArgs {
+    /// A TOML file of model-check settings (`points`, `train_rollouts`, `test_rollouts`,
+    /// `plan_rollouts`, `seed`, an `[lwr]` table).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The seed of the data's noise and pushes [default: 1].
+    #[arg(long, value_name = "SEED")]
+    seed: Option<u64>,
+    #[command(flatten)]
+    common: Common,
 }
 
 #[derive(Args, Debug)]
@@ -546,6 +562,27 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
     Ok(())
 }
 
+fn model_cmd(a: ModelArgs) -> Result<()> {
+    use pmp::experiments::model::{self, ModelCheckSettings};
+    let mut s: ModelCheckSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => ModelCheckSettings::default(),
+    };
+    if let Some(seed) = a.seed {
+        s.seed = seed;
+    }
+    let dir = OutDir::new(
+        a.common
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results/model-balance")),
+    );
+    let task = pmp::tasks::BalanceTask::default();
+    let check = model::check(&task, &s)?;
+    model::write_check(&check, &dir, &experiments::Provenance::new("model", s.seed))?;
+    finish(&check, &a.common, &dir)
+}
+
 fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     use pmp::experiments::simulate::{self, SimulateSettings};
     use pmp::tasks::BalanceTask;
@@ -618,6 +655,7 @@ fn main() -> ExitCode {
         Command::Generalize(a) => generalize_cmd(a),
         Command::Reproduce(a) => reproduce_cmd(a),
         Command::Simulate(a) => simulate_cmd(a),
+        Command::Model(a) => model_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,8 +2,8 @@
 //! predictions of q̈ and the planner's Jacobians on held-out roll-outs as the buffer
 //! grows, and the plan of one PMP on either model.
 
+use crate::dynamics::Dynamics;
 use crate::dynamics::lwr::{LearnedRobot, LwrSettings, RobotLwr, SearchKind};
-use crate::dynamics::{ContinuousDynamics, Dynamics};
 use crate::primitives::BalancePmp;
 use crate::primitives::balance_pmp::{BalancePmpPrimitive, TorqueLimits};
 use crate::rng::stream;
@@ -76,31 +76,40 @@ pub struct AccuracyRow {
     pub fit_us: f64,
 }
 
-/// The model's one-step predictions against the analytic robot on `test`'s transitions
-/// (the true q̈ at the state and the commanded torque).
+/// The model's one-step predictions against the true robot on `test`'s transitions, at
+/// each state and its applied torque. What the model learns is the mean acceleration over
+/// a control step, so the truth is the simulator's: `(q̇_{t+1} − q̇_t) / Δt` of one exact
+/// step, and its derivatives from the step's exact Jacobian (the planner's Jacobians are
+/// these, scaled by Δt). The instantaneous `∂q̈/∂q̇` differs from the step's by about
+/// `½Δt ∂q̈/∂q`, a large part of its small entries.
 pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout]) -> AccuracyRow {
-    let robot = &task.robot;
+    let plant = task.plant();
+    let dt = task.dt;
     let (mut err2, mut truth2, mut widened, mut n) = (0.0, 0.0, 0, 0usize);
     let (mut ds, mut du) = (Vec::new(), Vec::new());
     let mut scratch = Vec::new();
-    let started = std::time::Instant::now();
+    let mut elapsed = 0.0;
     for r in test {
-        for (x, u) in r.states.iter().zip(&r.commands) {
+        for (x, u) in r.states.iter().zip(&r.controls) {
+            let started = std::time::Instant::now();
             let fit = model.lwr.fit_with(x, u, &mut scratch);
-            let xdot = robot.xdot(x, u);
-            let (fx, fu) = robot.jacobians(x, u);
-            let a_true = xdot.fixed_rows::<4>(4);
+            elapsed += started.elapsed().as_secs_f64();
+            let lin = plant.linearise(x, u);
+            let a_true = (lin.next.fixed_rows::<4>(4) - x.fixed_rows::<4>(4)) / dt;
             err2 += (fit.accel - a_true).norm_squared();
             truth2 += a_true.norm_squared();
-            let ax = fx.fixed_rows::<4>(4);
-            let au = fu.fixed_rows::<4>(4);
+            let mut ax = lin.a_mat.fixed_rows::<4>(4).into_owned();
+            for j in 0..4 {
+                ax[(j, 4 + j)] -= 1.0;
+            }
+            let ax = ax / dt;
+            let au = lin.b_mat.fixed_rows::<4>(4) / dt;
             ds.push((fit.d_state - ax).norm() / ax.norm());
             du.push((fit.d_control - au).norm() / au.norm());
             widened += usize::from(fit.widenings > 0);
             n += 1;
         }
     }
-    let elapsed = started.elapsed().as_secs_f64();
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
@@ -174,4 +183,216 @@ pub fn step_error(model: &LearnedRobot, task: &BalanceTask, r: &BalanceRollout) 
         .zip(&r.commands)
         .map(|(x, u)| (model.step(x, u) - plant.step(x, u)).norm())
         .fold(0.0, f64::max)
+}
+
+/// Settings of the model check (`pmp model`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelCheckSettings {
+    /// Buffer sizes to check.
+    pub points: Vec<usize>,
+    /// Roll-outs of training data (each at most T − 1 points).
+    pub train_rollouts: usize,
+    /// Held-out roll-outs.
+    pub test_rollouts: usize,
+    /// Roll-outs judging each plan on the true robot.
+    pub plan_rollouts: usize,
+    /// The regression (its `capacity` is set by `points`).
+    pub lwr: LwrSettings,
+    /// The seed.
+    pub seed: u64,
+}
+
+impl Default for ModelCheckSettings {
+    fn default() -> Self {
+        Self {
+            points: vec![1_000, 10_000, 100_000],
+            train_rollouts: 210,
+            test_rollouts: 10,
+            plan_rollouts: 100,
+            lwr: LwrSettings {
+                neighbours: 64,
+                ..Default::default()
+            },
+            seed: 1,
+        }
+    }
+}
+
+/// One line of the accuracy table with the torque signal its data recorded.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SignalRow {
+    /// `measured` or `commanded`.
+    pub torques: String,
+    /// The accuracy.
+    #[serde(flatten)]
+    pub row: AccuracyRow,
+}
+
+/// What `pmp model` finds.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ModelCheck {
+    /// Accuracy per buffer size, neighbour search and torque signal.
+    pub accuracy: Vec<SignalRow>,
+    /// The upright PMP planned on the analytic model and on the densest learned one.
+    pub plans: Vec<PlanComparison>,
+}
+
+/// The model check: data from [`robot_data`], accuracy on held-out roll-outs for every
+/// size, search and torque signal, and the upright PMP planned on the densest model.
+pub fn check(task: &BalanceTask, s: &ModelCheckSettings) -> Result<ModelCheck> {
+    s.lwr.validate().map_err(anyhow::Error::msg)?;
+    if s.points.is_empty() || s.points.iter().any(|&p| p == 0 || p > 10_000_000) {
+        anyhow::bail!("model check points must be in 1..=10000000");
+    }
+    if s.train_rollouts == 0 || s.test_rollouts == 0 || s.train_rollouts > 100_000 {
+        anyhow::bail!("model check needs 1..=100000 training and at least 1 test roll-out");
+    }
+    let train = robot_data(task, s.train_rollouts, s.seed, 0);
+    let test = robot_data(task, s.test_rollouts, s.seed, 1);
+    let commanded: Vec<BalanceRollout> = train
+        .iter()
+        .map(|r| BalanceRollout {
+            controls: r.commands.clone(),
+            ..r.clone()
+        })
+        .collect();
+    let mut rows = Vec::new();
+    for &points in &s.points {
+        for (name, data) in [("measured", &train), ("commanded", &commanded)] {
+            for search in [SearchKind::Exhaustive, SearchKind::KdTree] {
+                if name == "commanded" && search == SearchKind::Exhaustive {
+                    continue;
+                }
+                let lwr = LwrSettings {
+                    search,
+                    ..s.lwr.clone()
+                };
+                let model = model_from(data, points, &lwr, task.dt)?;
+                rows.push(SignalRow {
+                    torques: name.into(),
+                    row: accuracy(&model, task, &test),
+                });
+            }
+        }
+    }
+    let densest = *s.points.iter().max().expect("non-empty");
+    let model = model_from(&train, densest, &s.lwr, task.dt)?;
+    let plans = vec![
+        compare_plan(task, None, s.plan_rollouts, s.seed)?,
+        compare_plan(task, Some(&model), s.plan_rollouts, s.seed)?,
+    ];
+    Ok(ModelCheck {
+        accuracy: rows,
+        plans,
+    })
+}
+
+/// Writes the model check: `model_accuracy.csv`, `plan_on_model.csv`, the figure
+/// `model_accuracy.png` and `model_check.json`.
+pub fn write_check(
+    check: &ModelCheck,
+    dir: &crate::output::OutDir,
+    provenance: &super::Provenance,
+) -> Result<()> {
+    use crate::output::num;
+    use crate::output::plot::{Axes, Band, lines};
+    dir.write_csv(
+        "model_accuracy.csv",
+        &[
+            "torques",
+            "points",
+            "search",
+            "neighbours",
+            "accel_rel_rmse",
+            "d_state_rel_err",
+            "d_control_rel_err",
+            "widened_fraction",
+            "fit_us",
+        ],
+        check.accuracy.iter().map(|r| {
+            vec![
+                r.torques.clone(),
+                r.row.points.to_string(),
+                format!("{:?}", r.row.search),
+                r.row.neighbours.to_string(),
+                num(r.row.accel_rel_rmse),
+                num(r.row.d_state_rel_err),
+                num(r.row.d_control_rel_err),
+                num(r.row.widened_fraction),
+                num(r.row.fit_us),
+            ]
+        }),
+    )?;
+    dir.write_csv(
+        "plan_on_model.csv",
+        &[
+            "model",
+            "plan_cost",
+            "sweeps",
+            "converged",
+            "cost_mean",
+            "falls",
+            "rollouts",
+        ],
+        check.plans.iter().map(|p| {
+            vec![
+                p.model.clone(),
+                num(p.plan_cost),
+                p.sweeps.to_string(),
+                p.converged.to_string(),
+                num(p.cost_mean),
+                p.falls.to_string(),
+                p.rollouts.to_string(),
+            ]
+        }),
+    )?;
+    let mut bands = Vec::new();
+    for torques in ["measured", "commanded"] {
+        let rows: Vec<&AccuracyRow> = check
+            .accuracy
+            .iter()
+            .filter(|r| r.torques == torques && r.row.search == SearchKind::KdTree)
+            .map(|r| &r.row)
+            .collect();
+        let x: Vec<f64> = rows.iter().map(|r| r.points as f64).collect();
+        for (what, get) in [
+            (
+                "q̈",
+                (|r: &AccuracyRow| r.accel_rel_rmse) as fn(&AccuracyRow) -> f64,
+            ),
+            ("∂q̈/∂x", |r: &AccuracyRow| r.d_state_rel_err),
+            ("∂q̈/∂u", |r: &AccuracyRow| r.d_control_rel_err),
+        ] {
+            bands.push(Band {
+                label: format!("{what}, {torques} torques"),
+                x: x.clone(),
+                y: rows.iter().map(|r| get(r)).collect(),
+                spread: None,
+            });
+        }
+    }
+    dir.write_png("model_accuracy.png", |p| {
+        lines(
+            p,
+            &Axes {
+                title: "LWR model against the analytic robot (held-out roll-outs)".into(),
+                x_label: "points in the buffer".into(),
+                y_label: "relative error".into(),
+                log_y: true,
+                log_x: true,
+            },
+            &bands,
+            &[],
+            &[],
+        )
+    })?;
+    #[derive(Serialize)]
+    struct Out<'a> {
+        provenance: &'a super::Provenance,
+        #[serde(flatten)]
+        check: &'a ModelCheck,
+    }
+    dir.write_json("model_check.json", &Out { provenance, check })?;
+    Ok(())
 }

@@ -103,6 +103,16 @@ pub const TABLE: &[(&str, &str, &str)] = &[
         "section 4.2.2, Figure 9",
     ),
     (
+        "balance/fig12/pmp-m",
+        "starts worse than the PMP, catches up, ends at the same cost (20 runs)",
+        "section 4.2.4, Figure 12",
+    ),
+    (
+        "balance/fig12/pmp-m-vs-dmp",
+        "PMP-M beats DMP-CMA in learning speed and final cost",
+        "section 4.2.4, Figure 12",
+    ),
+    (
         "balance/fig13/pmp-cma",
         "227 ± 112 (20 runs)",
         "section 4.2.6, Figure 13",

@@ -29,7 +29,7 @@ fn pv(p: f64) -> String {
 }
 
 /// The trainings of the study, by config name, with their labels in the figures.
-const TRAININGS: [(&str, &str); 8] = [
+const TRAININGS: [(&str, &str); 9] = [
     ("balance_train", "PMP-CMA"),
     ("balance_train_negative_push", "PMP-CMA"),
     (
@@ -41,6 +41,7 @@ const TRAININGS: [(&str, &str); 8] = [
     ("balance_train_dmp_negative_push", "DMP-CMA"),
     ("balance_train_dmp_pi2", "DMP-PI2"),
     ("balance_train_dmp_pi2_negative_push", "DMP-PI2"),
+    ("balance_train_pmp_m", "PMP-M-CMA (learned model)"),
 ];
 
 /// Rewrites a config's `results/...` path into the chosen results folder.
@@ -239,8 +240,9 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
     })
 }
 
-/// Figures 9 and 13 side by side: PMP-CMA, DMP-CMA and DMP-PI², with the spec's two
-/// PMP variants on Figure 9.
+/// Figures 9, 13 and 12 side by side: PMP-CMA, DMP-CMA and DMP-PI², with the spec's two
+/// PMP variants on Figure 9; PMP on the analytic and on its learned model against the DMP
+/// on Figure 12.
 fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()> {
     let mut bands = vec![];
     for ((name, label), summary) in TRAININGS.iter().zip(trained) {
@@ -260,7 +262,32 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
         ),
     ];
     OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
+    let panel = [learning_panel(
+        "Figure 12: PMP, PMP-M, DMP; F = 25 N s (mean ± std over runs)",
+        pick(&[0, 8, 4]),
+    )];
+    OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
     Ok(())
+}
+
+/// The check of PMP-M's model (`balance_model_check`), written to `model-balance`.
+fn model_check(s: &ReproduceSettings) -> Result<super::model::ModelCheck> {
+    let mut m: super::model::ModelCheckSettings =
+        read_config(&s.experiments.join("balance_model_check.toml"))?;
+    if s.quick {
+        m.points = vec![1000, 3000];
+        m.train_rollouts = m.train_rollouts.min(10);
+        m.test_rollouts = m.test_rollouts.min(2);
+        m.plan_rollouts = m.plan_rollouts.min(5);
+    }
+    let task = crate::tasks::BalanceTask::default();
+    let check = super::model::check(&task, &m)?;
+    super::model::write_check(
+        &check,
+        &OutDir::new(s.out.join("model-balance")),
+        &super::Provenance::new("model", m.seed),
+    )?;
+    Ok(check)
 }
 
 /// The whole study; `reuse` keeps trainings already done.
@@ -272,6 +299,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         trained.push(training(s, name, reuse)?);
     }
     learning_figure(s, &trained)?;
+    let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
     let targets = generalization(s, "balance_generalize_targets")?;
     let starts = generalization(s, "balance_generalize_starts")?;
@@ -330,6 +358,56 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "PMP against DMP-CMA, F = 25: learned policies' costs over runs".into(),
             paper("balance/fig9/speed"),
             compared(&trained[0], &trained[4]),
+        ],
+        [
+            "PMP-M-CMA: the PMP on a model its run learns, F = 25 (Fig. 12)".into(),
+            paper("balance/fig12/pmp-m"),
+            learned(&trained[8]),
+        ],
+        [
+            "PMP-M against PMP (analytic model), F = 25".into(),
+            "the same final cost".into(),
+            compared(&trained[8], &trained[0]),
+        ],
+        [
+            "PMP-M against DMP-CMA, F = 25".into(),
+            paper("balance/fig12/pmp-m-vs-dmp"),
+            compared(&trained[8], &trained[4]),
+        ],
+        [
+            "PMP-M's model: one-step error against the simulator on held-out roll-outs (q̈, ∂q̈/∂x, ∂q̈/∂u, relative)".into(),
+            "converges to the analytic model's as data grow (spec)".into(),
+            model
+                .accuracy
+                .iter()
+                .filter(|r| r.row.search == crate::dynamics::lwr::SearchKind::KdTree)
+                .map(|r| {
+                    format!(
+                        "{} torques, {} points: {:.3}, {:.3}, {:.4}",
+                        r.torques,
+                        r.row.points,
+                        r.row.accel_rel_rmse,
+                        r.row.d_state_rel_err,
+                        r.row.d_control_rel_err
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; "),
+        ],
+        [
+            "the upright PMP planned on the analytic and on the densest learned model".into(),
+            "(not in the paper)".into(),
+            model
+                .plans
+                .iter()
+                .map(|p| {
+                    format!(
+                        "{}: plan cost {:.4}, {} of {} roll-outs fell, cost {:.1}",
+                        p.model, p.plan_cost, p.falls, p.rollouts, p.cost_mean
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("; "),
         ],
         [
             "PMP-CMA, F = −25 N s (Fig. 13)".into(),
@@ -442,7 +520,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         s.quick.then_some("2 runs of 30 episodes, 5 roll-outs"),
         "pmp reproduce --task balance",
         &rows,
-        "Learning curves: `figure9.png`. Pictures: each experiment's folder (joint_angles.png, variance.png, torques.png, snapshots.png, movement.gif, learning_curve.png, generalize.png).",
+        "Learning curves: `figure9.png` (Figures 9 and 13), `figure12.png` (PMP-M). Pictures: each experiment's folder (joint_angles.png, variance.png, torques.png, snapshots.png, movement.gif, learning_curve.png, generalize.png).",
         json!({}),
     )
 }

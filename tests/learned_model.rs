@@ -1,0 +1,135 @@
+//! PMP-M's learned model (paper section 3.3): LWR of the robot's accelerations against
+//! the simulator, and the learning loop that grows it.
+
+use pmp::dynamics::lwr::{LwrSettings, SearchKind};
+use pmp::experiments::model::{accuracy, model_from, robot_data};
+use pmp::tasks::BalanceTask;
+use pmp::tasks::balance::BalanceRollout;
+
+/// With measured torques the one-step predictions converge as the buffer grows and the
+/// torques' effect (`∂q̈/∂u = M⁻¹`) is learned to within 2 %; with commanded torques it
+/// is not identifiable (the commands are a function of the state along the controller's
+/// trajectories), and its error stays of the order of the Jacobian itself.
+#[test]
+fn predictions_converge_with_data_and_need_measured_torques() {
+    let task = BalanceTask::default();
+    let train = robot_data(&task, 30, 7, 0);
+    let test = robot_data(&task, 5, 7, 1);
+    let lwr = LwrSettings {
+        neighbours: 64,
+        search: SearchKind::KdTree,
+        ..Default::default()
+    };
+    let small = accuracy(
+        &model_from(&train, 1_000, &lwr, task.dt).unwrap(),
+        &task,
+        &test,
+    );
+    let large = accuracy(
+        &model_from(&train, 14_000, &lwr, task.dt).unwrap(),
+        &task,
+        &test,
+    );
+    assert!(large.points > 10_000, "{}", large.points);
+    assert!(
+        large.accel_rel_rmse < 0.9 * small.accel_rel_rmse,
+        "{small:?} {large:?}"
+    );
+    assert!(large.accel_rel_rmse < 0.2, "{large:?}");
+    assert!(large.d_control_rel_err < 0.02, "{large:?}");
+    let commanded: Vec<BalanceRollout> = train
+        .iter()
+        .map(|r| BalanceRollout {
+            controls: r.commands.clone(),
+            ..r.clone()
+        })
+        .collect();
+    let blind = accuracy(
+        &model_from(&commanded, 14_000, &lwr, task.dt).unwrap(),
+        &task,
+        &test,
+    );
+    assert!(blind.d_control_rel_err > 0.5, "{blind:?}");
+}
+
+/// The exhaustive search and the k-d tree pick the same neighbours on the robot's data, so
+/// the two models are the same model.
+#[test]
+fn both_neighbour_searches_give_the_same_model_on_robot_data() {
+    let task = BalanceTask::default();
+    let train = robot_data(&task, 6, 3, 0);
+    let test = robot_data(&task, 1, 3, 1);
+    let rows: Vec<_> = [SearchKind::Exhaustive, SearchKind::KdTree]
+        .into_iter()
+        .map(|search| {
+            let lwr = LwrSettings {
+                search,
+                neighbours: 64,
+                ..Default::default()
+            };
+            accuracy(
+                &model_from(&train, 100_000, &lwr, task.dt).unwrap(),
+                &task,
+                &test,
+            )
+        })
+        .collect();
+    assert_eq!(rows[0].accel_rel_rmse, rows[1].accel_rel_rmse);
+    assert_eq!(rows[0].d_state_rel_err, rows[1].d_state_rel_err);
+}
+
+fn pmp_bin(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_pmp"))
+        .args(args)
+        .output()
+        .expect("runs")
+}
+
+/// A PMP-M training: the same curves for one thread and two, each run's model saved with
+/// one row per executed control step of its babbling and its episodes, and refused where
+/// it does not apply.
+#[test]
+fn pmp_m_trains_reproducibly_and_saves_each_runs_model() {
+    let dir = std::env::temp_dir().join(format!("pmp-m-test-{}", std::process::id()));
+    let mut curves = vec![];
+    for threads in ["1", "2"] {
+        let out = dir.join(threads);
+        let o = pmp_bin(&[
+            "train",
+            "--task",
+            "balance",
+            "--model",
+            "lwr",
+            "--runs",
+            "2",
+            "--episodes",
+            "2",
+            "--rollouts-per-eval",
+            "2",
+            "--threads",
+            threads,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        curves.push(std::fs::read_to_string(out.join("learning_curve.csv")).unwrap());
+        let model = std::fs::read_to_string(out.join("models/run_01_model.csv")).unwrap();
+        let rows = model.lines().count() - 1;
+        // 10 babbling roll-outs, then 2 episodes of 2 roll-outs, each of at most T - 1 steps.
+        assert!(rows > 13 && rows <= 14 * 499, "{rows}");
+        assert!(model.starts_with("arm,hip,knee,ankle,arm_vel"));
+    }
+    assert_eq!(curves[0], curves[1]);
+    let o = pmp_bin(&[
+        "train",
+        "--task",
+        "via-point",
+        "--model",
+        "lwr",
+        "--runs",
+        "1",
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--model lwr"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
