@@ -128,6 +128,10 @@ struct GeneralizeArgs {
     /// `optimal`, `imitation` (DMP only) or a policy file [default: optimal].
     #[arg(long, value_name = "optimal|imitation|FILE")]
     policy: Option<String>,
+    /// Balance PMP: plan on the model a PMP-M training learned (its
+    /// `models/run_XX_model.csv`) instead of the analytic one.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
     /// New start positions φ_1.
     #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
     start: Option<Vec<f64>>,
@@ -241,6 +245,10 @@ struct EvaluateArgs {
     /// about upright) and `extrinsic` (AICO on eq. 6).
     #[arg(long, value_name = "optimal|imitation|linear|extrinsic|FILE")]
     policy: Option<String>,
+    /// Balance PMP: plan on the model a PMP-M training learned (its
+    /// `models/run_XX_model.csv`) instead of the analytic one.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
     /// Number of roll-outs [default: via-point 1000, balance 100].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     rollouts: Option<usize>,
@@ -278,6 +286,10 @@ struct PlanArgs {
     /// PMP) or a policy file [default: optimal].
     #[arg(long, value_name = "optimal|FILE")]
     policy: Option<String>,
+    /// Balance PMP: plan on the model a PMP-M training learned (its
+    /// `models/run_XX_model.csv`) instead of the analytic one.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
     /// Via-point: task noise σ, for the expected cost in the summary [default: 20].
     #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
     noise: Option<f64>,
@@ -384,7 +396,11 @@ fn task_of(flag: Option<TaskKind>, config: &Option<PathBuf>) -> Result<Option<Ta
 }
 
 fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
-    if task_of(a.task, &a.config)? == Some(TaskKind::Balance) {
+    let balance = task_of(a.task, &a.config)? == Some(TaskKind::Balance);
+    if a.model.is_some() && !balance {
+        anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
+    }
+    if balance {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
         set!(
@@ -401,6 +417,9 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
             anyhow::bail!(
                 "--kappa applies to the via-point task; a balance policy file carries its own κ"
             );
+        }
+        if a.model.is_some() {
+            s.model = a.model.clone();
         }
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
@@ -466,6 +485,9 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
     }
     s.check()?;
     let dir = OutDir::new(s.out_dir());
+    if a.model.is_some() && s.task != TaskKind::Balance {
+        anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
+    }
     if s.task == TaskKind::Balance {
         let policy = if s.policy == "optimal" {
             balance::DEFAULT_POLICY.to_string()
@@ -474,7 +496,14 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         };
         let task = s.balance_task()?;
         let (pmp, kappa) = balance::load_policy(&policy, &task)?;
-        let plan = balance::plan(&pmp, s.kappa.unwrap_or(kappa), &task)?;
+        let model = balance::SharedModel::of(
+            &BalanceSettings {
+                model: a.model.clone(),
+                ..BalanceSettings::default()
+            },
+            &task,
+        )?;
+        let plan = balance::plan(&pmp, s.kappa.unwrap_or(kappa), &task, model.as_ref())?;
         let summary = balance::write_plan(&task, &plan, &dir)?;
         return finish(summary, &a.common, &dir);
     }
@@ -486,7 +515,11 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
 fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     let balance_flags = a.arm_target.is_some() || a.arm_start.is_some();
     let task = task_of(a.task, &a.config)?;
-    if task == Some(TaskKind::Balance) || (task.is_none() && balance_flags) {
+    let balance = task == Some(TaskKind::Balance) || (task.is_none() && balance_flags);
+    if a.model.is_some() && !balance {
+        anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
+    }
+    if balance {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
         set!(
@@ -505,6 +538,9 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
             anyhow::bail!(
                 "--start and --target belong to the via-point task; the robot takes --arm-start and --arm-target"
             );
+        }
+        if a.model.is_some() {
+            s.model = a.model.clone();
         }
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();

@@ -39,6 +39,8 @@ pub enum BalancePolicy {
         pmp: BalancePmp,
         /// κ.
         kappa: f64,
+        /// The learned model it plans on (`None`: the analytic one).
+        model: Option<SharedModel>,
     },
     /// A DMP's 48 parameters.
     Dmp {
@@ -59,7 +61,11 @@ impl BalancePolicy {
         Ok(match method {
             MethodKind::Pmp => {
                 let (pmp, kappa) = load_policy(path, task)?;
-                Self::Pmp { pmp, kappa }
+                Self::Pmp {
+                    pmp,
+                    kappa,
+                    model: None,
+                }
             }
             MethodKind::Dmp => {
                 let space = BalanceDmp::new(task).space(task);
@@ -76,12 +82,27 @@ impl BalancePolicy {
         task: &BalanceTask,
     ) -> Result<(Box<dyn Controller<8, 4>>, Option<Plan<8, 4>>)> {
         Ok(match self {
-            Self::Pmp { pmp, kappa } => {
-                let p = plan(pmp, *kappa, task)?;
+            Self::Pmp { pmp, kappa, model } => {
+                let p = plan(pmp, *kappa, task, model.as_ref())?;
                 (Box::new(p.controller.clone()), Some(p))
             }
             Self::Dmp { theta } => (BalanceDmp::new(task).controller(theta, task)?, None),
         })
+    }
+
+    /// The policy planning on the model `s.model` names, if it names one (PMPs only).
+    pub fn with_model(self, s: &BalanceSettings, task: &BalanceTask) -> Result<Self> {
+        let Some(shared) = SharedModel::of(s, task)? else {
+            return Ok(self);
+        };
+        match self {
+            Self::Pmp { pmp, kappa, .. } => Ok(Self::Pmp {
+                pmp,
+                kappa,
+                model: Some(shared),
+            }),
+            Self::Dmp { .. } => bail!("--model applies to a PMP, not a DMP"),
+        }
     }
 
     /// The PMP, if this is one.
@@ -121,6 +142,9 @@ pub struct BalanceSettings {
     pub arm_target: Vec<f64>,
     /// Generalisation: initial arm angles (Figure 11).
     pub arm_starts: Vec<f64>,
+    /// PMP: a model a PMP-M training learned (`models/run_XX_model.csv`) to plan with
+    /// instead of the analytic one.
+    pub model: Option<PathBuf>,
     /// Output folder.
     pub out: Option<PathBuf>,
 }
@@ -140,6 +164,7 @@ impl Default for BalanceSettings {
             seed: 1,
             arm_target: vec![],
             arm_starts: vec![],
+            model: None,
             out: None,
         }
     }
@@ -174,9 +199,43 @@ pub fn load_policy(path: &str, task: &BalanceTask) -> Result<(BalancePmp, f64)> 
     Ok((BalancePmp { theta }, file.kappa))
 }
 
-/// Plans a policy for a task with the training's planner settings.
-pub fn plan(pmp: &BalancePmp, kappa: f64, task: &BalanceTask) -> Result<Plan<8, 4>> {
-    Ok(BalancePmpPrimitive::new(kappa).plan(&pmp.theta, task)?)
+/// Plans a policy for a task with the training's planner settings, on `model` (a learned
+/// one) or the analytic model.
+pub fn plan(
+    pmp: &BalancePmp,
+    kappa: f64,
+    task: &BalanceTask,
+    model: Option<&SharedModel>,
+) -> Result<Plan<8, 4>> {
+    let prim = BalancePmpPrimitive {
+        model: model.map(|m| m.0.clone()),
+        ..BalancePmpPrimitive::new(kappa)
+    };
+    Ok(prim.plan(&pmp.theta, task)?)
+}
+
+/// A learned model shared by the plans of one command (equal when it is the same one).
+#[derive(Clone, Debug)]
+pub struct SharedModel(pub std::sync::Arc<crate::dynamics::lwr::LearnedRobot>);
+
+impl PartialEq for SharedModel {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl SharedModel {
+    /// The model of `s.model`, if any.
+    pub fn of(s: &BalanceSettings, task: &BalanceTask) -> Result<Option<Self>> {
+        s.model
+            .as_ref()
+            .map(|p| {
+                Ok(Self(std::sync::Arc::new(super::model::load_model(
+                    p, task.dt,
+                )?)))
+            })
+            .transpose()
+    }
 }
 
 /// The baselines of `shared/spec/balance.md`, which the paper says fail on this task.
@@ -310,7 +369,8 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
                 (None, Box::new(p.controller.clone()), Some(p))
             }
             None => {
-                let policy = BalancePolicy::load(s.method, &s.policy, &task)?;
+                let policy =
+                    BalancePolicy::load(s.method, &s.policy, &task)?.with_model(s, &task)?;
                 let (c, p) = policy.controller(&task)?;
                 (Some(policy), c, p)
             }
@@ -794,7 +854,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
     for (_, _, t) in &settings {
         t.validate().map_err(anyhow::Error::msg)?;
     }
-    let policy = BalancePolicy::load(s.method, &s.policy, &base)?;
+    let policy = BalancePolicy::load(s.method, &s.policy, &base)?.with_model(s, &base)?;
     if s.rollouts == 0 {
         bail!("--rollouts must be at least 1");
     }

@@ -396,3 +396,72 @@ pub fn write_check(
     dir.write_json("model_check.json", &Out { provenance, check })?;
     Ok(())
 }
+
+/// Reads a model a PMP-M training saved (`models/run_XX_model.csv`: the state, torque and
+/// acceleration of every point, oldest first), with the regression settings of that
+/// training (its `summary.json` two folders up) or, without one, the defaults.
+pub fn load_model(path: &std::path::Path, dt: f64) -> Result<LearnedRobot> {
+    use anyhow::Context;
+    let summary = path
+        .parent()
+        .and_then(|p| p.parent())
+        .map(|p| p.join("summary.json"));
+    let settings = match summary.filter(|p| p.exists()) {
+        Some(p) => {
+            let text = std::fs::read_to_string(&p)
+                .with_context(|| format!("cannot read {}", p.display()))?;
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .with_context(|| format!("malformed {}", p.display()))?;
+            match v.pointer("/settings/model_learning/lwr") {
+                Some(l) => serde_json::from_value(l.clone())
+                    .with_context(|| format!("bad model_learning settings in {}", p.display()))?,
+                None => LwrSettings::default(),
+            }
+        }
+        None => LwrSettings::default(),
+    };
+    let meta =
+        std::fs::metadata(path).with_context(|| format!("cannot read {}", path.display()))?;
+    if !meta.is_file() || meta.len() > 1 << 30 {
+        anyhow::bail!("{} is not a model file (at most 1 GiB)", path.display());
+    }
+    let mut reader =
+        csv::Reader::from_path(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let header = reader
+        .headers()
+        .with_context(|| format!("malformed model {}", path.display()))?
+        .clone();
+    if header.len() != 16 || header.get(0) != Some("arm") {
+        anyhow::bail!(
+            "{} is not a model file: expected the 16 columns arm..ankle, velocities, torques, accelerations",
+            path.display()
+        );
+    }
+    let mut lwr = RobotLwr::new(settings).map_err(|e| anyhow!(e))?;
+    for (line, rec) in reader.records().enumerate() {
+        let rec = rec.with_context(|| format!("malformed model {}", path.display()))?;
+        let v: Vec<f64> = rec
+            .iter()
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .ok()
+            .filter(|v: &Vec<f64>| v.len() == 16 && v.iter().all(|x| x.is_finite()))
+            .ok_or_else(|| {
+                anyhow!(
+                    "{} line {}: expected 16 finite numbers",
+                    path.display(),
+                    line + 2
+                )
+            })?;
+        lwr.push(crate::dynamics::lwr::Sample {
+            x: nalgebra::SVector::from_column_slice(&v[0..8]),
+            u: nalgebra::SVector::from_column_slice(&v[8..12]),
+            accel: nalgebra::SVector::from_column_slice(&v[12..16]),
+        });
+    }
+    if lwr.is_empty() {
+        anyhow::bail!("{} holds no data", path.display());
+    }
+    lwr.reindex();
+    Ok(LearnedRobot::new(lwr, dt))
+}
