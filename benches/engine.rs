@@ -188,6 +188,49 @@ fn main() {
             }
         });
     }
+    // PMP-M's model: one LWR fit (64 nearest points) on the robot's data, by search and
+    // buffer size, and one plan of the upright PMP on the densest model.
+    {
+        use pmp::dynamics::lwr::{LwrSettings, SearchKind};
+        use pmp::experiments::model::{model_from, robot_data};
+        let data = robot_data(&btask, 210, 1, 0);
+        let test = robot_data(&btask, 1, 1, 1);
+        let queries: Vec<_> = test[0].states.iter().zip(&test[0].controls).collect();
+        for points in [1_000usize, 10_000, 100_000] {
+            for search in [SearchKind::Exhaustive, SearchKind::KdTree] {
+                let lwr = LwrSettings {
+                    search,
+                    neighbours: 64,
+                    ..Default::default()
+                };
+                let m = model_from(&data, points, &lwr, btask.dt).unwrap();
+                let mut scratch = Vec::new();
+                let mut i = 0;
+                median_time(
+                    &format!("LWR fit, {points} points, {search:?}"),
+                    2_000,
+                    || {
+                        let (x, u) = queries[i % queries.len()];
+                        i += 1;
+                        black_box(m.lwr.fit_with(x, u, &mut scratch));
+                    },
+                );
+            }
+        }
+        let lwr = LwrSettings {
+            neighbours: 64,
+            ..Default::default()
+        };
+        let m = model_from(&data, 100_000, &lwr, btask.dt).unwrap();
+        let t = Instant::now();
+        let plan = bpmp.plan_on(&m, &btask, 0.1, TorqueLimits::Hard, &bset);
+        println!(
+            "{:<48} {:>10.2} s  ({} sweeps)",
+            "balance plan on the LWR model (1e5 points)",
+            t.elapsed().as_secs_f64(),
+            plan.map_or(0, |p| p.sweeps)
+        );
+    }
     for n in [8usize, 33, 48] {
         let mut es = CmaEs::new(
             DVector::from_element(n, 0.5),

@@ -15,17 +15,18 @@
 //!   slopes: `c` is the prediction, `A` and `B` the Jacobians the planner linearises with.
 //! - Our choices where the paper is silent (README, "PMP-M", has the measurements): only
 //!   the `neighbours` nearest points (in the kernel's metric) enter a fit, found by a
-//!   [`NeighbourSearch`]; and a guard when a query is far from the data: while the kernel
-//!   weight of those points is below `min_support`, the bandwidths double (at most
-//!   [`MAX_WIDENINGS`] times), so that a fit always rests on data; with no data at all the
+//!   [`NeighbourSearch`] (measured: tapering their weights to zero at the next nearest
+//!   point, which makes the model continuous, planned worse); and a guard when a query is far from the data: where the kernel weight of those points is
+//!   below `min_support` the bandwidths widen just enough to reach it (at most
+//!   [`MAX_WIDENING`] times), so that a fit always rests on data; with no data at all the
 //!   model predicts no acceleration and no response.
 
 use super::{Dynamics, Linearisation};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-/// How often the guard may double the bandwidths.
-pub const MAX_WIDENINGS: usize = 4;
+/// The most the guard may widen the bandwidths by.
+pub const MAX_WIDENING: f64 = 16.0;
 
 /// The settings of the regression.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -190,8 +191,8 @@ pub struct LocalFit<const NQ: usize, const NX: usize, const NU: usize> {
     pub d_control: SMatrix<f64, NQ, NU>,
     /// The kernel weight of the points used (after any widening).
     pub support: f64,
-    /// How often the guard doubled the bandwidths.
-    pub widenings: usize,
+    /// The factor by which the guard widened the bandwidths (1: not at all).
+    pub widening: f64,
 }
 
 /// One stored transition: the state, the commanded control and the measured
@@ -349,27 +350,42 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
             d_state: SMatrix::zeros(),
             d_control: SMatrix::zeros(),
             support: 0.0,
-            widenings: 0,
+            widening: 1.0,
         };
         if self.samples.is_empty() {
             return empty;
         }
         let q = self.scaled(x);
-        self.search
-            .nearest(&self.points, &q, self.settings.neighbours, scratch);
-        // The guard: widen until the chosen points carry enough kernel weight.
-        let mut widenings = 0;
+        let k = self.settings.neighbours;
+        self.search.nearest(&self.points, &q, k, scratch);
+        let support_at =
+            |scale: f64| -> f64 { scratch.iter().map(|p| (-0.5 * p.1 * scale).exp()).sum() };
+        // The guard: where the data carry less than `min_support` of kernel weight the
+        // bandwidths widen just enough (a continuous function of the query), at most
+        // `MAX_WIDENING` times.
+        let min_scale = 1.0 / (MAX_WIDENING * MAX_WIDENING);
         let mut scale = 1.0;
-        let mut support: f64 = scratch.iter().map(|p| (-0.5 * p.1).exp()).sum();
-        while support < self.settings.min_support && widenings < MAX_WIDENINGS {
-            widenings += 1;
-            scale *= 0.25;
-            support = scratch.iter().map(|p| (-0.5 * p.1 * scale).exp()).sum();
+        let mut support = support_at(1.0);
+        if support < self.settings.min_support {
+            if support_at(min_scale) <= self.settings.min_support {
+                scale = min_scale;
+            } else {
+                let (mut lo, mut hi) = (min_scale.ln(), 0.0);
+                for _ in 0..30 {
+                    let mid = 0.5 * (lo + hi);
+                    if support_at(mid.exp()) < self.settings.min_support {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                scale = lo.exp();
+            }
+            support = support_at(scale);
         }
+        let widening = 1.0 / scale.sqrt();
         if support.is_nan() || support <= 0.0 {
-            // Everything beyond the widest kernel: the nearest points alike.
-            scale = 0.0;
-            support = scratch.len() as f64;
+            return LocalFit { widening, ..empty };
         }
         let su = 1.0 / self.settings.control_scale;
         let mut g = SMatrix::<f64, P, P>::zeros();
@@ -404,7 +420,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
             d_state: SMatrix::from_fn(|r, c| beta[(c, r)] * self.inv_h[c]),
             d_control: SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su),
             support,
-            widenings,
+            widening,
         }
     }
 
@@ -671,9 +687,9 @@ mod tests {
         }
         lwr.reindex();
         let near = lwr.fit(&SVector::<f64, 2>::zeros(), &SVector::zeros());
-        assert_eq!(near.widenings, 0);
+        assert_eq!(near.widening, 1.0);
         let far = lwr.fit(&SVector::<f64, 2>::new(1.0, 0.0), &SVector::zeros());
-        assert!(far.widenings > 0);
+        assert!(far.widening > 1.0);
         assert!((far.accel[0] - 2.0).abs() < 1e-6);
     }
 }

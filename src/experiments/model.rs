@@ -106,7 +106,7 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
             let au = lin.b_mat.fixed_rows::<4>(4) / dt;
             ds.push((fit.d_state - ax).norm() / ax.norm());
             du.push((fit.d_control - au).norm() / au.norm());
-            widened += usize::from(fit.widenings > 0);
+            widened += usize::from(fit.widening > 1.0);
             n += 1;
         }
     }

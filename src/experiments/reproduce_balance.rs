@@ -29,7 +29,7 @@ fn pv(p: f64) -> String {
 }
 
 /// The trainings of the study, by config name, with their labels in the figures.
-const TRAININGS: [(&str, &str); 9] = [
+const TRAININGS: [(&str, &str); 10] = [
     ("balance_train", "PMP-CMA"),
     ("balance_train_negative_push", "PMP-CMA"),
     (
@@ -42,6 +42,10 @@ const TRAININGS: [(&str, &str); 9] = [
     ("balance_train_dmp_pi2", "DMP-PI2"),
     ("balance_train_dmp_pi2_negative_push", "DMP-PI2"),
     ("balance_train_pmp_m", "PMP-M-CMA (learned model)"),
+    (
+        "balance_train_pmp_m_empty_start",
+        "PMP-M-CMA, empty buffer at the start",
+    ),
 ];
 
 /// Rewrites a config's `results/...` path into the chosen results folder.
@@ -264,7 +268,7 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
     OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
     let panel = [learning_panel(
         "Figure 12: PMP, PMP-M, DMP; F = 25 N s (mean ± std over runs)",
-        pick(&[0, 8, 4]),
+        pick(&[0, 8, 9, 4]),
     )];
     OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
     Ok(())
@@ -363,6 +367,11 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "PMP-M-CMA: the PMP on a model its run learns, F = 25 (Fig. 12)".into(),
             paper("balance/fig12/pmp-m"),
             learned(&trained[8]),
+        ],
+        [
+            "PMP-M from an empty buffer (no babbling)".into(),
+            "(the paper does not say how learning starts)".into(),
+            learned(&trained[9]),
         ],
         [
             "PMP-M against PMP (analytic model), F = 25".into(),

@@ -219,6 +219,12 @@ pub fn run_one(
     result
 }
 
+/// The interval of progress lines for logs: `PMP_PROGRESS_SECONDS` (unset: none).
+fn progress_log_interval() -> Option<std::time::Duration> {
+    let v: f64 = std::env::var("PMP_PROGRESS_SECONDS").ok()?.parse().ok()?;
+    (v > 0.0 && v.is_finite()).then(|| std::time::Duration::from_secs_f64(v.min(1e6)))
+}
+
 /// Runs every learning run (in parallel over `threads`), with a progress bar.
 pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult> {
     settings.validate()?;
@@ -242,21 +248,51 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
     };
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<RunResult>>> = Mutex::new(vec![None; settings.runs]);
+    let done = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                loop {
-                    let r = next.fetch_add(1, Ordering::SeqCst);
-                    if r >= settings.runs {
-                        break;
+        // Without a terminal (a batch job's log), a line every PMP_PROGRESS_SECONDS.
+        if let Some(every) = progress_log_interval().filter(|_| !show_progress) {
+            let (bar, done) = (&bar, &done);
+            let started = std::time::Instant::now();
+            let total = settings.runs * settings.episodes;
+            s.spawn(move || {
+                let mut last = std::time::Instant::now();
+                while !done.load(Ordering::Relaxed) {
+                    std::thread::sleep(std::time::Duration::from_millis(200));
+                    if last.elapsed() >= every {
+                        last = std::time::Instant::now();
+                        eprintln!(
+                            "train: {}/{total} episodes, {:.0} s",
+                            bar.position(),
+                            started.elapsed().as_secs_f64()
+                        );
                     }
-                    let res = match settings.algorithm {
-                        Algorithm::Pi2 => run_pi2(&learner, settings, r, &bar),
-                        Algorithm::Cma => run_one(obj, settings, r, &bar),
-                    };
-                    results.lock().expect("no worker panics")[r] = Some(res);
                 }
             });
+        }
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                s.spawn(|| {
+                    loop {
+                        let r = next.fetch_add(1, Ordering::SeqCst);
+                        if r >= settings.runs {
+                            break;
+                        }
+                        let res = match settings.algorithm {
+                            Algorithm::Pi2 => run_pi2(&learner, settings, r, &bar),
+                            Algorithm::Cma => run_one(obj, settings, r, &bar),
+                        };
+                        results.lock().expect("no worker panics")[r] = Some(res);
+                    }
+                })
+            })
+            .collect();
+        let joined: Vec<_> = workers.into_iter().map(|w| w.join()).collect();
+        done.store(true, Ordering::Relaxed);
+        for j in joined {
+            if let Err(e) = j {
+                std::panic::resume_unwind(e);
+            }
         }
     });
     bar.finish_and_clear();

@@ -419,6 +419,21 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         if !feasible || !j_now.is_finite() {
             return Err(diverged(sweeps));
         }
+        // The feedback of the least regularised backward pass at the final point (where
+        // the last sweep linearised): a line search that kept failing leaves `mu` large,
+        // and its gains near zero, an open-loop controller.
+        if mu > 0.0 {
+            let mut m = 0.0;
+            while self.riccati(m).is_none() {
+                m = (m * 10.0).max(1e-6);
+                if m > mu {
+                    break;
+                }
+            }
+            if !self.controller_is_finite() {
+                return Err(diverged(sweeps));
+            }
+        }
         // The controller around the final point: u_t = û_t + K_t (x_t − x̂_t).
         for k in 0..steps {
             let gain = self.controller.gains[k];
