@@ -34,9 +34,10 @@ figures-quick: build
 # The balancing robot (section 4.2, PMP and DMP), from the configs experiments/balance_*.toml:
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
-# ours. Long: about 90 minutes on 2 cores (measured, one training at a time: PMP 20 runs x
-# 1000 episodes 17 min, F = -25 10 x 1000 8.5 min, DMP-CMA and DMP-PI2 20 x 4000 12-18 min
-# each, the two PMP variants 2-3 min each, evaluations and generalisation under a minute).
+# ours, PMP-M (Figure 12) and the check of its learned model. Long: about 2 hours on 2 cores
+# (measured, one training at a time: PMP 20 runs x 1000 episodes 17 min, F = -25 10 x 1000
+# 8.5 min, DMP-CMA and DMP-PI2 20 x 4000 12-18 min each, the two PMP variants 2-3 min each,
+# PMP-M 2 x 200 twice, 10 min each, evaluations, generalisation and the model check a few).
 # `pmp reproduce --task balance --reuse` keeps trainings already done.
 figures-balance: build
 	$(PMP) reproduce --task balance --experiments experiments --out results
@@ -63,6 +64,8 @@ docs-images: figures
 	-cp results/generalize-balance-arm-targets/generalize.png docs/img/balance_arm_targets.png
 	-cp results/generalize-balance-arm-starts/generalize.png docs/img/balance_arm_starts.png
 	-cp results/figure9.png docs/img/balance_figure9.png
+	-cp results/figure12.png docs/img/balance_figure12.png
+	-cp results/model-balance/model_accuracy.png docs/img/balance_model_accuracy.png
 	-cp results/evaluate-balance-dmp/joint_angles.png docs/img/balance_dmp_joint_angles.png
 	-cp results/evaluate-balance-dmp/variance.png docs/img/balance_dmp_variance.png
 	-cp results/generalize-balance-dmp-arm-targets/generalize.png docs/img/balance_dmp_arm_targets.png

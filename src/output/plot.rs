@@ -203,7 +203,7 @@ fn draw_panel<DB: DrawingBackend>(
         .flat_map(|b| b.x.iter().copied())
         .chain(background.iter().flat_map(|b| b.0.iter().copied()))
         .chain(markers.iter().map(|m| m.x));
-    let (x0, x1) = range(xs, false);
+    let (x0, x1) = range(xs, axes.log_x);
     let ys = bands
         .iter()
         .flat_map(|b| {
