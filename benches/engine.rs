@@ -193,6 +193,7 @@ fn main() {
     {
         use pmp::dynamics::lwr::{LwrSettings, SearchKind};
         use pmp::experiments::model::{model_from, robot_data};
+        use pmp::primitives::balance_pmp::TorqueSignal;
         let data = robot_data(&btask, 210, 1, 0);
         let test = robot_data(&btask, 1, 1, 1);
         let queries: Vec<_> = test[0].states.iter().zip(&test[0].controls).collect();
@@ -203,7 +204,7 @@ fn main() {
                     neighbours: 64,
                     ..Default::default()
                 };
-                let m = model_from(&data, points, &lwr, btask.dt).unwrap();
+                let m = model_from(&data, TorqueSignal::Measured, points, &lwr, btask.dt).unwrap();
                 let mut scratch = Vec::new();
                 let mut i = 0;
                 median_time(
@@ -221,7 +222,7 @@ fn main() {
             neighbours: 64,
             ..Default::default()
         };
-        let m = model_from(&data, 100_000, &lwr, btask.dt).unwrap();
+        let m = model_from(&data, TorqueSignal::Measured, 100_000, &lwr, btask.dt).unwrap();
         let t = Instant::now();
         let plan = bpmp.plan_on(&m, &btask, 0.1, TorqueLimits::Hard, &bset);
         println!(

@@ -3,8 +3,8 @@
 
 use pmp::dynamics::lwr::{LwrSettings, SearchKind};
 use pmp::experiments::model::{accuracy, model_from, robot_data};
+use pmp::primitives::balance_pmp::TorqueSignal;
 use pmp::tasks::BalanceTask;
-use pmp::tasks::balance::BalanceRollout;
 
 /// With measured torques the one-step predictions converge as the buffer grows and the
 /// torques' effect (`∂q̈/∂u = M⁻¹`) is learned to within 2 %; with commanded torques it
@@ -21,12 +21,12 @@ fn predictions_converge_with_data_and_need_measured_torques() {
         ..Default::default()
     };
     let small = accuracy(
-        &model_from(&train, 1_000, &lwr, task.dt).unwrap(),
+        &model_from(&train, TorqueSignal::Measured, 1_000, &lwr, task.dt).unwrap(),
         &task,
         &test,
     );
     let large = accuracy(
-        &model_from(&train, 14_000, &lwr, task.dt).unwrap(),
+        &model_from(&train, TorqueSignal::Measured, 14_000, &lwr, task.dt).unwrap(),
         &task,
         &test,
     );
@@ -37,15 +37,8 @@ fn predictions_converge_with_data_and_need_measured_torques() {
     );
     assert!(large.accel_rel_rmse < 0.2, "{large:?}");
     assert!(large.d_control_rel_err < 0.02, "{large:?}");
-    let commanded: Vec<BalanceRollout> = train
-        .iter()
-        .map(|r| BalanceRollout {
-            controls: r.commands.clone(),
-            ..r.clone()
-        })
-        .collect();
     let blind = accuracy(
-        &model_from(&commanded, 14_000, &lwr, task.dt).unwrap(),
+        &model_from(&train, TorqueSignal::Commanded, 14_000, &lwr, task.dt).unwrap(),
         &task,
         &test,
     );
@@ -68,7 +61,7 @@ fn both_neighbour_searches_give_the_same_model_on_robot_data() {
                 ..Default::default()
             };
             accuracy(
-                &model_from(&train, 100_000, &lwr, task.dt).unwrap(),
+                &model_from(&train, TorqueSignal::Measured, 100_000, &lwr, task.dt).unwrap(),
                 &task,
                 &test,
             )

@@ -5,7 +5,7 @@
 use crate::dynamics::Dynamics;
 use crate::dynamics::lwr::{LearnedRobot, LwrSettings, RobotLwr, SearchKind};
 use crate::primitives::BalancePmp;
-use crate::primitives::balance_pmp::{BalancePmpPrimitive, TorqueLimits};
+use crate::primitives::balance_pmp::{BalancePmpPrimitive, TorqueLimits, TorqueSignal};
 use crate::rng::stream;
 use crate::tasks::Task;
 use crate::tasks::balance::{BalanceRollout, BalanceTask};
@@ -36,9 +36,11 @@ pub fn robot_data(task: &BalanceTask, n: usize, seed: u64, family: u64) -> Vec<B
         .collect()
 }
 
-/// A model of `points` transitions (the newest of `data`'s, in order).
+/// A model of `points` transitions (the newest of `data`'s, in order), its torques the
+/// roll-outs' `torques` ones.
 pub fn model_from(
     data: &[BalanceRollout],
+    torques: TorqueSignal,
     points: usize,
     settings: &LwrSettings,
     dt: f64,
@@ -49,7 +51,7 @@ pub fn model_from(
     })
     .map_err(|e| anyhow!(e))?;
     for r in data {
-        lwr.push_trajectory(&r.states, &r.controls, dt);
+        lwr.push_trajectory(&r.states, torques.of(r), dt);
     }
     lwr.reindex();
     Ok(LearnedRobot::new(lwr, dt))
@@ -250,25 +252,21 @@ pub fn check(task: &BalanceTask, s: &ModelCheckSettings) -> Result<ModelCheck> {
     }
     let train = robot_data(task, s.train_rollouts, s.seed, 0);
     let test = robot_data(task, s.test_rollouts, s.seed, 1);
-    let commanded: Vec<BalanceRollout> = train
-        .iter()
-        .map(|r| BalanceRollout {
-            controls: r.commands.clone(),
-            ..r.clone()
-        })
-        .collect();
     let mut rows = Vec::new();
     for &points in &s.points {
-        for (name, data) in [("measured", &train), ("commanded", &commanded)] {
+        for (name, torques) in [
+            ("measured", TorqueSignal::Measured),
+            ("commanded", TorqueSignal::Commanded),
+        ] {
             for search in [SearchKind::Exhaustive, SearchKind::KdTree] {
-                if name == "commanded" && search == SearchKind::Exhaustive {
+                if torques == TorqueSignal::Commanded && search == SearchKind::Exhaustive {
                     continue;
                 }
                 let lwr = LwrSettings {
                     search,
                     ..s.lwr.clone()
                 };
-                let model = model_from(data, points, &lwr, task.dt)?;
+                let model = model_from(&train, torques, points, &lwr, task.dt)?;
                 rows.push(SignalRow {
                     torques: name.into(),
                     row: accuracy(&model, task, &test),
@@ -277,7 +275,7 @@ pub fn check(task: &BalanceTask, s: &ModelCheckSettings) -> Result<ModelCheck> {
         }
     }
     let densest = *s.points.iter().max().expect("non-empty");
-    let model = model_from(&train, densest, &s.lwr, task.dt)?;
+    let model = model_from(&train, TorqueSignal::Measured, densest, &s.lwr, task.dt)?;
     let plans = vec![
         compare_plan(task, None, s.plan_rollouts, s.seed)?,
         compare_plan(task, Some(&model), s.plan_rollouts, s.seed)?,

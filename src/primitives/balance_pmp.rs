@@ -338,6 +338,16 @@ pub enum TorqueSignal {
     Commanded,
 }
 
+impl TorqueSignal {
+    /// The torques of `r` this signal records.
+    pub fn of<'a>(&self, r: &'a Rollout<8, 4>) -> &'a [Torques] {
+        match self {
+            Self::Measured => &r.controls,
+            Self::Commanded => &r.commands,
+        }
+    }
+}
+
 /// The joint-space PD controller of the babbling roll-outs, `u = −K_p q − K_d q̇` (the
 /// robot needs no model to run it): `K_p` the torque limit per 0.5 rad, `K_d = K_p / 10` s.
 pub fn babbling_controller(task: &BalanceTask) -> impl Fn(usize, &State) -> Torques + Sync {
@@ -370,13 +380,11 @@ impl ModelLearning {
     }
 
     fn learn(&self, model: &mut LearnedRobot, rollouts: &[Rollout<8, 4>]) {
-        model.learn(rollouts.iter().map(|r| {
-            let torques = match self.torques {
-                TorqueSignal::Measured => &r.controls,
-                TorqueSignal::Commanded => &r.commands,
-            };
-            (r.states.as_slice(), torques.as_slice())
-        }));
+        model.learn(
+            rollouts
+                .iter()
+                .map(|r| (r.states.as_slice(), self.torques.of(r))),
+        );
     }
 }
 
