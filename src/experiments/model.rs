@@ -177,16 +177,6 @@ pub fn compare_plan(
     })
 }
 
-/// A model's discrete step against the true robot's over one control step (for tests).
-pub fn step_error(model: &LearnedRobot, task: &BalanceTask, r: &BalanceRollout) -> f64 {
-    let plant = task.plant();
-    r.states
-        .iter()
-        .zip(&r.commands)
-        .map(|(x, u)| (model.step(x, u) - plant.step(x, u)).norm())
-        .fold(0.0, f64::max)
-}
-
 /// Settings of the model check (`pmp model`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -98,12 +98,12 @@ where
     P: Primitive<T, NX, NU>,
 {
     /// The mean cost of one episode's roll-outs of `controller` (the failure cost when
-    /// there is none), each roll-out shown to `seen`.
+    /// there is none), each roll-out handed to `seen` afterwards.
     fn episode(
         &self,
         controller: Result<Box<dyn Controller<NX, NU>>, PlanError>,
         noise: &dyn Fn(usize) -> Rng,
-        mut seen: impl FnMut(&Rollout<NX, NU>),
+        mut seen: impl FnMut(Rollout<NX, NU>),
     ) -> f64 {
         let Ok(controller) = controller else {
             return self.task.failure_cost();
@@ -111,8 +111,9 @@ where
         let total: f64 = (0..self.rollouts)
             .map(|i| {
                 let r = self.task.rollout(&*controller, &mut noise(i));
-                seen(&r);
-                r.cost.total()
+                let cost = r.cost.total();
+                seen(r);
+                cost
             })
             .sum();
         total / self.rollouts as f64
@@ -167,10 +168,11 @@ where
         let controller = o
             .primitive
             .controller_in_run(theta, &o.task, &mut self.memory);
+        let learns = o.primitive.learns_from_rollouts();
         let mut seen = Vec::new();
         let cost = o.episode(controller, noise, |r| {
-            if o.primitive.learns_from_rollouts() {
-                seen.push(r.clone());
+            if learns {
+                seen.push(r);
             }
         });
         if !seen.is_empty() {

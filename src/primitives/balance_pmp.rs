@@ -362,7 +362,7 @@ struct ModelRun {
 
 impl ModelLearning {
     /// The model of a new run: empty, or seeded with the babbling roll-outs (their noise
-    /// from the task's own stream family `seed`).
+    /// from the fixed stream `(0, BABBLING, i)`: the same for every run and seed).
     fn start(&self, task: &BalanceTask) -> Result<LearnedRobot, PlanError> {
         let lwr = RobotLwr::new(self.lwr.clone()).map_err(PlanError::BadProblem)?;
         let mut model = LearnedRobot::new(lwr, task.dt);
