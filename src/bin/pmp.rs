@@ -76,10 +76,10 @@ struct SimulateArgs {
     #[arg(long, value_enum)]
     task: Option<TaskKind>,
     /// The push, N s; negative pushes the other way (Figure 13) [default: 25].
-    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
     force: Option<f64>,
     /// The arm's angle before the push, rad [default: 0].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     arm_start: Option<f64>,
     /// `zero` or a CSV of torques, one row per control step (T - 1 = 499), one column per
     /// joint (arm, hip, knee, ankle), optionally after a `t` column [default: zero].
@@ -139,7 +139,7 @@ struct GeneralizeArgs {
     #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
     target: Option<Vec<f64>>,
     /// Task noise σ (via-point: for the expected cost [default: 20]; balance [default: 10]).
-    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
     noise: Option<f64>,
     /// Balance: final arm angles to reach with the learned policy (Figure 10).
     #[arg(long, value_name = "A", num_args = 1.., allow_negative_numbers = true)]
@@ -154,7 +154,7 @@ struct GeneralizeArgs {
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
     #[command(flatten)]
     common: Common,
@@ -186,10 +186,10 @@ struct TrainArgs {
     algorithm: Option<Algorithm>,
     /// Task noise σ (via-point: on the commanded acceleration [default: 20]; balance: on
     /// the torques, N m [default: 10]).
-    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
     noise: Option<f64>,
     /// Balance: the push, N s (negative: the other way, Figure 13) [default: 25].
-    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
     force: Option<f64>,
     /// Balance: fix the first via-point's velocities at 0 instead of learning them.
     #[arg(long)]
@@ -200,7 +200,7 @@ struct TrainArgs {
     #[arg(long, value_enum, value_name = "MODEL")]
     model: Option<ModelChoice>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
     /// Independent learning runs [default: via-point 15, balance 10].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
@@ -219,10 +219,10 @@ struct TrainArgs {
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     threads: Option<usize>,
     /// PMP within-phase state weight κ [default: 0].
-    #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "KAPPA", allow_hyphen_values = true)]
     kappa: Option<f64>,
     /// CMA-ES exploration rate, relative to the parameter box [default: 0.1 PMP, 0.05 DMP].
-    #[arg(long, value_name = "RATE", allow_negative_numbers = true)]
+    #[arg(long, value_name = "RATE", allow_hyphen_values = true)]
     exploration: Option<f64>,
     #[command(flatten)]
     common: Common,
@@ -253,22 +253,22 @@ struct EvaluateArgs {
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     rollouts: Option<usize>,
     /// Task noise σ [default: via-point 20, balance 10 N m].
-    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
     noise: Option<f64>,
     /// Seed of the roll-out noise [default: 1].
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     seed: Option<u64>,
     /// Override the policy's within-phase state weight κ.
-    #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "KAPPA", allow_hyphen_values = true)]
     kappa: Option<f64>,
     /// Balance: the push (N s) [default: 25].
-    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
     force: Option<f64>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
     /// Balance: the arm's angle before the push [default: 0].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     arm_start: Option<f64>,
     #[command(flatten)]
     common: Common,
@@ -291,22 +291,22 @@ struct PlanArgs {
     #[arg(long, value_name = "FILE")]
     model: Option<PathBuf>,
     /// Via-point: task noise σ, for the expected cost in the summary [default: 20].
-    #[arg(long, value_name = "SIGMA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
     noise: Option<f64>,
     /// Override the policy's within-phase state weight κ.
-    #[arg(long, value_name = "KAPPA", allow_negative_numbers = true)]
+    #[arg(long, value_name = "KAPPA", allow_hyphen_values = true)]
     kappa: Option<f64>,
     /// Balance: the push, N s [default: 25].
-    #[arg(long, value_name = "F", allow_negative_numbers = true)]
+    #[arg(long, value_name = "F", allow_hyphen_values = true)]
     force: Option<f64>,
     /// Balance: the arm's angle before the push, rad [default: 0].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     arm_start: Option<f64>,
     /// Balance: the arm's angle in the final (rest) via-point, rad [default: 0].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     arm_target: Option<f64>,
     /// Balance: the ankle's valid range is [-A, A] rad [default: 0.6].
-    #[arg(long, value_name = "A", allow_negative_numbers = true)]
+    #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
     #[command(flatten)]
     common: Common,
@@ -322,13 +322,25 @@ fn print_json<S: serde::Serialize>(value: &S) -> Result<()> {
     }
 }
 
-fn finish<S: serde::Serialize>(summary: S, common: &Common, dir: &OutDir) -> Result<()> {
+/// Publishes the results folder, then reports it (or prints the summary as JSON).
+fn finish<S: serde::Serialize>(summary: S, common: &Common, dir: OutDir) -> Result<()> {
+    let path = dir.commit()?;
+    report(summary, common, &path)
+}
+
+fn report<S: serde::Serialize>(summary: S, common: &Common, path: &std::path::Path) -> Result<()> {
     if common.json {
         print_json(&summary)?;
     } else {
-        eprintln!("wrote {}", dir.root().display());
+        say(&format!("wrote {}", path.display()));
     }
     Ok(())
+}
+
+/// A line on standard error; a closed or full standard error is not worth a panic.
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
 }
 
 fn train_cmd(a: TrainArgs) -> Result<()> {
@@ -373,10 +385,8 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     if a.common.out.is_some() {
         s.out = a.common.out.clone();
     }
-    let result = train::run(&s, std::io::stderr().is_terminal())?;
-    let dir = OutDir::new(s.out_dir());
-    let summary = train::write(&result, &dir)?;
-    finish(summary, &a.common, &dir)
+    let (_, summary) = train::train_into(&s, std::io::stderr().is_terminal())?;
+    report(summary, &a.common, &s.out_dir())
 }
 
 fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {
@@ -424,21 +434,21 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
         }
-        let e = balance::evaluate(&s)?;
         // One rule: results/evaluate-balance-<method>, a baseline under its own name.
         let label = match balance::Baseline::from_name(&s.policy) {
             Some(_) => s.policy.clone(),
             None => s.method.to_string(),
         };
-        let dir = OutDir::new(
+        let dir = OutDir::staged(
             a.common
                 .out
                 .clone()
                 .or(s.out.clone())
                 .unwrap_or_else(|| PathBuf::from(format!("results/evaluate-balance-{label}"))),
-        );
+        )?;
+        let e = balance::evaluate(&s)?;
         let summary = balance::write_evaluation(&s, &e, &dir)?;
-        return finish(summary, &a.common, &dir);
+        return finish(summary, &a.common, dir);
     }
     for (flag, given) in [
         ("--force", a.force.is_some()),
@@ -461,10 +471,10 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     if a.common.out.is_some() {
         s.out = a.common.out.clone();
     }
+    let dir = OutDir::staged(s.out_dir())?;
     let result = evaluate::run(&s)?;
-    let dir = OutDir::new(s.out_dir());
     let summary = evaluate::write(&result, &dir)?;
-    finish(summary, &a.common, &dir)
+    finish(summary, &a.common, dir)
 }
 
 fn plan_cmd(a: PlanArgs) -> Result<()> {
@@ -484,7 +494,7 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         s.out = a.common.out.clone();
     }
     s.check()?;
-    let dir = OutDir::new(s.out_dir());
+    let dir = OutDir::staged(s.out_dir())?;
     if a.model.is_some() && s.task != TaskKind::Balance {
         anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
     }
@@ -505,11 +515,11 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         )?;
         let plan = balance::plan(&pmp, s.kappa.unwrap_or(kappa), &task, model.as_ref())?;
         let summary = balance::write_plan(&task, &plan, &dir)?;
-        return finish(summary, &a.common, &dir);
+        return finish(summary, &a.common, dir);
     }
     let (p, task, source) = plan::run(&s.policy, s.kappa, s.noise.unwrap_or(20.0))?;
     let summary = plan::write(&p, &task, &source, &dir)?;
-    finish(summary, &a.common, &dir)
+    finish(summary, &a.common, dir)
 }
 
 fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
@@ -546,11 +556,11 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
             s.policy = balance::default_policy(s.method).to_string();
         }
         let dir =
-            OutDir::new(a.common.out.clone().or(s.out.clone()).unwrap_or_else(|| {
+            OutDir::staged(a.common.out.clone().or(s.out.clone()).unwrap_or_else(|| {
                 PathBuf::from(format!("results/generalize-balance-{}", s.method))
-            }));
+            }))?;
         let summary = balance::generalize(&s, &dir)?;
-        return finish(summary, &a.common, &dir);
+        return finish(summary, &a.common, dir);
     }
     if balance_flags || a.rollouts.is_some() || a.seed.is_some() || a.ankle_range.is_some() {
         anyhow::bail!(
@@ -566,10 +576,10 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     if a.common.out.is_some() {
         s.out = a.common.out.clone();
     }
+    let dir = OutDir::staged(s.out_dir())?;
     let (results, source, task) = generalize::run(&s)?;
-    let dir = OutDir::new(s.out_dir());
     let summary = generalize::write(&s, &results, &source, &task, &dir)?;
-    finish(summary, &a.common, &dir)
+    finish(summary, &a.common, dir)
 }
 
 fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
@@ -593,7 +603,7 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
     if a.json {
         print_json(&report)?;
     } else {
-        eprintln!("wrote {}", a.out.join(file).display());
+        say(&format!("wrote {}", a.out.join(file).display()));
     }
     Ok(())
 }
@@ -607,16 +617,16 @@ fn model_cmd(a: ModelArgs) -> Result<()> {
     if let Some(seed) = a.seed {
         s.seed = seed;
     }
-    let dir = OutDir::new(
+    let dir = OutDir::staged(
         a.common
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("results/model-balance")),
-    );
+    )?;
     let task = pmp::tasks::BalanceTask::default();
     let check = model::check(&task, &s)?;
     model::write_check(&check, &dir, &experiments::Provenance::new("model", s.seed))?;
-    finish(&check, &a.common, &dir)
+    finish(&check, &a.common, dir)
 }
 
 fn simulate_cmd(a: SimulateArgs) -> Result<()> {
@@ -650,14 +660,53 @@ fn simulate_cmd(a: SimulateArgs) -> Result<()> {
             task.horizon - 1,
         )?),
     };
-    let r = simulate::run(&task, torques.as_deref())?;
-    let dir = OutDir::new(
+    let dir = OutDir::staged(
         s.out
             .clone()
             .unwrap_or_else(|| PathBuf::from("results/simulate-balance")),
-    );
+    )?;
+    let r = simulate::run(&task, torques.as_deref())?;
     let summary = simulate::write(&task, &r, &s.controls, &dir)?;
-    finish(summary, &a.common, &dir)
+    finish(summary, &a.common, dir)
+}
+
+/// An error that names a flag the user did not give names the config key the value
+/// came from instead (`noise` in experiments/x.toml, not `--noise`).
+fn from_config(text: &str) -> String {
+    let args: Vec<String> = std::env::args().collect();
+    let config = args
+        .iter()
+        .position(|a| a == "--config")
+        .and_then(|i| args.get(i + 1).cloned())
+        .or_else(|| {
+            args.iter()
+                .find_map(|a| a.strip_prefix("--config=").map(str::to_string))
+        });
+    let Some(config) = config else {
+        return text.to_string();
+    };
+    let given = |flag: &str| {
+        args.iter()
+            .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
+    };
+    let mut out = String::new();
+    let mut rest = text;
+    while let Some(i) = rest.find("--") {
+        out.push_str(&rest[..i]);
+        let tail = &rest[i + 2..];
+        let len = tail
+            .find(|c: char| !(c.is_ascii_lowercase() || c == '-'))
+            .unwrap_or(tail.len());
+        let flag = &rest[i..i + 2 + len];
+        if len > 0 && !given(flag) {
+            out.push_str(&format!("`{}` in {config}", tail[..len].replace('-', "_")));
+        } else {
+            out.push_str(flag);
+        }
+        rest = &rest[i + 2 + len..];
+    }
+    out.push_str(rest);
+    out
 }
 
 fn main() -> ExitCode {
@@ -680,10 +729,13 @@ fn main() -> ExitCode {
             }
             // One line: clap's first, which names the flag and the value.
             let text = e.to_string();
-            eprintln!("{}", text.lines().next().unwrap_or("error: bad arguments"));
+            say(text.lines().next().unwrap_or("error: bad arguments"));
             return ExitCode::from(2);
         }
     };
+    if let Err(e) = pmp::output::watch_interrupts() {
+        say(&format!("warning: {e:#}"));
+    }
     let result = match cli.command {
         Command::Train(a) => train_cmd(a),
         Command::Evaluate(a) => evaluate_cmd(a),
@@ -696,7 +748,8 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {}", format!("{e:#}").replace('\n', " "));
+            let text = format!("{e:#}").replace('\n', " ");
+            say(&format!("error: {}", from_config(&text)));
             ExitCode::FAILURE
         }
     }

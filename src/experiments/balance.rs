@@ -171,6 +171,20 @@ impl Default for BalanceSettings {
 }
 
 impl BalanceSettings {
+    /// Checks the settings, naming the first that is off.
+    pub fn validate(&self) -> Result<()> {
+        use super::limits;
+        limits::count("--rollouts", self.rollouts, 1, limits::MAX_BALANCE_ROLLOUTS)?;
+        if self.arm_target.len() + self.arm_starts.len() > 1000 {
+            bail!(
+                "at most 1000 arm targets and starts, not {}",
+                self.arm_target.len() + self.arm_starts.len()
+            );
+        }
+        self.task()?;
+        Ok(())
+    }
+
     /// The task these settings describe.
     pub fn task(&self) -> Result<BalanceTask> {
         let t = BalanceTask {
@@ -358,9 +372,7 @@ pub struct BalanceEvaluation {
 
 /// Plans the policy once and rolls it out `rollouts` times.
 pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
-    if s.rollouts == 0 {
-        bail!("--rollouts must be at least 1");
-    }
+    s.validate()?;
     let task = s.task()?;
     let (policy, controller, plan): (_, Box<dyn Controller<8, 4>>, _) =
         match Baseline::from_name(&s.policy) {
@@ -829,6 +841,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
     if s.arm_target.is_empty() && s.arm_starts.is_empty() {
         bail!("give new arm targets (--arm-target A ...) or new arm starts (--arm-start A ...)");
     }
+    s.validate()?;
     let base = s.task()?;
     let mut settings = vec![];
     for &a in &s.arm_target {
@@ -855,9 +868,6 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
         t.validate().map_err(anyhow::Error::msg)?;
     }
     let policy = BalancePolicy::load(s.method, &s.policy, &base)?.with_model(s, &base)?;
-    if s.rollouts == 0 {
-        bail!("--rollouts must be at least 1");
-    }
     let mut out = vec![];
     let mut rows = vec![];
     let mut panels = vec![vec![]; 4];

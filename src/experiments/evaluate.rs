@@ -6,7 +6,7 @@
 use super::{MethodKind, Provenance, TaskKind, load_via_point_policy};
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::tasks::{Rollout, ViaPointTask, via_point::COST_LABELS};
-use anyhow::{Result, bail};
+use anyhow::Result;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
@@ -74,9 +74,12 @@ pub struct EvaluateResult {
 
 /// Plans the policy once and rolls it out.
 pub fn run(settings: &EvaluateSettings) -> Result<EvaluateResult> {
-    if settings.rollouts == 0 {
-        bail!("--rollouts must be at least 1");
-    }
+    super::limits::count(
+        "--rollouts",
+        settings.rollouts,
+        1,
+        super::limits::MAX_ROLLOUTS,
+    )?;
     let task = ViaPointTask {
         noise: settings.noise,
         ..ViaPointTask::default()

@@ -3,8 +3,10 @@
 //! that puts the results in a folder; nothing is written until everything is computed.
 
 pub mod balance;
+pub mod checkpoint;
 pub mod evaluate;
 pub mod generalize;
+pub mod limits;
 pub mod model;
 pub mod objective;
 pub use registry::{Learner, learner, policy_space};
@@ -85,13 +87,90 @@ impl Provenance {
     }
 }
 
-/// Reads a TOML config file into a settings struct, naming the file in every error.
-pub fn read_config<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::anyhow!("cannot read config file {}: {e}", path.display()))?;
-    toml::from_str(&text).map_err(|e| {
+/// The largest config or policy file pmp reads (1 MiB).
+pub const MAX_SETTINGS_FILE: u64 = 1 << 20;
+
+/// Reads a text file of at most `limit` bytes, naming it as `what` in every error (a
+/// device such as `/dev/zero` or a huge file is refused, not read until memory runs out).
+pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String> {
+    use std::io::Read;
+    let f = std::fs::File::open(path)
+        .map_err(|e| anyhow::anyhow!("cannot read {what} {}: {e}", path.display()))?;
+    if f.metadata().is_ok_and(|m| m.is_dir()) {
+        bail!("cannot read {what} {}: it is a folder", path.display());
+    }
+    let mut bytes = Vec::new();
+    f.take(limit + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| anyhow::anyhow!("cannot read {what} {}: {e}", path.display()))?;
+    if bytes.len() as u64 > limit {
+        bail!(
+            "{what} {} is larger than {} bytes; it cannot be one of pmp's files",
+            path.display(),
+            limit
+        );
+    }
+    String::from_utf8(bytes)
+        .map_err(|_| anyhow::anyhow!("{what} {} is not UTF-8 text", path.display()))
+}
+
+/// The keys of a config that name files or folders: a relative path in them is relative
+/// to the config's own folder (so a config works from any working directory).
+const PATH_KEYS: [&str; 4] = ["out", "policy", "model", "controls"];
+
+/// Values of those keys that are names, not paths.
+const PATH_NAMES: [&str; 5] = ["optimal", "imitation", "linear", "extrinsic", "zero"];
+
+/// A path with `.` and `name/..` removed, without touching the file system.
+pub fn normalize(p: &Path) -> std::path::PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component> = vec![];
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir if matches!(out.last(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            c => out.push(c),
+        }
+    }
+    if out.is_empty() {
+        return std::path::PathBuf::from(".");
+    }
+    out.iter().collect()
+}
+
+/// A config file as a TOML table, its paths resolved against its folder.
+fn read_table(path: &Path) -> Result<toml::Table> {
+    let text = read_text(path, MAX_SETTINGS_FILE, "config file")?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| {
         let msg = e.message().to_string();
         anyhow::anyhow!("malformed config file {}: {msg}", path.display())
+    })?;
+    let folder = path.parent().unwrap_or(Path::new(""));
+    for key in PATH_KEYS {
+        if let Some(toml::Value::String(v)) = table.get_mut(key) {
+            if v.is_empty() {
+                bail!(
+                    "malformed config file {}: `{key}` must name a file or folder, not \"\"",
+                    path.display()
+                );
+            }
+            if !PATH_NAMES.contains(&v.as_str()) && Path::new(v.as_str()).is_relative() {
+                *v = normalize(&folder.join(v.as_str()))
+                    .to_string_lossy()
+                    .to_string();
+            }
+        }
+    }
+    Ok(table)
+}
+
+/// Reads a TOML config file into a settings struct, naming the file in every error.
+/// Relative paths in it (`out`, `policy`, `model`, `controls`) are relative to its folder.
+pub fn read_config<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
+    read_table(path)?.try_into().map_err(|e: toml::de::Error| {
+        anyhow::anyhow!("malformed config file {}: {}", path.display(), e.message())
     })
 }
 
@@ -103,7 +182,7 @@ where
 {
     let mut table = toml::Table::try_from(defaults)
         .map_err(|e| anyhow::anyhow!("cannot represent the defaults: {e}"))?;
-    let given: toml::Table = read_config(path)?;
+    let given = read_table(path)?;
     table.extend(given);
     table.try_into().map_err(|e: toml::de::Error| {
         anyhow::anyhow!("malformed config file {}: {}", path.display(), e.message())
@@ -113,7 +192,7 @@ where
 /// The task a config file names in its `task` key, if it names one (so that
 /// `--config experiments/balance_evaluate.toml` needs no `--task balance`).
 pub fn config_task(path: &Path) -> Result<Option<TaskKind>> {
-    let table: toml::Table = read_config(path)?;
+    let table = read_table(path)?;
     match table.get("task") {
         None => Ok(None),
         Some(v) => v.clone().try_into().map(Some).map_err(|e| {

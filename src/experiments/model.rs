@@ -396,8 +396,7 @@ pub fn load_model(path: &std::path::Path, dt: f64) -> Result<LearnedRobot> {
         .map(|p| p.join("summary.json"));
     let settings = match summary.filter(|p| p.exists()) {
         Some(p) => {
-            let text = std::fs::read_to_string(&p)
-                .with_context(|| format!("cannot read {}", p.display()))?;
+            let text = super::read_text(&p, 1 << 28, "summary")?;
             let v: serde_json::Value = serde_json::from_str(&text)
                 .with_context(|| format!("malformed {}", p.display()))?;
             match v.pointer("/settings/model_learning/lwr") {

@@ -53,6 +53,14 @@ impl Default for PlanSettings {
 impl PlanSettings {
     /// Refuses the settings that do not apply to the task, naming them.
     pub fn check(&self) -> Result<()> {
+        if let Some(k) = self.kappa
+            && !(0.0..=1e6).contains(&k)
+        {
+            bail!(
+                "--kappa must be a number in [0, 1e6], not {}",
+                super::limits::show(k)
+            );
+        }
         let balance_only = [
             ("--force", self.force.is_some()),
             ("--arm-start", self.arm_start.is_some()),

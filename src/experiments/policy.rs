@@ -3,7 +3,7 @@
 
 use super::{MethodKind, Provenance, TaskKind};
 use crate::search::ParamSpace;
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -82,8 +82,7 @@ impl PolicyFile {
         method: MethodKind,
         space: &ParamSpace,
     ) -> Result<(Self, Vec<f64>)> {
-        let text = std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read policy file {}", path.display()))?;
+        let text = super::read_text(path, super::MAX_SETTINGS_FILE, "policy file")?;
         let file: PolicyFile = serde_json::from_str(&text)
             .map_err(|e| anyhow::anyhow!("malformed policy file {}: {e}", path.display()))?;
         if file.format != FORMAT {

@@ -35,12 +35,21 @@ pub struct ReproduceSettings {
     pub progress: bool,
 }
 
-/// Rewrites a `results/...` path of a config to the chosen results folder.
-fn retarget(path: &str, root: &Path) -> String {
-    match path.strip_prefix("results/") {
-        Some(rest) => root.join(rest).to_string_lossy().to_string(),
-        None => path.to_string(),
+/// Moves a path of a config that lies in the study's own results folder (`results/`
+/// beside the configs' folder, where their paths point) into the chosen results folder.
+pub(super) fn retarget(path: &Path, experiments: &Path, out: &Path) -> PathBuf {
+    let base = super::normalize(&experiments.join("..").join("results"));
+    match super::normalize(path).strip_prefix(&base) {
+        Ok(rest) => out.join(rest),
+        Err(_) => path.to_path_buf(),
     }
+}
+
+/// [`retarget`] for a policy, which may be a name rather than a file.
+fn retarget_policy(policy: &str, experiments: &Path, out: &Path) -> String {
+    retarget(Path::new(policy), experiments, out)
+        .to_string_lossy()
+        .to_string()
 }
 
 impl ReproduceSettings {
@@ -48,36 +57,60 @@ impl ReproduceSettings {
         read_config(&self.experiments.join(format!("{name}.toml")))
     }
 
-    fn dir(&self, name: &str) -> OutDir {
-        OutDir::new(self.out.join(name))
+    fn dir(&self, name: &str) -> Result<OutDir> {
+        OutDir::staged(self.out.join(name))
     }
 
-    fn train(&self, name: &str) -> Result<(TrainResult, TrainSummary)> {
-        let mut s =
-            TrainSettings::from_config(&self.experiments.join(format!("{name}.toml")), None)?;
+    /// A training's settings: its config, in the results folder, shortened if quick.
+    fn train_settings(&self, name: &str) -> Result<TrainSettings> {
+        let file = self.experiments.join(format!("{name}.toml"));
+        let mut s = TrainSettings::from_config(&file, None)?;
         s.out = Some(self.out.join(name));
         s.threads = self.threads.or(s.threads);
         if self.quick {
             s.runs = s.runs.min(3);
             s.episodes = (s.episodes / 10).max(50);
         }
-        if self.progress {
-            eprintln!("{name}: {} runs x {} episodes", s.runs, s.episodes);
+        s.validate()
+            .map_err(|e| e.context(format!("config file {}", file.display())))?;
+        Ok(s)
+    }
+
+    /// Every config of the study read and checked before anything runs, so that a bad
+    /// key in the last one does not leave the first ones' folders behind a failed study.
+    fn check_configs(&self) -> Result<()> {
+        for name in VIA_POINT_TRAININGS {
+            self.train_settings(name)?;
         }
-        let r = train::run(&s, self.progress)?;
-        let summary = train::write(&r, &self.dir(name))?;
-        Ok((r, summary))
+        for name in VIA_POINT_EVALUATIONS {
+            let e: EvaluateSettings = self.config(name)?;
+            super::limits::count("rollouts", e.rollouts, 1, super::limits::MAX_ROLLOUTS)?;
+        }
+        for name in VIA_POINT_GENERALIZATIONS {
+            let _: GeneralizeSettings = self.config(name)?;
+        }
+        Ok(())
+    }
+
+    fn train(&self, name: &str) -> Result<(TrainResult, TrainSummary)> {
+        let s = self.train_settings(name)?;
+        if self.progress {
+            crate::note!("{name}: {} runs x {} episodes", s.runs, s.episodes);
+        }
+        train::train_into(&s, self.progress)
     }
 
     fn evaluate(&self, name: &str) -> Result<(EvaluateResult, evaluate::EvaluateSummary)> {
         let mut s: EvaluateSettings = self.config(name)?;
         s.out = Some(self.out.join(name));
-        s.policy = retarget(&s.policy, &self.out);
+        s.policy = retarget_policy(&s.policy, &self.experiments, &self.out);
         if self.quick {
             s.rollouts = s.rollouts.min(200);
         }
+        let dir = self.dir(name)?;
         let r = evaluate::run(&s)?;
-        let summary = evaluate::write(&r, &self.dir(name))?;
+        let summary = evaluate::write(&r, &dir)?;
+        dir.commit()?;
         Ok((r, summary))
     }
 
@@ -87,9 +120,11 @@ impl ReproduceSettings {
     ) -> Result<(Vec<SettingResult>, super::generalize::GeneralizeSummary)> {
         let mut s: GeneralizeSettings = self.config(name)?;
         s.out = Some(self.out.join(name));
-        s.policy = retarget(&s.policy, &self.out);
+        s.policy = retarget_policy(&s.policy, &self.experiments, &self.out);
+        let dir = self.dir(name)?;
         let (r, source, task) = generalize::run(&s)?;
-        let summary = generalize::write(&s, &r, &source, &task, &self.dir(name))?;
+        let summary = generalize::write(&s, &r, &source, &task, &dir)?;
+        dir.commit()?;
         Ok((r, summary))
     }
 }
@@ -319,8 +354,31 @@ fn max_err(r: &[SettingResult]) -> f64 {
     r.iter().map(|x| x.via_point_error).fold(0.0, f64::max)
 }
 
+/// The configs of the via-point study, by kind.
+const VIA_POINT_TRAININGS: [&str; 6] = [
+    "fig4a_pmp_no_noise",
+    "fig4a_dmp_cma_no_noise",
+    "fig4a_dmp_pi2_no_noise",
+    "fig4b_pmp_noise",
+    "fig4b_dmp_cma_noise",
+    "fig4b_dmp_pi2_noise",
+];
+const VIA_POINT_EVALUATIONS: [&str; 4] = [
+    "fig3_pmp_optimal",
+    "fig3_dmp_optimal",
+    "best_pmp_1000",
+    "best_dmp_1000",
+];
+const VIA_POINT_GENERALIZATIONS: [&str; 4] = [
+    "fig5_pmp_start",
+    "fig5_pmp_target",
+    "fig5_dmp_start",
+    "fig5_dmp_target",
+];
+
 /// Runs the whole via-point study.
 pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
+    s.check_configs()?;
     let root = OutDir::new(&s.out);
 
     // Figure 3: the optimal policies.

@@ -48,30 +48,65 @@ const TRAININGS: [(&str, &str); 10] = [
     ),
 ];
 
-/// Rewrites a config's `results/...` path into the chosen results folder.
-fn retarget(path: &Path, root: &Path) -> PathBuf {
-    match path.strip_prefix("results") {
-        Ok(rest) => root.join(rest),
-        Err(_) => path.to_path_buf(),
-    }
+/// A config's path moved into the chosen results folder.
+fn retarget(path: &Path, s: &ReproduceSettings) -> PathBuf {
+    super::reproduce::retarget(path, &s.experiments, &s.out)
 }
 
 fn read_json(path: &Path) -> Result<Value> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let text = super::read_text(path, 1 << 28, "summary")?;
     serde_json::from_str(&text).with_context(|| format!("malformed {}", path.display()))
 }
 
-/// Runs (or, with `reuse`, reads) one training; returns its summary.
-fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSummary> {
-    let mut t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
-    let out = retarget(&t.out_dir(), &s.out);
-    t.out = Some(out.clone());
+/// A training's settings: its config, in the results folder, shortened if quick.
+fn training_settings(s: &ReproduceSettings, name: &str) -> Result<TrainSettings> {
+    let file = s.experiments.join(format!("{name}.toml"));
+    let mut t = TrainSettings::from_config(&file, None)?;
+    t.out = Some(retarget(&t.out_dir(), s));
     t.threads = s.threads.or(t.threads);
     if s.quick {
         t.runs = t.runs.min(2);
         t.episodes = t.episodes.min(30);
     }
+    t.validate()
+        .map_err(|e| e.context(format!("config file {}", file.display())))?;
+    Ok(t)
+}
+
+/// The evaluations and generalisations of the study, by config name.
+const BALANCE_CONFIGS: [&str; 8] = [
+    "balance_baseline_linear",
+    "balance_baseline_extrinsic",
+    "balance_evaluate",
+    "balance_evaluate_dmp",
+    "balance_generalize_targets",
+    "balance_generalize_starts",
+    "balance_generalize_targets_dmp",
+    "balance_generalize_starts_dmp",
+];
+
+/// Every config of the study read and checked before anything runs, so that a bad key
+/// in the last one does not leave the first ones' folders behind a failed study.
+fn check_configs(s: &ReproduceSettings) -> Result<()> {
+    for (name, _) in TRAININGS {
+        training_settings(s, name)?;
+    }
+    for name in BALANCE_CONFIGS {
+        let file = s.experiments.join(format!("{name}.toml"));
+        settings(s, name)?
+            .0
+            .validate()
+            .map_err(|e| e.context(format!("config file {}", file.display())))?;
+    }
+    let _: super::model::ModelCheckSettings =
+        read_config(&s.experiments.join("balance_model_check.toml"))?;
+    Ok(())
+}
+
+/// Runs (or, with `reuse`, reads) one training; returns its summary.
+fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSummary> {
+    let t = training_settings(s, name)?;
+    let out = t.out_dir();
     let file = out.join("summary.json");
     if reuse && file.exists() {
         let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
@@ -98,31 +133,28 @@ fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSumma
         return Ok(summary);
     }
     if s.progress {
-        eprintln!("{name}: {} runs x {} episodes", t.runs, t.episodes);
+        crate::note!("{name}: {} runs x {} episodes", t.runs, t.episodes);
     }
-    let r = train::run(&t, s.progress)?;
-    train::write(&r, &OutDir::new(out))
+    Ok(train::train_into(&t, s.progress)?.1)
 }
 
 /// Reads a balance config with its paths moved into the results folder.
-fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, OutDir)> {
+fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, PathBuf)> {
     let mut b: BalanceSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
     if balance::Baseline::from_name(&b.policy).is_none() {
-        b.policy = retarget(Path::new(&b.policy), &s.out)
+        b.policy = retarget(Path::new(&b.policy), s)
             .to_string_lossy()
             .to_string();
     }
-    let out = retarget(
-        &b.out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from(format!("results/{name}"))),
-        &s.out,
-    );
+    let out = match &b.out {
+        Some(o) => retarget(o, s),
+        None => s.out.join(name),
+    };
     if s.quick {
         b.rollouts = b.rollouts.min(5);
     }
     b.out = Some(out.clone());
-    Ok((b, OutDir::new(out)))
+    Ok((b, out))
 }
 
 /// Runs one evaluation; returns its summary and its roll-outs.
@@ -130,14 +162,20 @@ fn evaluation(
     s: &ReproduceSettings,
     name: &str,
 ) -> Result<(balance::EvaluationSummary, balance::BalanceEvaluation)> {
-    let (b, dir) = settings(s, name)?;
+    let (b, out) = settings(s, name)?;
+    let dir = OutDir::staged(out)?;
     let e = balance::evaluate(&b)?;
-    Ok((balance::write_evaluation(&b, &e, &dir)?, e))
+    let summary = balance::write_evaluation(&b, &e, &dir)?;
+    dir.commit()?;
+    Ok((summary, e))
 }
 
 fn generalization(s: &ReproduceSettings, name: &str) -> Result<balance::GeneralizeSummary> {
-    let (b, dir) = settings(s, name)?;
-    balance::generalize(&b, &dir)
+    let (b, out) = settings(s, name)?;
+    let dir = OutDir::staged(out)?;
+    let summary = balance::generalize(&b, &dir)?;
+    dir.commit()?;
+    Ok(summary)
 }
 
 /// One training's row: its learned policies over 100 roll-outs each, and the episodes.
@@ -252,7 +290,7 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
     for ((name, label), summary) in TRAININGS.iter().zip(trained) {
         let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
         let label = format!("{label} ({} runs)", summary.runs.len());
-        bands.push(curve(&retarget(&t.out_dir(), &s.out), &label)?);
+        bands.push(curve(&retarget(&t.out_dir(), s), &label)?);
     }
     let pick = |is: &[usize]| is.iter().map(|&i| bands[i].clone()).collect::<Vec<_>>();
     let panels = [
@@ -285,17 +323,16 @@ fn model_check(s: &ReproduceSettings) -> Result<super::model::ModelCheck> {
         m.plan_rollouts = m.plan_rollouts.min(5);
     }
     let task = crate::tasks::BalanceTask::default();
+    let dir = OutDir::staged(s.out.join("model-balance"))?;
     let check = super::model::check(&task, &m)?;
-    super::model::write_check(
-        &check,
-        &OutDir::new(s.out.join("model-balance")),
-        &super::Provenance::new("model", m.seed),
-    )?;
+    super::model::write_check(&check, &dir, &super::Provenance::new("model", m.seed))?;
+    dir.commit()?;
     Ok(check)
 }
 
 /// The whole study; `reuse` keeps trainings already done.
 pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
+    check_configs(s)?;
     let (linear, _) = evaluation(s, "balance_baseline_linear")?;
     let (extrinsic, _) = evaluation(s, "balance_baseline_extrinsic")?;
     let mut trained = vec![];

@@ -7,7 +7,7 @@ use crate::output::{OutDir, num, plot};
 use crate::rng;
 use crate::tasks::Task;
 use crate::tasks::balance::{BalanceRollout, BalanceTask, COST_LABELS, JOINTS, Torques};
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -106,8 +106,7 @@ pub fn trajectory_picture(
 /// Reads a torque file: one row per control step (T - 1 of them), one column per joint
 /// in state order, optionally preceded by a `t` column; a header row is allowed.
 pub fn read_torques(path: &Path, steps: usize) -> Result<Vec<Torques>> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read torque file {}", path.display()))?;
+    let text = super::read_text(path, super::MAX_SETTINGS_FILE, "torque file")?;
     let mut rows = vec![];
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();

@@ -14,6 +14,7 @@
 //! A run's learned policy is the final mean of its search distribution; the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
+use super::checkpoint::RunStore;
 use super::objective::{Assessment, Objective};
 use super::policy::PolicyFile;
 use super::registry::{self, Learner};
@@ -31,7 +32,7 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// One learning run's outcome.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunResult {
     /// The cost of every episode.
     pub costs: Vec<f64>,
@@ -219,6 +220,19 @@ pub fn run_one(
     result
 }
 
+/// A run whose costs are not all finite numbers is an error (the settings make the
+/// task or the planner diverge), named with its first such episode.
+fn check_run(r: &RunResult, run: usize) -> Result<()> {
+    if let Some(e) = r.costs.iter().position(|c| !c.is_finite()) {
+        anyhow::bail!(
+            "run {run}, episode {}: the cost is {} (the task or the planner diverged under these settings)",
+            e + 1,
+            r.costs[e]
+        );
+    }
+    Ok(())
+}
+
 /// The interval of progress lines for logs: `PMP_PROGRESS_SECONDS` (unset: none).
 fn progress_log_interval() -> Option<std::time::Duration> {
     let v: f64 = std::env::var("PMP_PROGRESS_SECONDS").ok()?.parse().ok()?;
@@ -227,6 +241,44 @@ fn progress_log_interval() -> Option<std::time::Duration> {
 
 /// Runs every learning run (in parallel over `threads`), with a progress bar.
 pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult> {
+    run_stored(settings, show_progress, None)
+}
+
+/// A whole training into its results folder: the folder checked before anything is
+/// computed, each finished run kept in `<out>.partial` (so that an interrupted training
+/// resumes, [`RunStore`]), the folder published whole at the end; returns the summary.
+pub fn train_into(
+    settings: &TrainSettings,
+    show_progress: bool,
+) -> Result<(TrainResult, TrainSummary)> {
+    settings.validate()?;
+    let dir = OutDir::staged(settings.out_dir())?;
+    let store = RunStore::open(dir.target(), settings)?;
+    let done = store.finished(settings.runs);
+    if done > 0 {
+        crate::note!(
+            "resuming: {done} of {} runs already finished in {}",
+            settings.runs,
+            store.dir().display()
+        );
+    }
+    crate::output::on_interrupt(format!(
+        "finished runs are kept in {}; the same command resumes from them",
+        store.dir().display()
+    ));
+    let result = run_stored(settings, show_progress, Some(&store))?;
+    let summary = write(&result, &dir)?;
+    dir.commit()?;
+    store.finish()?;
+    Ok((result, summary))
+}
+
+/// [`run`], taking finished runs from `store` and keeping each new one there.
+pub fn run_stored(
+    settings: &TrainSettings,
+    show_progress: bool,
+    store: Option<&RunStore>,
+) -> Result<TrainResult> {
     settings.validate()?;
     let learner = super::learner(settings)?;
     let obj = learner.objective.as_ref();
@@ -247,7 +299,8 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         indicatif::ProgressBar::hidden()
     };
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<RunResult>>> = Mutex::new(vec![None; settings.runs]);
+    let results: Mutex<Vec<Option<Result<RunResult>>>> =
+        Mutex::new((0..settings.runs).map(|_| None).collect());
     let done = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| {
         // Without a terminal (a batch job's log), a line every PMP_PROGRESS_SECONDS.
@@ -261,7 +314,7 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
                     std::thread::sleep(std::time::Duration::from_millis(200));
                     if last.elapsed() >= every {
                         last = std::time::Instant::now();
-                        eprintln!(
+                        crate::note!(
                             "train: {}/{total} episodes, {:.0} s",
                             bar.position(),
                             started.elapsed().as_secs_f64()
@@ -278,11 +331,28 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
                         if r >= settings.runs {
                             break;
                         }
-                        let res = match settings.algorithm {
-                            Algorithm::Pi2 => run_pi2(&learner, settings, r, &bar),
-                            Algorithm::Cma => run_one(obj, settings, r, &bar),
+                        let kept = store.map(|st| st.load(r)).transpose();
+                        let res = match kept.map(Option::flatten) {
+                            Ok(Some(done)) => {
+                                bar.inc(settings.episodes as u64);
+                                Ok(done)
+                            }
+                            Ok(None) => {
+                                let res = match settings.algorithm {
+                                    Algorithm::Pi2 => run_pi2(&learner, settings, r, &bar),
+                                    Algorithm::Cma => run_one(obj, settings, r, &bar),
+                                };
+                                check_run(&res, r)
+                                    .and_then(|()| store.map_or(Ok(()), |st| st.save(r, &res)))
+                                    .map(|()| res)
+                            }
+                            Err(e) => Err(e),
                         };
+                        let failed = res.is_err();
                         results.lock().expect("no worker panics")[r] = Some(res);
+                        if failed {
+                            next.store(settings.runs, Ordering::SeqCst);
+                        }
                     }
                 })
             })
@@ -296,12 +366,15 @@ pub fn run(settings: &TrainSettings, show_progress: bool) -> Result<TrainResult>
         }
     });
     bar.finish_and_clear();
-    let mut runs: Vec<RunResult> = results
-        .into_inner()
-        .expect("no worker panics")
-        .into_iter()
-        .map(|r| r.expect("every run finished"))
-        .collect();
+    let mut runs = Vec::with_capacity(settings.runs);
+    for r in results.into_inner().expect("no worker panics") {
+        match r {
+            Some(Ok(run)) => runs.push(run),
+            Some(Err(e)) => return Err(e),
+            // Not started: an earlier run failed.
+            None => {}
+        }
+    }
     // Balance: each run's learned policy (CMA-ES runs choose theirs with what they
     // learned, inside the run).
     let assessed = registry::assesses_learned_policies(settings.task).then(|| {

@@ -29,6 +29,9 @@ impl std::fmt::Display for Algorithm {
     }
 }
 
+/// The largest task noise σ a training accepts (beyond it costs overflow).
+pub const MAX_NOISE: f64 = 1e6;
+
 /// Settings of `pmp train`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -164,20 +167,39 @@ impl TrainSettings {
 
     /// Checks the settings, naming the first that is off.
     pub fn validate(&self) -> Result<()> {
-        if self.runs == 0 {
-            bail!("--runs must be at least 1");
+        use super::limits::{self, show};
+        limits::count("--runs", self.runs, 1, limits::MAX_RUNS)?;
+        limits::count("--episodes", self.episodes, 1, limits::MAX_EPISODES)?;
+        if self.runs * self.episodes > limits::MAX_TOTAL_EPISODES {
+            bail!(
+                "--runs x --episodes must be at most {} (every episode's cost is kept), not {} x {}",
+                limits::MAX_TOTAL_EPISODES,
+                self.runs,
+                self.episodes
+            );
         }
-        if self.episodes == 0 {
-            bail!("--episodes must be at least 1");
+        limits::count(
+            "--rollouts-per-eval",
+            self.rollouts(),
+            1,
+            limits::MAX_ROLLOUTS_PER_EVAL,
+        )?;
+        if let Some(t) = self.threads {
+            limits::count("--threads", t, 1, limits::MAX_THREADS)?;
         }
-        if self.rollouts() == 0 {
-            bail!("--rollouts-per-eval must be at least 1");
+        let noise = self.noise();
+        if !(0.0..=MAX_NOISE).contains(&noise) {
+            bail!(
+                "--noise must be a number in [0, {}], not {}",
+                show(MAX_NOISE),
+                show(noise)
+            );
         }
-        if self.threads == Some(0) {
-            bail!("--threads must be at least 1");
-        }
-        if !(self.noise() >= 0.0 && self.noise().is_finite()) {
-            bail!("--noise must be a finite number >= 0, not {}", self.noise());
+        if !(0.0..=1e6).contains(&self.joint_limit_stiffness) {
+            bail!(
+                "joint_limit_stiffness must be a number in [0, 1e6], not {}",
+                show(self.joint_limit_stiffness)
+            );
         }
         for (flag, given) in registry::task_only_settings(self) {
             if given {
@@ -209,25 +231,58 @@ impl TrainSettings {
                 );
             }
         }
-        if !(self.kappa >= 0.0 && self.kappa.is_finite()) {
-            bail!("--kappa must be a finite number >= 0, not {}", self.kappa);
+        if !(0.0..=1e6).contains(&self.kappa) {
+            bail!(
+                "--kappa must be a number in [0, 1e6], not {}",
+                show(self.kappa)
+            );
         }
         let e = self.exploration();
         if !(e > 0.0 && e <= 1.0) {
-            bail!("--exploration must be in (0, 1], not {e}");
+            bail!("--exploration must be in (0, 1], not {}", show(e));
+        }
+        if !(self.force.is_finite() && self.force.abs() <= 1e3) {
+            bail!(
+                "--force must be a number in [-1000, 1000] N s, not {}",
+                show(self.force)
+            );
+        }
+        if !(self.ankle_range > 0.0 && self.ankle_range <= 3.0) {
+            bail!(
+                "--ankle-range must be in (0, 3] rad, not {}",
+                show(self.ankle_range)
+            );
         }
         let p = &self.pi2;
         if self.algorithm == Algorithm::Pi2
-            && !(p.rollouts >= 2
+            && !((2..=limits::MAX_ROLLOUTS_PER_EVAL).contains(&p.rollouts)
                 && p.noise > 0.0
+                && p.noise <= 1e6
                 && p.decay > 0.0
                 && p.decay <= 1.0
-                && p.lambda > 0.0)
+                && p.lambda > 0.0
+                && p.lambda.is_finite())
         {
-            bail!("PI² settings must have rollouts >= 2, noise > 0, decay in (0, 1], lambda > 0");
+            bail!(
+                "PI² settings must have rollouts in 2..={}, noise in (0, 1e6], decay in (0, 1], lambda > 0",
+                limits::MAX_ROLLOUTS_PER_EVAL
+            );
         }
-        if self.cma.population.is_some_and(|p| p < 2) {
-            bail!("the CMA-ES population must be at least 2");
+        if let Some(p) = self.cma.population {
+            limits::count("the CMA-ES population", p, 2, 100_000)?;
+        }
+        if self.cma.restarts > 1000 {
+            bail!(
+                "CMA-ES restarts must be at most 1000, not {}",
+                self.cma.restarts
+            );
+        }
+        if !(self.cma.tol_x >= 0.0
+            && self.cma.tol_x.is_finite()
+            && self.cma.stagnation >= 0.0
+            && self.cma.stagnation.is_finite())
+        {
+            bail!("CMA-ES tol_x and stagnation must be finite numbers >= 0");
         }
         Ok(())
     }

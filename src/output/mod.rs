@@ -1,54 +1,127 @@
-//! Output: CSV, JSON and PNG files, written atomically (a temporary name, then a rename),
-//! so that a failed run never leaves a half-written result behind.
+//! Output: CSV, JSON and PNG files in results folders that appear whole or not at all.
+//!
+//! A command's folder ([`OutDir::staged`]) is written under a hidden, unpredictable
+//! name beside its target and renamed into place by [`OutDir::commit`] once every file
+//! is in it, replacing the folder a previous run left there (so no file of an earlier
+//! run survives beside the new ones). A run that fails, is interrupted (Ctrl-C, SIGTERM)
+//! or is killed leaves the target as it was; its staging folder is removed on the way
+//! out, or by the next run into the same parent if the process was killed outright.
+//! Files written straight into a shared folder ([`OutDir::new`], e.g. `results/`'s
+//! combined figures) are each written under a fresh name and renamed.
 
 pub mod plot;
+mod staging;
 
-use anyhow::{Context, Result};
+pub use staging::{interrupted, on_interrupt, sweep_stale, watch_interrupts};
+
+use anyhow::{Context, Result, bail};
 use serde::Serialize;
 use std::fs;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// A results folder. Nothing is created until the first file is written.
-#[derive(Clone, Debug)]
+/// A results folder.
+#[derive(Debug)]
 pub struct OutDir {
+    /// Where files are written: the target itself, or its staging folder.
     root: PathBuf,
+    /// The folder the results are for.
+    target: PathBuf,
+    /// Staged: the staging folder is renamed to `target` on commit.
+    staged: bool,
 }
 
 impl OutDir {
-    /// A results folder at `root`.
+    /// Files written straight into the folder at `root`, each atomically; nothing is
+    /// created until the first file is written.
     pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
+        let root = root.into();
+        Self {
+            target: root.clone(),
+            root,
+            staged: false,
+        }
     }
 
-    /// The folder's path.
+    /// A folder that appears at `target` whole or not at all, checked before any
+    /// computation: `target` must not name a file, and if it is a folder it must be
+    /// empty or a results folder of pmp's (it has a `summary.json`), which the commit
+    /// replaces.
+    pub fn staged(target: impl Into<PathBuf>) -> Result<Self> {
+        let target = target.into();
+        check_target(&target)?;
+        let root = staging::create(&target, "staging")?;
+        Ok(Self {
+            root,
+            target,
+            staged: true,
+        })
+    }
+
+    /// Where the files go until the commit.
     pub fn root(&self) -> &Path {
         &self.root
     }
 
-    /// The path of a file in the folder.
+    /// The folder the results are for.
+    pub fn target(&self) -> &Path {
+        &self.target
+    }
+
+    /// The path of a file in the folder (under the staging folder until the commit).
     pub fn path(&self, name: &str) -> PathBuf {
         self.root.join(name)
     }
 
-    fn temp_for(&self, name: &str) -> Result<(PathBuf, PathBuf)> {
+    /// Puts a staged folder in place of its target (replacing what a previous run left
+    /// there); a folder of [`OutDir::new`] is already in place.
+    pub fn commit(mut self) -> Result<PathBuf> {
+        if self.staged {
+            fs::create_dir_all(&self.root)?;
+            staging::publish(&self.root, &self.target)?;
+            self.staged = false;
+        }
+        Ok(self.target.clone())
+    }
+
+    fn prepare(&self, name: &str) -> Result<(PathBuf, PathBuf)> {
+        if name.is_empty() || Path::new(name).is_absolute() || name.split('/').any(|c| c == "..") {
+            bail!("internal: bad output file name '{name}'");
+        }
         let dest = self.path(name);
         let parent = dest.parent().unwrap_or(&self.root).to_path_buf();
         fs::create_dir_all(&parent)
-            .with_context(|| format!("cannot create the output folder {}", parent.display()))?;
+            .with_context(|| format!("cannot create the output folder {}", self.shown(&parent)))?;
         let file = dest
             .file_name()
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_default();
         // Keep the extension last: the PNG encoder picks its format from it.
-        let temp = parent.join(format!(".tmp-{}-{}", std::process::id(), file));
+        let temp = parent.join(format!(".pmp-tmp-{}-{}", staging::token(), file));
         Ok((temp, dest))
     }
 
-    /// Writes bytes to `name` atomically.
+    /// The path a user knows: under the target, not the staging folder.
+    fn shown(&self, p: &Path) -> String {
+        match p.strip_prefix(&self.root) {
+            Ok(rel) => self.target.join(rel).display().to_string(),
+            Err(_) => p.display().to_string(),
+        }
+    }
+
+    /// Writes bytes to `name` atomically (a fresh temporary file, never through a link).
     pub fn write_bytes(&self, name: &str, bytes: &[u8]) -> Result<PathBuf> {
-        let (temp, dest) = self.temp_for(name)?;
-        fs::write(&temp, bytes).with_context(|| format!("cannot write {}", temp.display()))?;
-        fs::rename(&temp, &dest).with_context(|| format!("cannot write {}", dest.display()))?;
+        let (temp, dest) = self.prepare(name)?;
+        let written = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&temp)
+            .and_then(|mut f| f.write_all(bytes).and_then(|_| f.sync_data()));
+        if let Err(e) = written {
+            let _ = fs::remove_file(&temp);
+            return Err(e).with_context(|| format!("cannot write {}", self.shown(&dest)));
+        }
+        fs::rename(&temp, &dest).with_context(|| format!("cannot write {}", self.shown(&dest)))?;
         Ok(dest)
     }
 
@@ -75,16 +148,81 @@ impl OutDir {
         self.write_bytes(name, &bytes)
     }
 
-    /// Draws a PNG through `draw`, which receives the temporary path to draw to.
+    /// Draws a PNG through `draw`, which receives the temporary path to draw to (a file
+    /// this process has just created).
     pub fn write_png(&self, name: &str, draw: impl FnOnce(&Path) -> Result<()>) -> Result<PathBuf> {
-        let (temp, dest) = self.temp_for(name)?;
+        let (temp, dest) = self.prepare(name)?;
+        fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&temp)
+            .with_context(|| format!("cannot write {}", self.shown(&dest)))?;
         if let Err(e) = draw(&temp) {
             let _ = fs::remove_file(&temp);
-            return Err(e.context(format!("cannot draw {}", dest.display())));
+            return Err(e.context(format!("cannot draw {}", self.shown(&dest))));
         }
-        fs::rename(&temp, &dest).with_context(|| format!("cannot write {}", dest.display()))?;
+        fs::rename(&temp, &dest).with_context(|| format!("cannot write {}", self.shown(&dest)))?;
         Ok(dest)
     }
+}
+
+impl Drop for OutDir {
+    /// An uncommitted staging folder is removed: a failed run leaves nothing.
+    fn drop(&mut self) {
+        if self.staged {
+            staging::discard(&self.root);
+        }
+    }
+}
+
+/// Whether `target` may receive a results folder: not a file, not a folder of someone
+/// else's.
+pub fn check_target(target: &Path) -> Result<()> {
+    if target.as_os_str().is_empty() {
+        bail!("the output folder must not be empty");
+    }
+    if target.file_name().is_none() {
+        bail!(
+            "the output folder {} must name a folder of its own (not '.', '..' or '/')",
+            target.display()
+        );
+    }
+    match fs::symlink_metadata(target) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(()),
+        Err(e) => bail!("cannot use the output folder {}: {e}", target.display()),
+        Ok(m) if m.file_type().is_symlink() => bail!(
+            "the output folder {} is a symbolic link; give the folder it points to",
+            target.display()
+        ),
+        Ok(m) if !m.is_dir() => bail!(
+            "the output folder {} exists and is not a folder",
+            target.display()
+        ),
+        Ok(_) => {
+            let mut entries = fs::read_dir(target)
+                .with_context(|| format!("cannot read the output folder {}", target.display()))?;
+            let empty = entries.next().is_none();
+            if empty || target.join("summary.json").is_file() {
+                Ok(())
+            } else {
+                bail!(
+                    "the output folder {} holds files that are not a pmp result (no summary.json); \
+                     a run replaces its whole folder, so give a new or empty one",
+                    target.display()
+                )
+            }
+        }
+    }
+}
+
+/// A line on standard error for the user (progress, notes); a closed or full standard
+/// error loses the line instead of stopping the work.
+#[macro_export]
+macro_rules! note {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
 }
 
 /// A float as CSV text: the shortest representation that reads back to the same number.

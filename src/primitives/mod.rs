@@ -80,7 +80,7 @@ pub trait Primitive<T: Task<NX, NU>, const NX: usize, const NU: usize>: Sync {
 }
 
 /// A table to write as CSV: its header and rows.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Table {
     /// The file's name, without folder.
     pub name: String,

@@ -137,15 +137,21 @@ impl BalanceTask {
                 ));
             }
         }
-        if !(self.noise >= 0.0 && self.noise.is_finite()) {
+        if !(0.0..=1e6).contains(&self.noise) {
             return Err(format!(
-                "noise must be a finite number >= 0, not {}",
+                "noise must be a number in [0, 1e6] N m, not {:e}",
                 self.noise
+            ));
+        }
+        if !(0.0..=1e6).contains(&self.joint_limit_stiffness) {
+            return Err(format!(
+                "joint_limit_stiffness must be a number in [0, 1e6], not {:e}",
+                self.joint_limit_stiffness
             ));
         }
         if !self.force.is_finite() || self.force.abs() > 1e3 {
             return Err(format!(
-                "force must be a finite number of at most 1000 N s, not {}",
+                "force must be a finite number of at most 1000 N s, not {:e}",
                 self.force
             ));
         }

@@ -80,9 +80,9 @@ impl ViaPointTask {
     /// Checks the settings, naming the first that is off.
     pub fn validate(&self) -> Result<(), String> {
         let (lo, hi) = Self::POSITION_RANGE;
-        if !(self.noise >= 0.0 && self.noise.is_finite()) {
+        if !(0.0..=1e6).contains(&self.noise) {
             return Err(format!(
-                "noise must be a finite number >= 0, not {}",
+                "noise must be a number in [0, 1e6], not {:e}",
                 self.noise
             ));
         }
