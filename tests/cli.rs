@@ -176,6 +176,14 @@ fn refuses(args: &[&str], needle: &str) {
         "{args:?}: '{err}' does not name '{needle}'"
     );
     assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    let name = out.file_name().unwrap().to_string_lossy().to_string();
+    let left: Vec<String> = std::fs::read_dir(out.parent().unwrap())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .filter(|n| n.starts_with(".pmp-") && n.ends_with(&name))
+        .collect();
+    assert!(left.is_empty(), "{args:?} left {left:?}");
 }
 
 #[test]
@@ -224,6 +232,50 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     );
     refuses(&["plan", "--policy", out_of_range.to_str().unwrap()], "d1");
     refuses(&["evaluate", "--rollouts", "0"], "--rollouts");
+
+    // Counts and magnitudes without bounds once panicked, aborted or ran forever.
+    let huge = "18446744073709551615";
+    refuses(&["train", "--runs", huge], "--runs");
+    refuses(&["train", "--runs", "1000000000"], "--runs");
+    refuses(
+        &["train", "--rollouts-per-eval", huge],
+        "--rollouts-per-eval",
+    );
+    refuses(
+        &["train", "--runs", "10000", "--episodes", "1000000"],
+        "--runs x --episodes",
+    );
+    refuses(&["evaluate", "--rollouts", "100000000000"], "--rollouts");
+    refuses(
+        &["evaluate", "--task", "balance", "--rollouts", huge],
+        "--rollouts",
+    );
+    refuses(&["train", "--noise", "1e308"], "1e308");
+    refuses(&["train", "--noise", "-inf"], "--noise");
+    refuses(&["train", "--noise", "nan"], "--noise");
+    refuses(&["plan", "--task", "balance", "--kappa", "-1"], "--kappa");
+    refuses(&["evaluate", "--policy", "/dev/zero"], "/dev/zero");
+    refuses(&["train", "--config", "/dev/zero"], "/dev/zero");
+    refuses(&["simulate", "--controls", "/dev/zero"], "/dev/zero");
+    let stiff = dir.join("stiff.toml");
+    std::fs::write(
+        &stiff,
+        "task = \"balance\"\njoint_limit_stiffness = -1e300\n",
+    )
+    .unwrap();
+    refuses(
+        &["train", "--config", stiff.to_str().unwrap()],
+        "joint_limit_stiffness must be",
+    );
+    let noisy = dir.join("noisy.toml");
+    std::fs::write(&noisy, "noise = -5.0\n").unwrap();
+    refuses(
+        &["train", "--config", noisy.to_str().unwrap()],
+        "`noise` in",
+    );
+    let empty_out = dir.join("empty_out.toml");
+    std::fs::write(&empty_out, "out = \"\"\n").unwrap();
+    refuses(&["train", "--config", empty_out.to_str().unwrap()], "`out`");
 }
 
 #[test]

@@ -299,7 +299,12 @@ fn plan_and_simulate_take_a_config_and_draw() {
     std::fs::write(dir.join("bad.toml"), "task = \"via-point\"\nforce = 1.0\n").unwrap();
     let o = pmp_in(&dir, &["plan", "--config", "bad.toml"]);
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
+    // The error names the key where it was given: in the config, not as a flag.
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("`force` in bad.toml"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// A balancing DMP training gives the same bytes for any number of threads (every run has

@@ -540,6 +540,7 @@ pub fn write_evaluation(
             y_label: y.into(),
             log_y: false,
             log_x: false,
+            y_range: None,
         };
         angle_panels.push(plot::Panel {
             axes: axes(format!("{name} angle"), "rad"),
@@ -548,6 +549,7 @@ pub fn write_evaluation(
                 x: t.clone(),
                 y: mean,
                 spread: None,
+                reference: false,
             }],
             background,
             markers: e
@@ -565,6 +567,7 @@ pub fn write_evaluation(
                 x: t.clone(),
                 y: var,
                 spread: None,
+                reference: false,
             }],
             background: vec![],
             markers: e
@@ -589,18 +592,21 @@ pub fn write_evaluation(
                     x: tu.clone(),
                     y: um,
                     spread: Some(uv.iter().map(|v| v.sqrt()).collect()),
+                    reference: false,
                 },
                 plot::Band {
                     label: format!("limits ±{lim}"),
                     x: vec![0.0, task.dt * task.horizon as f64],
                     y: vec![lim, lim],
                     spread: None,
+                    reference: false,
                 },
                 plot::Band {
                     label: format!("-{lim}"),
                     x: vec![0.0, task.dt * task.horizon as f64],
                     y: vec![-lim, -lim],
                     spread: None,
+                    reference: false,
                 },
             ],
             background: vec![],
@@ -892,6 +898,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
                         x: time_axis(clean.states.len(), t.dt),
                         y: clean.states.iter().map(|x| x[j]).collect(),
                         spread: None,
+                        reference: false,
                     });
                 }
                 let c = super::rollouts::CostSummary::of(&noisy);
@@ -955,6 +962,7 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
                 y_label: "rad".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             bands,
             background: vec![],

@@ -190,12 +190,14 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<EvaluateSummary> {
                 y_label: "position φ".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             &[plot::Band {
                 label: "mean".into(),
                 x: t.clone(),
                 y: mean.clone(),
                 spread: None,
+                reference: false,
             }],
             &shown,
             &markers,
@@ -215,6 +217,7 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<EvaluateSummary> {
                 y_label: "variance of φ".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             &[
                 plot::Band {
@@ -222,12 +225,14 @@ pub fn write(result: &EvaluateResult, dir: &OutDir) -> Result<EvaluateSummary> {
                     x: t.clone(),
                     y: var.clone(),
                     spread: None,
+                    reference: false,
                 },
                 plot::Band {
                     label: "exact (closed loop)".into(),
                     x: t.clone(),
                     y: result.exact_variance.clone(),
                     spread: None,
+                    reference: false,
                 },
             ],
             &[],

@@ -165,6 +165,7 @@ pub fn write(
             x: t.clone(),
             y: r.mean.clone(),
             spread: None,
+            reference: false,
         })
         .collect();
     dir.write_png("generalize.png", |p| {
@@ -179,6 +180,7 @@ pub fn write(
                 y_label: "position φ".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             &bands,
             &[],

@@ -357,6 +357,7 @@ pub fn write_check(
                 x: x.clone(),
                 y: rows.iter().map(|r| get(r)).collect(),
                 spread: None,
+                reference: false,
             });
         }
     }
@@ -369,6 +370,7 @@ pub fn write_check(
                 y_label: "relative error".into(),
                 log_y: true,
                 log_x: true,
+                y_range: None,
             },
             &bands,
             &[],

@@ -166,6 +166,7 @@ pub fn write(plan: &Plan<2, 1>, task: &ViaPointTask, source: &str, dir: &OutDir)
                 y_label: "position φ".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             &[plot::Band {
                 label: "planned mean (belief)".into(),
@@ -177,6 +178,7 @@ pub fn write(plan: &Plan<2, 1>, task: &ViaPointTask, source: &str, dir: &OutDir)
                         .map(|c| c[(0, 0)].max(0.0).sqrt())
                         .collect(),
                 ),
+                reference: false,
             }],
             &[],
             &super::evaluate::task_markers(task),

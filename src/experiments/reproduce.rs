@@ -227,12 +227,14 @@ fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel
             y_label: "position φ".into(),
             log_y: false,
             log_x: false,
+            y_range: None,
         },
         bands: vec![plot::Band {
             label: "mean".into(),
             x: t.clone(),
             y: mean,
             spread: None,
+            reference: false,
         }],
         background: r
             .rollouts
@@ -249,12 +251,14 @@ fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel
             y_label: "variance of φ".into(),
             log_y: false,
             log_x: false,
+            y_range: None,
         },
         bands: vec![plot::Band {
             label: "roll-outs".into(),
             x: t,
             y: var,
             spread: None,
+            reference: false,
         }],
         background: vec![],
         markers: vec![],
@@ -262,7 +266,19 @@ fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel
     (traj, var)
 }
 
+/// The optimum as a reference line; with noise it is an expected cost, which the best so
+/// far of noisy estimates falls below (the README's "Best so far under noise").
+pub fn optimum_level(o: f64, noisy: bool, x0: f64, x1: f64) -> plot::Band {
+    let label = if noisy {
+        format!("optimum's expected cost {o:.1} (a best so far of noisy costs falls below it)")
+    } else {
+        format!("optimum {o:.1}")
+    };
+    plot::Band::level(label, x0, x1, o)
+}
+
 fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>) -> plot::Panel {
+    let noisy = runs.iter().any(|(_, r)| r.settings.noise() > 0.0);
     let mut bands = vec![];
     let mut max_ep = 1.0f64;
     for (label, r) in runs {
@@ -283,15 +299,11 @@ fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>)
             x: idx.iter().map(|&e| (e + 1) as f64).collect(),
             y: ys,
             spread: Some(sds),
+            reference: false,
         });
     }
     if let Some(o) = optimum {
-        bands.push(plot::Band {
-            label: format!("optimum {o:.1}"),
-            x: vec![1.0, max_ep],
-            y: vec![o, o],
-            spread: None,
-        });
+        bands.push(optimum_level(o, noisy, 1.0, max_ep));
     }
     learning_panel(title, bands)
 }
@@ -305,6 +317,7 @@ pub fn learning_panel(title: &str, bands: Vec<plot::Band>) -> plot::Panel {
             y_label: "best cost so far (log scale)".into(),
             log_y: true,
             log_x: true,
+            y_range: None,
         },
         bands,
         background: vec![],
@@ -331,6 +344,7 @@ fn generalize_panel(r: &[SettingResult], title: &str) -> plot::Panel {
             y_label: "mean position φ".into(),
             log_y: false,
             log_x: false,
+            y_range: None,
         },
         bands: r
             .iter()
@@ -339,6 +353,7 @@ fn generalize_panel(r: &[SettingResult], title: &str) -> plot::Panel {
                 x: t.clone(),
                 y: x.mean.clone(),
                 spread: None,
+                reference: false,
             })
             .collect(),
         background: vec![],
@@ -387,8 +402,15 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     let (cp, cd) = (costs(&pmp3), costs(&dmp3));
     let (tw, pw) = welch(&cp, &cd);
     let (tp, pp) = paired(&cp, &cd);
-    let (dt, dv) = evaluate_panels(&dmp3, "optimal DMP");
-    let (pt, pv) = evaluate_panels(&pmp3, "optimal PMP");
+    let (mut dt, mut dv) = evaluate_panels(&dmp3, "optimal DMP");
+    let (mut pt, mut pv) = evaluate_panels(&pmp3, "optimal PMP");
+    // One scale per row, so that the figure compares what it exists to compare.
+    let (traj, var) = (
+        plot::shared_y_range(&[&dt, &pt]),
+        plot::shared_y_range(&[&dv, &pv]),
+    );
+    (dt.axes.y_range, pt.axes.y_range) = (Some(traj), Some(traj));
+    (dv.axes.y_range, pv.axes.y_range) = (Some(var), Some(var));
     root.write_png("figure3.png", |p| plot::grid(p, 2, &[dt, pt, dv, pv]))?;
 
     // Figure 4: learning.

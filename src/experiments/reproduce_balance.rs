@@ -279,6 +279,7 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
         x: pick.iter().map(|p| p.0).collect(),
         y: pick.iter().map(|p| p.1).collect(),
         spread: Some(pick.iter().map(|p| p.2).collect()),
+        reference: false,
     })
 }
 

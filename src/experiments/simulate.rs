@@ -62,12 +62,14 @@ pub fn trajectory_picture(
                 y_label: "rad".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             bands: vec![plot::Band {
                 label: format!("{joint} (grey: valid range [{lo}, {hi}])"),
                 x: t(states.len()),
                 y: states.iter().map(|x| x[j]).collect(),
                 spread: None,
+                reference: false,
             }],
             background: vec![
                 (vec![0.0, end], vec![lo, lo]),
@@ -85,12 +87,14 @@ pub fn trajectory_picture(
                 y_label: "N m".into(),
                 log_y: false,
                 log_x: false,
+                y_range: None,
             },
             bands: vec![plot::Band {
                 label: format!("{joint} torque (grey: limits ±{lim})"),
                 x: t(controls.len()),
                 y: controls.iter().map(|u| u[j]).collect(),
                 spread: None,
+                reference: false,
             }],
             background: vec![
                 (vec![0.0, end], vec![lim, lim]),

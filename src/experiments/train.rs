@@ -718,14 +718,15 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
         x: x.clone(),
         y: per_episode.iter().map(|p| p.0).collect(),
         spread: Some(per_episode.iter().map(|p| p.1).collect()),
+        reference: false,
     }];
     if let Some(opt) = result.optimum {
-        bands.push(plot::Band {
-            label: format!("optimum {opt:.1}"),
-            x: vec![1.0, episodes as f64],
-            y: vec![opt, opt],
-            spread: None,
-        });
+        bands.push(super::reproduce::optimum_level(
+            opt,
+            s.noise() > 0.0,
+            1.0,
+            episodes as f64,
+        ));
     }
     dir.write_png("learning_curve.png", |p| {
         plot::lines(
@@ -742,6 +743,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
                 y_label: "cost (log scale)".into(),
                 log_y: true,
                 log_x: false,
+                y_range: None,
             },
             &bands,
             &[],

@@ -259,3 +259,87 @@ pub fn median(xs: &[f64]) -> Option<f64> {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("pmp-out-{}-{name}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A link planted where a file is to be written is replaced, never written through.
+    #[cfg(unix)]
+    #[test]
+    fn writes_never_follow_a_planted_link() {
+        let d = scratch("link");
+        let victim = d.join("victim");
+        fs::write(&victim, "precious").unwrap();
+        fs::create_dir_all(d.join("shared")).unwrap();
+        std::os::unix::fs::symlink(&victim, d.join("shared/figure.csv")).unwrap();
+        OutDir::new(d.join("shared"))
+            .write_bytes("figure.csv", b"new")
+            .unwrap();
+        assert_eq!(fs::read_to_string(&victim).unwrap(), "precious");
+        assert_eq!(
+            fs::read_to_string(d.join("shared/figure.csv")).unwrap(),
+            "new"
+        );
+        // A staged folder whose target is a link is refused.
+        std::os::unix::fs::symlink(d.join("shared"), d.join("linked")).unwrap();
+        assert!(OutDir::staged(d.join("linked")).is_err());
+    }
+
+    /// A staged folder is invisible until its commit, replaces the old folder whole, and
+    /// vanishes when dropped uncommitted.
+    #[test]
+    fn a_staged_folder_appears_whole_or_not_at_all() {
+        let d = scratch("staged");
+        let target = d.join("r");
+        let a = OutDir::staged(&target).unwrap();
+        a.write_bytes("old.csv", b"1").unwrap();
+        a.write_json("summary.json", &1).unwrap();
+        assert!(!target.exists());
+        a.commit().unwrap();
+        let b = OutDir::staged(&target).unwrap();
+        b.write_json("summary.json", &2).unwrap();
+        b.commit().unwrap();
+        assert!(!target.join("old.csv").exists());
+        assert_eq!(
+            fs::read_to_string(target.join("summary.json")).unwrap(),
+            "2\n"
+        );
+        let c = OutDir::staged(&target).unwrap();
+        c.write_bytes("half.csv", b"x").unwrap();
+        drop(c);
+        assert!(!target.join("half.csv").exists());
+        let names: Vec<_> = fs::read_dir(&d)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names.len(), 1, "{names:?}");
+    }
+
+    /// What a process killed outright left is removed by the next run into the folder;
+    /// a live process's work is not touched.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_killed_runs_staging_is_swept() {
+        let d = scratch("sweep");
+        // Pid 2^31 - 1 is never alive (pid_max is at most 2^22).
+        let dead = d.join(".pmp-staging-2147483647-0000abcd-r");
+        fs::create_dir_all(dead.join("policies")).unwrap();
+        fs::write(d.join(".pmp-tmp-2147483647-0000abcd-figure.png"), "cut").unwrap();
+        let live = d.join(format!(".pmp-staging-{}-0000abcd-r", std::process::id()));
+        fs::create_dir_all(&live).unwrap();
+        let o = OutDir::staged(d.join("r")).unwrap();
+        assert!(!dead.exists());
+        assert!(!d.join(".pmp-tmp-2147483647-0000abcd-figure.png").exists());
+        assert!(live.exists());
+        drop(o);
+    }
+}

@@ -51,6 +51,22 @@ pub struct Band {
     /// (about `y - s` where `s` is small against `y`), so that a band whose `y - s` falls
     /// to or below zero never runs to the bottom edge.
     pub spread: Option<Vec<f64>>,
+    /// A reference level (an optimum) rather than data: drawn first, thin and dashed in
+    /// grey, so that the curves that reach it stay visible on top of it.
+    pub reference: bool,
+}
+
+impl Band {
+    /// A horizontal reference line at `y` from `x0` to `x1` (see [`Band::reference`]).
+    pub fn level(label: String, x0: f64, x1: f64, y: f64) -> Self {
+        Self {
+            label,
+            x: vec![x0, x1],
+            y: vec![y, y],
+            spread: None,
+            reference: true,
+        }
+    }
 }
 
 /// The lower edge of a band of centre `y` and half-width `s` (see [`Band::spread`]).
@@ -82,6 +98,8 @@ pub struct Axes {
     pub log_y: bool,
     /// Log-scale x axis.
     pub log_x: bool,
+    /// The y axis's range; `None`: the data's (panels to compare share one).
+    pub y_range: Option<(f64, f64)>,
 }
 
 /// Tick positions on a log axis over `[lo, hi]`: the decades, with 2 and 5 times them
@@ -177,6 +195,28 @@ pub struct Panel {
     pub markers: Vec<Marker>,
 }
 
+/// The y range that holds every panel's data: give it to panels that are to be compared.
+pub fn shared_y_range(panels: &[&Panel]) -> (f64, f64) {
+    let log = panels.iter().any(|p| p.axes.log_y);
+    range(
+        panels.iter().flat_map(|p| {
+            p.bands
+                .iter()
+                .flat_map(|b| {
+                    let s = b.spread.clone().unwrap_or_else(|| vec![0.0; b.y.len()]);
+                    b.y.iter()
+                        .zip(s)
+                        .flat_map(|(y, s)| [y - s, *y, y + s])
+                        .collect::<Vec<_>>()
+                })
+                .chain(p.background.iter().flat_map(|b| b.1.iter().copied()))
+                .chain(p.markers.iter().map(|m| m.y))
+                .collect::<Vec<_>>()
+        }),
+        log,
+    )
+}
+
 /// Several panels side by side, `cols` to a row (paper-figure style).
 pub fn grid(path: &Path, cols: usize, panels: &[Panel]) -> Result<()> {
     let cols = cols.max(1);
@@ -218,7 +258,7 @@ fn draw_panel<DB: DrawingBackend>(
         })
         .chain(background.iter().flat_map(|b| b.1.iter().copied()))
         .chain(markers.iter().map(|m| m.y));
-    let (y0, y1) = range(ys, axes.log_y);
+    let (y0, y1) = axes.y_range.unwrap_or_else(|| range(ys, axes.log_y));
     let mut builder = ChartBuilder::on(root);
     builder
         .caption(&axes.title, (f, 22))
@@ -247,7 +287,22 @@ fn draw_panel<DB: DrawingBackend>(
                     ))
                     .map_err(err)?;
             }
-            for (i, b) in bands.iter().enumerate() {
+            for b in bands.iter().filter(|b| b.reference) {
+                let c = RGBColor(60, 60, 60);
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        b.x.iter().zip(&b.y).map(|(x, y)| (*x, $clamp(*y))),
+                        8,
+                        5,
+                        c.stroke_width(1),
+                    ))
+                    .map_err(err)?
+                    .label(b.label.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(1))
+                    });
+            }
+            for (i, b) in bands.iter().filter(|b| !b.reference).enumerate() {
                 let c = COLORS[i % COLORS.len()];
                 if let Some(s) = &b.spread {
                     let upper: Vec<(f64, f64)> =
