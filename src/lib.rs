@@ -9,8 +9,10 @@
 //! - [`tasks`]: plants with their start states, noise and extrinsic costs;
 //! - [`search`]: policy search (CMA-ES) behind an ask/tell interface, and the learning loop;
 //! - [`experiments`]: train, evaluate, plan, as the command runs them;
-//! - [`output`]: CSV, JSON and PNG writers (atomic: temporary name, then rename);
-//! - [`rng`]: seeded random streams that make every result reproducible.
+//! - [`output`]: CSV, JSON and PNG writers into results folders that appear whole or not
+//!   at all;
+//! - [`rng`]: seeded random streams that make every result reproducible;
+//! - [`text`]: numbers as messages show them.
 
 pub mod dynamics;
 pub mod experiments;
@@ -20,3 +22,4 @@ pub mod primitives;
 pub mod rng;
 pub mod search;
 pub mod tasks;
+pub mod text;

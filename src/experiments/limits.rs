@@ -28,13 +28,4 @@ pub fn count(flag: &str, value: usize, min: usize, max: usize) -> Result<()> {
     Ok(())
 }
 
-/// A number as an error message shows it: short, whatever its size (`1e308`, not 309
-/// digits).
-pub fn show(x: f64) -> String {
-    let a = x.abs();
-    if x == 0.0 || !x.is_finite() || (1e-4..1e6).contains(&a) {
-        format!("{x}")
-    } else {
-        format!("{x:e}")
-    }
-}
+pub use crate::text::show;

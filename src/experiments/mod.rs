@@ -22,6 +22,7 @@ pub mod simulate;
 pub mod train;
 pub mod train_settings;
 
+use crate::text;
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -213,9 +214,12 @@ pub fn load_via_point_pmp(
 ) -> Result<(crate::primitives::ViaPointPmp, f64, String)> {
     use crate::primitives::ViaPointPmp;
     if let Some(k) = kappa
-        && !(k >= 0.0 && k.is_finite())
+        && !(0.0..=1e6).contains(&k)
     {
-        bail!("--kappa must be a finite number >= 0, not {k}");
+        bail!(
+            "--kappa must be a number in [0, 1e6], not {}",
+            text::show(k)
+        );
     }
     if policy == "optimal" {
         return Ok((

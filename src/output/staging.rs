@@ -84,7 +84,13 @@ pub fn publish(staging: &Path, target: &Path) -> Result<()> {
         }
     }
     for old in aside {
-        let _ = fs::remove_dir_all(old);
+        if let Err(e) = fs::remove_dir_all(&old) {
+            crate::note!(
+                "warning: the previous {} was moved to {} but not removed ({e})",
+                target.display(),
+                old.display()
+            );
+        }
     }
     if result.is_ok() {
         forget(staging);

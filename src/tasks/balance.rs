@@ -133,7 +133,8 @@ impl BalanceTask {
         ] {
             if !(a > lo && a < hi) {
                 return Err(format!(
-                    "{name} {a} is outside the arm's valid range ({lo}, {hi}): no posture reaches it"
+                    "{name} {} is outside the arm's valid range ({lo}, {hi}): no posture reaches it",
+                    crate::text::show(a)
                 ));
             }
         }

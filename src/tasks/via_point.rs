@@ -89,7 +89,8 @@ impl ViaPointTask {
         for (name, v) in [("start", self.start), ("target", self.target)] {
             if !(v >= lo && v <= hi) {
                 return Err(format!(
-                    "{name} position {v} is outside the task's valid range [{lo}, {hi}]"
+                    "{name} position {} is outside the task's valid range [{lo}, {hi}]",
+                    crate::text::show(v)
                 ));
             }
         }
