@@ -191,9 +191,13 @@ struct TrainArgs {
     /// Balance: the push, N s (negative: the other way, Figure 13) [default: 25].
     #[arg(long, value_name = "F", allow_hyphen_values = true)]
     force: Option<f64>,
-    /// Balance: fix the first via-point's velocities at 0 instead of learning them.
+    /// Balance: fix the via-points' velocities at 0 instead of learning them.
     #[arg(long)]
     fix_via_velocities: bool,
+    /// Balance PMP: the number of phases N, N - 1 of them ending at a learned via-point
+    /// (21 N - 9 parameters) [default: 2, the paper's].
+    #[arg(long, value_name = "N")]
+    phases: Option<usize>,
     /// Balance PMP: the model the planner plans with; `lwr` is PMP-M, each run learning
     /// its own by locally weighted regression (a config's `[model_learning]` sets its
     /// details) [default: analytic].
@@ -358,7 +362,8 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         seed,
         kappa,
         force,
-        ankle_range
+        ankle_range,
+        phases
     );
     if a.noise.is_some() {
         s.noise = a.noise;

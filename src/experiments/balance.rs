@@ -7,7 +7,7 @@ use super::{MethodKind, Provenance, TaskKind};
 use crate::dynamics::Controller;
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::planner::Plan;
-use crate::primitives::balance_pmp::extrinsic_stage_cost;
+use crate::primitives::balance_pmp::{MAX_PHASES, extrinsic_stage_cost};
 use crate::primitives::{BalanceDmp, BalancePmp, BalancePmpPrimitive, Primitive};
 use crate::rng::{self, purpose};
 use crate::tasks::Task;
@@ -208,7 +208,9 @@ pub fn load_policy(path: &str, task: &BalanceTask) -> Result<(BalancePmp, f64)> 
             "no policy at {DEFAULT_POLICY}: run `pmp train --task balance` first, or give --policy FILE"
         );
     }
-    let space = BalancePmp::space(task);
+    // The number of phases is the file's: one more than its via-point durations.
+    let names = PolicyFile::peek(p)?;
+    let space = BalancePmp::space_n(task, BalancePmp::phases_of(names.iter()).min(MAX_PHASES));
     let (file, theta) = PolicyFile::load(p, TaskKind::Balance, MethodKind::Pmp, &space)?;
     Ok((BalancePmp { theta }, file.kappa))
 }

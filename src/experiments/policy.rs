@@ -74,6 +74,14 @@ impl PolicyFile {
         )
     }
 
+    /// The parameter names of a policy file (unchecked; [`PolicyFile::load`] checks).
+    pub fn peek(path: &Path) -> Result<Vec<String>> {
+        let text = super::read_text(path, super::MAX_SETTINGS_FILE, "policy file")?;
+        let file: PolicyFile = serde_json::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("malformed policy file {}: {e}", path.display()))?;
+        Ok(file.params.into_keys().collect())
+    }
+
     /// Reads and checks a policy file for `task` and `method` in `space`; returns it and
     /// its parameter vector in `space`'s order.
     pub fn load(

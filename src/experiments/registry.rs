@@ -64,6 +64,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--force", s.force != d.force),
             ("--ankle-range", s.ankle_range != d.ankle_range),
             ("--fix-via-velocities", s.via_velocities != d.via_velocities),
+            ("--phases", s.phases != d.phases),
             (
                 "joint_limit_stiffness",
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
@@ -87,6 +88,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
         MethodKind::Dmp => vec![
             ("--kappa", s.kappa != 0.0),
             ("--fix-via-velocities", !s.via_velocities),
+            ("--phases", s.phases != 2),
             ("planner_sweeps", s.planner_sweeps.is_some()),
             ("--model lwr", s.model_learning.is_some()),
         ],
@@ -100,6 +102,7 @@ pub fn paper_key(s: &TrainSettings) -> Option<String> {
     let d = TrainSettings::default();
     if s.kappa != d.kappa
         || s.via_velocities != d.via_velocities
+        || s.phases != d.phases
         || s.joint_limit_stiffness != d.joint_limit_stiffness
         || s.ankle_range != d.ankle_range
         || s.model_learning.is_some()
@@ -183,6 +186,7 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
                 MethodKind::Pmp => {
                     let mut p = BalancePmpPrimitive {
                         fixed_via_velocities: !s.via_velocities,
+                        phases: s.phases,
                         ..BalancePmpPrimitive::new(s.kappa)
                     };
                     if let Some(n) = s.planner_sweeps {

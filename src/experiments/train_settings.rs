@@ -49,8 +49,10 @@ pub struct TrainSettings {
     pub force: f64,
     /// Balance: the ankle's valid range is `[-ankle_range, ankle_range]` (rad).
     pub ankle_range: f64,
-    /// Balance: learn the first via-point's velocities (else they are fixed at 0).
+    /// Balance: learn the via-points' velocities (else they are fixed at 0).
     pub via_velocities: bool,
+    /// Balance PMP: the number of phases N (the paper's 2; N - 1 free via-points).
+    pub phases: usize,
     /// Balance: the planner's joint-limit stiffness (0: off; see `BalanceTask`).
     pub joint_limit_stiffness: f64,
     /// Independent learning runs.
@@ -96,6 +98,7 @@ impl Default for TrainSettings {
             force: 25.0,
             ankle_range: BalanceTask::default().valid[3][1],
             via_velocities: true,
+            phases: 2,
             joint_limit_stiffness: 0.0,
             runs: 15,
             episodes: 2000,
@@ -217,6 +220,12 @@ impl TrainSettings {
                 );
             }
         }
+        limits::count(
+            "--phases",
+            self.phases,
+            1,
+            crate::primitives::balance_pmp::MAX_PHASES,
+        )?;
         if let Some(n) = self.planner_sweeps
             && !(1..=10_000).contains(&n)
         {

@@ -1,10 +1,13 @@
-//! The PMP of the balancing task (paper section 4.2, appendix B.2, Table A5): N = 2
-//! phases, the second ending at T at the upright rest state (fixed).
+//! The PMP of the balancing task (paper section 4.2, appendix B.2, Table A5): N phases
+//! (the paper's N = 2), the last ending at T at the upright rest state (fixed).
 //!
-//! `θ = [d^[1], g^[1] (4 angles, 4 velocities), r^[1] (8), h^[1] (4), r^[2] (8), h^[2] (4)]`,
-//! 33 numbers (the paper's 32 and the via-point time). Angles of `g^[1]` are bounded by the
-//! valid joint ranges, its velocities by ±5 rad/s (our choice: the push gives at most about
-//! 2 rad/s); r and h are log10 precisions with the bounds of Table A5.
+//! `θ = [d^[1], g^[1] (4 angles, 4 velocities), …, d^[N-1], g^[N-1], r^[1] (8), h^[1] (4),
+//! …, r^[N], h^[N]]`: `21 N - 9` numbers, 33 for N = 2 (the paper's 32 and the via-point
+//! time). `d^[i]` is phase i's duration, in [0.1, 4.6 / (N - 1)] s (our choice where the
+//! paper has one via-point: its time in [0.1, 4.6]; the bound keeps the via-points in order
+//! and before T). Angles of `g^[i]` are bounded by the valid joint ranges, its velocities by
+//! ±5 rad/s (our choice: the push gives at most about 2 rad/s); r and h are log10
+//! precisions with the bounds of Table A5.
 
 use super::{Primitive, RunMemory, Table};
 use crate::dynamics::lwr::{LearnedRobot, LwrSettings, RobotLwr};
@@ -36,26 +39,54 @@ pub enum InitialGuess {
     HeldStart,
 }
 
-/// A balancing PMP's parameters, in the order of [`BalancePmp::names`].
+/// A balancing PMP's parameters, in the order of [`BalancePmp::names`]; their number
+/// gives the number of phases ([`BalancePmp::dim`]).
 #[derive(Clone, Debug, PartialEq)]
 pub struct BalancePmp {
-    /// The 33 parameters.
+    /// The `21 N - 9` parameters.
     pub theta: Vec<f64>,
 }
 
 /// The bound on the via-point's joint velocities (rad/s).
 pub const VIA_VELOCITY_BOUND: f64 = 5.0;
 
-impl BalancePmp {
-    /// The number of parameters.
-    pub const DIM: usize = 33;
+/// The most phases a balancing PMP may have.
+pub const MAX_PHASES: usize = 10;
 
-    /// Parameter names.
+impl BalancePmp {
+    /// The number of parameters of the paper's PMP (N = 2).
+    pub const DIM: usize = Self::dim(2);
+
+    /// The number of parameters with `phases` phases: a duration and a via-point (8) for
+    /// each of the N - 1 free via-points, precisions (8) and control costs (4) for each phase.
+    pub const fn dim(phases: usize) -> usize {
+        21 * phases - 9
+    }
+
+    /// The number of phases N.
+    pub fn phases(&self) -> usize {
+        (self.theta.len() + 9) / 21
+    }
+
+    /// Where the precisions of phase `i` (0-based) start in θ.
+    fn precision_offset(phases: usize, i: usize) -> usize {
+        9 * (phases - 1) + 12 * i
+    }
+
+    /// Parameter names of the paper's PMP (N = 2).
     pub fn names() -> Vec<String> {
-        let mut n = vec!["d1".to_string()];
-        n.extend(JOINTS.iter().map(|j| format!("g1_{j}")));
-        n.extend(JOINTS.iter().map(|j| format!("g1_{j}_vel")));
-        for phase in 1..=2 {
+        Self::names_n(2)
+    }
+
+    /// Parameter names with `phases` phases.
+    pub fn names_n(phases: usize) -> Vec<String> {
+        let mut n = vec![];
+        for i in 1..phases {
+            n.push(format!("d{i}"));
+            n.extend(JOINTS.iter().map(|j| format!("g{i}_{j}")));
+            n.extend(JOINTS.iter().map(|j| format!("g{i}_{j}_vel")));
+        }
+        for phase in 1..=phases {
             n.extend(JOINTS.iter().map(|j| format!("log10_r{phase}_{j}")));
             n.extend(JOINTS.iter().map(|j| format!("log10_r{phase}_{j}_vel")));
             n.extend(JOINTS.iter().map(|j| format!("log10_h{phase}_{j}")));
@@ -63,19 +94,40 @@ impl BalancePmp {
         n
     }
 
-    /// The search box (Table A5, the task's valid ranges for the via-point's angles).
+    /// The number of phases of a policy with these parameter names (one more than its
+    /// via-point durations `d1`, `d2`, …).
+    pub fn phases_of<'a>(names: impl IntoIterator<Item = &'a String>) -> usize {
+        1 + names
+            .into_iter()
+            .filter(|n| {
+                n.strip_prefix('d')
+                    .is_some_and(|r| !r.is_empty() && r.chars().all(|c| c.is_ascii_digit()))
+            })
+            .count()
+    }
+
+    /// The search box of the paper's PMP (N = 2).
     pub fn space(task: &BalanceTask) -> ParamSpace {
-        let names = Self::names();
+        Self::space_n(task, 2)
+    }
+
+    /// The search box with `phases` phases (Table A5, the task's valid ranges for the
+    /// via-points' angles).
+    pub fn space_n(task: &BalanceTask, phases: usize) -> ParamSpace {
+        let names = Self::names_n(phases);
         let refs: Vec<&str> = names.iter().map(|s| s.as_str()).collect();
-        let mut lo = vec![0.1];
-        let mut hi = vec![4.6];
-        for v in &task.valid {
-            lo.push(v[0]);
-            hi.push(v[1]);
+        let (mut lo, mut hi) = (vec![], vec![]);
+        for _ in 1..phases {
+            lo.push(0.1);
+            hi.push(4.6 / (phases - 1) as f64);
+            for v in &task.valid {
+                lo.push(v[0]);
+                hi.push(v[1]);
+            }
+            lo.extend([-VIA_VELOCITY_BOUND; 4]);
+            hi.extend([VIA_VELOCITY_BOUND; 4]);
         }
-        lo.extend([-VIA_VELOCITY_BOUND; 4]);
-        hi.extend([VIA_VELOCITY_BOUND; 4]);
-        for _ in 0..2 {
+        for _ in 0..phases {
             lo.extend([-2.0; 4]);
             hi.extend([4.0; 4]);
             lo.extend([-4.0; 4]);
@@ -86,13 +138,20 @@ impl BalancePmp {
         ParamSpace::new(&refs, &lo, &hi)
     }
 
-    /// Before learning: the via-point is the start state (paper section 3.5), every
-    /// other parameter at the centre of its range.
+    /// Before learning (N = 2): see [`BalancePmp::initial_n`].
     pub fn initial(task: &BalanceTask) -> Self {
-        let mut theta = Self::space(task).centre();
+        Self::initial_n(task, 2)
+    }
+
+    /// Before learning: every via-point is the start state (paper section 3.5), every
+    /// other parameter at the centre of its range.
+    pub fn initial_n(task: &BalanceTask, phases: usize) -> Self {
+        let mut theta = Self::space_n(task, phases).centre();
         let x1 = task.start_state();
-        for j in 0..8 {
-            theta[1 + j] = x1[j].clamp(-VIA_VELOCITY_BOUND, VIA_VELOCITY_BOUND);
+        for i in 0..phases - 1 {
+            for j in 0..8 {
+                theta[9 * i + 1 + j] = x1[j].clamp(-VIA_VELOCITY_BOUND, VIA_VELOCITY_BOUND);
+            }
         }
         Self { theta }
     }
@@ -114,30 +173,36 @@ impl BalancePmp {
         Self { theta: th }
     }
 
-    /// The intrinsic cost for `task`, with within-phase state weight `kappa`.
+    /// The intrinsic cost for `task`, with within-phase state weight `kappa` (eq. 3):
+    /// phase i ends at the sum of the first i durations, the last at T.
     pub fn cost(&self, task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4> {
         let t = &self.theta;
+        let n = self.phases();
         let p = |x: f64| 10f64.powf(x);
         let vec8 = |o: usize| SVector::<f64, 8>::from_fn(|i, _| p(t[o + i]));
         let vec4 = |o: usize| Vector4::from_fn(|i, _| p(t[o + i]));
-        let end = (t[0] / task.dt).clamp(1.0, (task.horizon - 2) as f64);
-        ViaPointCost {
-            phases: vec![
-                Phase {
-                    end,
-                    target: SVector::<f64, 8>::from_fn(|i, _| t[1 + i]),
-                    precision: vec8(9),
-                    control: vec4(17),
-                },
-                Phase {
-                    end: (task.horizon - 1) as f64,
-                    target: task.rest_state(),
-                    precision: vec8(21),
-                    control: vec4(29),
-                },
-            ],
-            kappa,
+        let last = (task.horizon - 1) as f64;
+        let mut time = 0.0;
+        let mut phases = Vec::with_capacity(n);
+        for i in 0..n {
+            let r = Self::precision_offset(n, i);
+            let (end, target) = if i + 1 < n {
+                time += t[9 * i];
+                (
+                    (time / task.dt).clamp(1.0, last - 1.0),
+                    SVector::<f64, 8>::from_fn(|j, _| t[9 * i + 1 + j]),
+                )
+            } else {
+                (last, task.rest_state())
+            };
+            phases.push(Phase {
+                end,
+                target,
+                precision: vec8(r),
+                control: vec4(r + 8),
+            });
         }
+        ViaPointCost { phases, kappa }
     }
 
     /// Parameters to controller: AICO with torque limits on the task's planning model.
@@ -291,7 +356,9 @@ pub struct BalancePmpPrimitive {
     pub torque_limits: TorqueLimits,
     /// The planner's settings.
     pub aico: AicoSettings,
-    /// Fix the first via-point's velocities at 0.
+    /// The number of phases N (the paper's 2).
+    pub phases: usize,
+    /// Fix the via-points' velocities at 0.
     pub fixed_via_velocities: bool,
     /// In a learning run, start each plan from the run's previous plan (off by default:
     /// see [`WARM_SWEEPS`]).
@@ -410,6 +477,7 @@ impl BalancePmpPrimitive {
             kappa,
             torque_limits: TorqueLimits::Hard,
             aico: Self::planner_settings(),
+            phases: 2,
             fixed_via_velocities: false,
             warm_start: false,
             model_learning: None,
@@ -491,10 +559,12 @@ impl BalancePmpPrimitive {
 
 impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
     fn space(&self, task: &BalanceTask) -> ParamSpace {
-        let mut space = BalancePmp::space(task);
+        let mut space = BalancePmp::space_n(task, self.phases);
         if self.fixed_via_velocities {
-            for j in JOINTS {
-                space = space.fix(&format!("g1_{j}_vel"), 0.0);
+            for i in 1..self.phases {
+                for j in JOINTS {
+                    space = space.fix(&format!("g{i}_{j}_vel"), 0.0);
+                }
             }
         }
         space
@@ -502,7 +572,7 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
 
     fn initial(&self, task: &BalanceTask) -> Vec<f64> {
         let space = self.space(task);
-        let mut theta = BalancePmp::initial(task).theta;
+        let mut theta = BalancePmp::initial_n(task, self.phases).theta;
         for (i, v) in theta.iter_mut().enumerate() {
             if space.lower[i] == space.upper[i] {
                 *v = space.lower[i];
