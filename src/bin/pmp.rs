@@ -49,9 +49,43 @@ enum Command {
     Reproduce(ReproduceArgs),
     /// Balancing task: replay open-loop torques after the push (trajectory, fall, cost).
     Simulate(SimulateArgs),
+    /// Balancing task: two primitives at once by adding their intrinsic costs, against
+    /// averaging their controllers: the learned push recovery plus the arm at a target
+    /// at a time (falls, the arm's error, the cost over noisy roll-outs).
+    Compose(ComposeArgs),
     /// Balancing task: check the learned (LWR) model against the analytic robot, its
     /// q̈ and Jacobians on held-out roll-outs as the buffer grows, and a PMP planned on it.
     Model(ModelArgs),
+}
+
+#[derive(Args, Debug)]
+struct ComposeArgs {
+    /// A TOML file of compose settings; flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The push-recovery PMP [default: the trained one].
+    #[arg(long, value_name = "FILE")]
+    policy: Option<String>,
+    /// When the arm is to be at its target, s [default: 2].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    arm_time: Option<f64>,
+    /// The arm's targets, rad [default: -1 -0.5 0.5 1 1.5 2].
+    #[arg(long, value_name = "A", num_args = 1.., allow_negative_numbers = true)]
+    arm_target: Option<Vec<f64>>,
+    /// The log10 precision of the arm's via-point [default: 4].
+    #[arg(long, value_name = "P", allow_hyphen_values = true)]
+    arm_precision: Option<f64>,
+    /// The arm primitive's weight in the sum [default: 1].
+    #[arg(long, value_name = "W", allow_hyphen_values = true)]
+    weight: Option<f64>,
+    /// Noisy roll-outs per target and method [default: 100].
+    #[arg(long, value_name = "N")]
+    rollouts: Option<usize>,
+    /// The seed of the roll-out noise [default: 1].
+    #[arg(long, value_name = "S")]
+    seed: Option<u64>,
+    #[command(flatten)]
+    common: Common,
 }
 
 #[derive(Args, Debug)]
@@ -132,6 +166,10 @@ struct GeneralizeArgs {
     /// `models/run_XX_model.csv`) instead of the analytic one.
     #[arg(long, value_name = "FILE")]
     model: Option<PathBuf>,
+    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
+    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
+    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
+    with: Vec<String>,
     /// New start positions φ_1.
     #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
     start: Option<Vec<f64>>,
@@ -253,6 +291,10 @@ struct EvaluateArgs {
     /// `models/run_XX_model.csv`) instead of the analytic one.
     #[arg(long, value_name = "FILE")]
     model: Option<PathBuf>,
+    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
+    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
+    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
+    with: Vec<String>,
     /// Number of roll-outs [default: via-point 1000, balance 100].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     rollouts: Option<usize>,
@@ -294,6 +336,10 @@ struct PlanArgs {
     /// `models/run_XX_model.csv`) instead of the analytic one.
     #[arg(long, value_name = "FILE")]
     model: Option<PathBuf>,
+    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
+    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
+    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
+    with: Vec<String>,
     /// Via-point: task noise σ, for the expected cost in the summary [default: 20].
     #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
     noise: Option<f64>,
@@ -415,6 +461,9 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     if a.model.is_some() && !balance {
         anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
     }
+    if !a.with.is_empty() && !balance {
+        anyhow::bail!("--with applies to the balance task's PMPs");
+    }
     if balance {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
@@ -435,6 +484,9 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         }
         if a.model.is_some() {
             s.model = a.model.clone();
+        }
+        if !a.with.is_empty() {
+            s.with = a.with.clone();
         }
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
@@ -503,6 +555,9 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
     if a.model.is_some() && s.task != TaskKind::Balance {
         anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
     }
+    if !a.with.is_empty() && s.task != TaskKind::Balance {
+        anyhow::bail!("--with applies to the balance task's PMPs");
+    }
     if s.task == TaskKind::Balance {
         let policy = if s.policy == "optimal" {
             balance::DEFAULT_POLICY.to_string()
@@ -518,7 +573,9 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
             },
             &task,
         )?;
-        let plan = balance::plan(&pmp, s.kappa.unwrap_or(kappa), &task, model.as_ref())?;
+        let with = balance::load_parts(&a.with, &task)?;
+        let plan =
+            balance::plan_with(&pmp, s.kappa.unwrap_or(kappa), &with, &task, model.as_ref())?;
         let summary = balance::write_plan(&task, &plan, &dir)?;
         return finish(summary, &a.common, dir);
     }
@@ -533,6 +590,9 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     let balance = task == Some(TaskKind::Balance) || (task.is_none() && balance_flags);
     if a.model.is_some() && !balance {
         anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
+    }
+    if !a.with.is_empty() && !balance {
+        anyhow::bail!("--with applies to the balance task's PMPs");
     }
     if balance {
         let mut s = balance_settings(&a.config)?;
@@ -556,6 +616,9 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
         }
         if a.model.is_some() {
             s.model = a.model.clone();
+        }
+        if !a.with.is_empty() {
+            s.with = a.with.clone();
         }
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
@@ -611,6 +674,30 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
         say(&format!("wrote {}", a.out.join(file).display()));
     }
     Ok(())
+}
+
+fn compose_cmd(a: ComposeArgs) -> Result<()> {
+    use pmp::experiments::compose::{self, ComposeSettings};
+    let mut s: ComposeSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => ComposeSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
+    set!(policy, arm_time, arm_precision, weight, rollouts, seed);
+    if let Some(v) = a.arm_target.clone() {
+        s.arm_targets = v;
+    }
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    let dir = OutDir::staged(
+        s.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results/compose-balance")),
+    )?;
+    let r = compose::run(&s)?;
+    let summary = compose::write(&r, &dir)?;
+    finish(summary, &a.common, dir)
 }
 
 fn model_cmd(a: ModelArgs) -> Result<()> {
@@ -749,6 +836,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => reproduce_cmd(a),
         Command::Simulate(a) => simulate_cmd(a),
         Command::Model(a) => model_cmd(a),
+        Command::Compose(a) => compose_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,7 +7,7 @@ use super::{MethodKind, Provenance, TaskKind};
 use crate::dynamics::Controller;
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::planner::Plan;
-use crate::primitives::balance_pmp::{MAX_PHASES, extrinsic_stage_cost};
+use crate::primitives::balance_pmp::{MAX_PHASES, Weighted, extrinsic_stage_cost, plan_sum_on};
 use crate::primitives::{BalanceDmp, BalancePmp, BalancePmpPrimitive, Primitive};
 use crate::rng::{self, purpose};
 use crate::tasks::Task;
@@ -41,6 +41,8 @@ pub enum BalancePolicy {
         kappa: f64,
         /// The learned model it plans on (`None`: the analytic one).
         model: Option<SharedModel>,
+        /// Other PMPs whose intrinsic costs are added to its own, weighted (`--with`).
+        with: Vec<Weighted>,
     },
     /// A DMP's 48 parameters.
     Dmp {
@@ -65,6 +67,7 @@ impl BalancePolicy {
                     pmp,
                     kappa,
                     model: None,
+                    with: vec![],
                 }
             }
             MethodKind::Dmp => {
@@ -82,8 +85,13 @@ impl BalancePolicy {
         task: &BalanceTask,
     ) -> Result<(Box<dyn Controller<8, 4>>, Option<Plan<8, 4>>)> {
         Ok(match self {
-            Self::Pmp { pmp, kappa, model } => {
-                let p = plan(pmp, *kappa, task, model.as_ref())?;
+            Self::Pmp {
+                pmp,
+                kappa,
+                model,
+                with,
+            } => {
+                let p = plan_with(pmp, *kappa, with, task, model.as_ref())?;
                 (Box::new(p.controller.clone()), Some(p))
             }
             Self::Dmp { theta } => (BalanceDmp::new(task).controller(theta, task)?, None),
@@ -96,12 +104,34 @@ impl BalancePolicy {
             return Ok(self);
         };
         match self {
-            Self::Pmp { pmp, kappa, .. } => Ok(Self::Pmp {
+            Self::Pmp {
+                pmp, kappa, with, ..
+            } => Ok(Self::Pmp {
                 pmp,
                 kappa,
                 model: Some(shared),
+                with,
             }),
             Self::Dmp { .. } => bail!("--model applies to a PMP, not a DMP"),
+        }
+    }
+
+    /// The policy with the PMPs `s.with` names added to its cost (PMPs only).
+    pub fn with_parts(self, s: &BalanceSettings, task: &BalanceTask) -> Result<Self> {
+        if s.with.is_empty() {
+            return Ok(self);
+        }
+        let parts = load_parts(&s.with, task)?;
+        match self {
+            Self::Pmp {
+                pmp, kappa, model, ..
+            } => Ok(Self::Pmp {
+                pmp,
+                kappa,
+                model,
+                with: parts,
+            }),
+            Self::Dmp { .. } => bail!("--with adds PMPs' costs; a DMP has none"),
         }
     }
 
@@ -145,6 +175,9 @@ pub struct BalanceSettings {
     /// PMP: a model a PMP-M training learned (`models/run_XX_model.csv`) to plan with
     /// instead of the analytic one.
     pub model: Option<PathBuf>,
+    /// PMP: other PMPs' policy files, `FILE[:WEIGHT]`, whose intrinsic costs are added to
+    /// the policy's own (composition, paper section 5).
+    pub with: Vec<String>,
     /// Output folder.
     pub out: Option<PathBuf>,
 }
@@ -165,6 +198,7 @@ impl Default for BalanceSettings {
             arm_target: vec![],
             arm_starts: vec![],
             model: None,
+            with: vec![],
             out: None,
         }
     }
@@ -213,6 +247,52 @@ pub fn load_policy(path: &str, task: &BalanceTask) -> Result<(BalancePmp, f64)> 
     let space = BalancePmp::space_n(task, BalancePmp::phases_of(names.iter()).min(MAX_PHASES));
     let (file, theta) = PolicyFile::load(p, TaskKind::Balance, MethodKind::Pmp, &space)?;
     Ok((BalancePmp { theta }, file.kappa))
+}
+
+/// The PMPs of `--with FILE[:WEIGHT]` (weight 1 where none is given).
+pub fn load_parts(with: &[String], task: &BalanceTask) -> Result<Vec<Weighted>> {
+    with.iter()
+        .map(|spec| {
+            let (file, weight) = match spec.rsplit_once(':') {
+                Some((f, w)) if w.parse::<f64>().is_ok() => (f, w.parse::<f64>().unwrap_or(1.0)),
+                _ => (spec.as_str(), 1.0),
+            };
+            if !(0.0..=1e6).contains(&weight) {
+                bail!(
+                    "--with {spec}: the weight must be a number in [0, 1e6], not {}",
+                    crate::text::show(weight)
+                );
+            }
+            let (pmp, kappa) = load_policy(file, task)?;
+            Ok(Weighted { weight, pmp, kappa })
+        })
+        .collect()
+}
+
+/// Plans a policy whose cost is its own plus the weighted costs of `with` (see
+/// [`plan`]).
+pub fn plan_with(
+    pmp: &BalancePmp,
+    kappa: f64,
+    with: &[Weighted],
+    task: &BalanceTask,
+    model: Option<&SharedModel>,
+) -> Result<Plan<8, 4>> {
+    if with.is_empty() {
+        return plan(pmp, kappa, task, model);
+    }
+    let mut parts = vec![Weighted {
+        weight: 1.0,
+        pmp: pmp.clone(),
+        kappa,
+    }];
+    parts.extend(with.iter().cloned());
+    let settings = BalancePmpPrimitive::planner_settings();
+    let limits = BalancePmpPrimitive::new(kappa).torque_limits;
+    Ok(match model {
+        Some(m) => plan_sum_on(&*m.0, &parts, task, limits, &settings)?,
+        None => plan_sum_on(&task.planning_model(), &parts, task, limits, &settings)?,
+    })
 }
 
 /// Plans a policy for a task with the training's planner settings, on `model` (a learned
@@ -383,8 +463,9 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
                 (None, Box::new(p.controller.clone()), Some(p))
             }
             None => {
-                let policy =
-                    BalancePolicy::load(s.method, &s.policy, &task)?.with_model(s, &task)?;
+                let policy = BalancePolicy::load(s.method, &s.policy, &task)?
+                    .with_model(s, &task)?
+                    .with_parts(s, &task)?;
                 let (c, p) = policy.controller(&task)?;
                 (Some(policy), c, p)
             }
@@ -875,7 +956,9 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
     for (_, _, t) in &settings {
         t.validate().map_err(anyhow::Error::msg)?;
     }
-    let policy = BalancePolicy::load(s.method, &s.policy, &base)?.with_model(s, &base)?;
+    let policy = BalancePolicy::load(s.method, &s.policy, &base)?
+        .with_model(s, &base)?
+        .with_parts(s, &base)?;
     let mut out = vec![];
     let mut rows = vec![];
     let mut panels = vec![vec![]; 4];

@@ -29,7 +29,7 @@ fn pv(p: f64) -> String {
 }
 
 /// The trainings of the study, by config name, with their labels in the figures.
-const TRAININGS: [(&str, &str); 10] = [
+const TRAININGS: [(&str, &str); 15] = [
     ("balance_train", "PMP-CMA"),
     ("balance_train_negative_push", "PMP-CMA"),
     (
@@ -46,7 +46,18 @@ const TRAININGS: [(&str, &str); 10] = [
         "balance_train_pmp_m_empty_start",
         "PMP-M-CMA, empty buffer at the start",
     ),
+    ("balance_train_phases_1", "PMP, N = 1"),
+    ("balance_train_phases_2", "PMP, N = 2"),
+    ("balance_train_phases_3", "PMP, N = 3"),
+    ("balance_train_phases_4", "PMP, N = 4"),
+    ("balance_train_phases_5", "PMP, N = 5"),
 ];
+
+/// The indices in [`TRAININGS`] of the phase study, N = 1 .. 5.
+const PHASES: [usize; 5] = [10, 11, 12, 13, 14];
+
+/// The composition experiments (`pmp compose`), by config name.
+const COMPOSITIONS: [&str; 2] = ["balance_compose", "balance_compose_late"];
 
 /// A config's path moved into the chosen results folder.
 fn retarget(path: &Path, s: &ReproduceSettings) -> PathBuf {
@@ -100,7 +111,76 @@ fn check_configs(s: &ReproduceSettings) -> Result<()> {
     }
     let _: super::model::ModelCheckSettings =
         read_config(&s.experiments.join("balance_model_check.toml"))?;
+    for name in COMPOSITIONS {
+        composition_settings(s, name)?;
+    }
     Ok(())
+}
+
+/// A composition's settings: its config with its paths in the results folder.
+fn composition_settings(
+    s: &ReproduceSettings,
+    name: &str,
+) -> Result<(super::compose::ComposeSettings, PathBuf)> {
+    let mut c: super::compose::ComposeSettings =
+        read_config(&s.experiments.join(format!("{name}.toml")))?;
+    c.policy = retarget(Path::new(&c.policy), s)
+        .to_string_lossy()
+        .to_string();
+    let out = match &c.out {
+        Some(o) => retarget(o, s),
+        None => s.out.join(name),
+    };
+    if s.quick {
+        c.rollouts = c.rollouts.min(5);
+        c.arm_targets.truncate(2);
+    }
+    c.out = Some(out.clone());
+    Ok((c, out))
+}
+
+/// Runs one composition; returns its summary.
+fn composition(s: &ReproduceSettings, name: &str) -> Result<super::compose::ComposeSummary> {
+    let (c, out) = composition_settings(s, name)?;
+    let dir = OutDir::staged(out)?;
+    let r = super::compose::run(&c)?;
+    let summary = super::compose::write(&r, &dir)?;
+    dir.commit()?;
+    Ok(summary)
+}
+
+/// A composition's row: per method, the targets kept (no fall in most roll-outs), the
+/// falls and the arm's error over all targets.
+fn composed(c: &super::compose::ComposeSummary) -> String {
+    super::compose::METHODS
+        .iter()
+        .map(|m| {
+            let rows: Vec<_> = c.rows.iter().filter(|r| r.method == *m).collect();
+            let kept: Vec<String> = rows
+                .iter()
+                .filter(|r| 2 * r.falls < r.rollouts)
+                .map(|r| format!("{}", r.arm_target))
+                .collect();
+            let falls: usize = rows.iter().map(|r| r.falls).sum();
+            let total: usize = rows.iter().map(|r| r.rollouts).sum();
+            let errs: Vec<f64> = rows
+                .iter()
+                .map(|r| r.arm_error_mean)
+                .filter(|e| e.is_finite())
+                .collect();
+            let worst = errs.iter().copied().fold(f64::NAN, f64::max);
+            format!(
+                "{m}: targets kept [{}], {falls} of {total} roll-outs fell, largest mean arm error {}",
+                kept.join(", "),
+                if worst.is_finite() {
+                    format!("{worst:.4} rad")
+                } else {
+                    "- (every roll-out fell)".into()
+                }
+            )
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// Runs (or, with `reuse`, reads) one training; returns its summary.
@@ -310,6 +390,11 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
         pick(&[0, 8, 9, 4]),
     )];
     OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
+    let panel = [learning_panel(
+        "How many phases: PMP-CMA with N = 1 .. 5, F = 25 N s (mean ± std over runs)",
+        pick(&PHASES),
+    )];
+    OutDir::new(&s.out).write_png("figure_phases.png", |p| plot::grid(p, 1, &panel))?;
     Ok(())
 }
 
@@ -343,6 +428,10 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     learning_figure(s, &trained)?;
     let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
+    let compositions: Vec<_> = COMPOSITIONS
+        .iter()
+        .map(|n| composition(s, n))
+        .collect::<Result<_>>()?;
     let targets = generalization(s, "balance_generalize_targets")?;
     let starts = generalization(s, "balance_generalize_starts")?;
     let (best_dmp, best_dmp_e) = evaluation(s, "balance_evaluate_dmp")?;
@@ -559,7 +648,44 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             paper("balance/fig11/dmp"),
             kept(&starts_dmp, "arm_start"),
         ],
+        [
+            format!(
+                "composition: the learned PMP plus the arm at a target at {} s (100 roll-outs per target)",
+                compositions[0].settings.arm_time
+            ),
+            "cost sum works; a linear combination of movements usually fails (section 5)".into(),
+            composed(&compositions[0]),
+        ],
+        [
+            format!(
+                "composition, the arm at {} s",
+                compositions[1].settings.arm_time
+            ),
+            "-".into(),
+            composed(&compositions[1]),
+        ],
     ];
+    let mut rows = rows;
+    for (n, &i) in PHASES.iter().enumerate() {
+        rows.push([
+            format!("phases: N = {} ({} parameters)", n + 1, 21 * (n + 1) - 9),
+            if n == 1 {
+                "the paper's N".into()
+            } else if n == 0 {
+                "not sufficient".into()
+            } else {
+                "no better than N = 2".into()
+            },
+            learned(&trained[i]),
+        ]);
+        if n != 1 {
+            rows.push([
+                format!("phases: N = {} against N = 2", n + 1),
+                "-".into(),
+                compared(&trained[i], &trained[PHASES[1]]),
+            ]);
+        }
+    }
     write_report(
         &OutDir::new(&s.out),
         "REPORT-balance.md",

@@ -9,11 +9,13 @@ pub mod box_qp;
 pub mod limits;
 pub mod linalg;
 pub mod phase_cost;
+pub mod sum;
 
 pub use crate::dynamics::LinearFeedback;
 pub use aico::{AicoSettings, plan, plan_around};
 pub use limits::{ControlLimited, StateLimited};
 pub use phase_cost::{Phase, ViaPointCost};
+pub use sum::CostSum;
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;

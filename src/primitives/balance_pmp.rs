@@ -173,6 +173,30 @@ impl BalancePmp {
         Self { theta: th }
     }
 
+    /// A hand-set primitive that asks only for the arm at `angle` at `time` (s): a
+    /// via-point with precision `10^log10_precision` on the arm's angle and the least the
+    /// box allows (1e-2, 1e-4 on velocities) elsewhere, the same least precisions at T and
+    /// the least control costs (1e-9). Alone it keeps nothing balanced; it is meant to be
+    /// added to another PMP's cost ([`plan_sum_on`]).
+    pub fn arm_via_point(task: &BalanceTask, time: f64, angle: f64, log10_precision: f64) -> Self {
+        let mut th = Self::initial(task).theta;
+        th[0] = time;
+        for j in 0..8 {
+            th[1 + j] = 0.0;
+        }
+        th[1] = angle;
+        for phase in 0..2 {
+            let r = Self::precision_offset(2, phase);
+            for j in 0..4 {
+                th[r + j] = -2.0;
+                th[r + 4 + j] = -4.0;
+                th[r + 8 + j] = -9.0;
+            }
+        }
+        th[Self::precision_offset(2, 0)] = log10_precision;
+        Self { theta: th }
+    }
+
     /// The intrinsic cost for `task`, with within-phase state weight `kappa` (eq. 3):
     /// phase i ends at the sum of the first i durations, the last at T.
     pub fn cost(&self, task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4> {
@@ -252,6 +276,37 @@ impl BalancePmp {
         };
         plan_constrained(task, inner, limits, settings, &init, &controls, false)
     }
+}
+
+/// One term of a composed plan: a PMP with its κ and weight.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Weighted {
+    /// The weight of its intrinsic cost (≥ 0).
+    pub weight: f64,
+    /// The PMP.
+    pub pmp: BalancePmp,
+    /// Its within-phase weight κ.
+    pub kappa: f64,
+}
+
+/// The plan of several PMPs' intrinsic costs summed with their weights (paper section 5:
+/// new movements from a linear combination of cost functions), on `model`, from the
+/// held start.
+pub fn plan_sum_on<D: Dynamics<8, 4>>(
+    model: &D,
+    parts: &[Weighted],
+    task: &BalanceTask,
+    limits: TorqueLimits,
+    settings: &AicoSettings,
+) -> Result<Plan<8, 4>, PlanError> {
+    let cost = planner::CostSum {
+        terms: parts
+            .iter()
+            .map(|p| (p.weight, p.pmp.cost(task, p.kappa)))
+            .collect(),
+    };
+    let (init, controls) = held_start(task);
+    plan_constrained_on(model, task, cost, limits, settings, &init, &controls, false)
 }
 
 /// How the balancing planner keeps the torque limits (`shared/spec/algorithms.md`).

@@ -1,0 +1,37 @@
+//! Costs compose: the weighted sum of several per-step costs is a per-step cost (as
+//! Crocoddyl's `CostModelSum`). Summing PMPs' intrinsic costs makes one plan serve
+//! several primitives at once (paper section 5: "a linear combination of cost functions,
+//! which results in a non-linear combination of the policies").
+
+use super::{StageCost, StageQuad};
+use nalgebra::SVector;
+
+/// `Σ_i w_i c_i`: the terms' costs and quadratic models, weighted and added.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CostSum<C> {
+    /// The terms, each with its weight (≥ 0).
+    pub terms: Vec<(f64, C)>,
+}
+
+impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> for CostSum<C> {
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
+        self.terms.iter().map(|(w, c)| w * c.cost(k, x, u)).sum()
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU> {
+        let mut q = StageQuad::zero();
+        for (w, c) in &self.terms {
+            let t = c.quadratise(k, x, u);
+            q.r_mat += *w * t.r_mat;
+            q.r_vec += *w * t.r_vec;
+            q.h_mat += *w * t.h_mat;
+            q.h_vec += *w * t.h_vec;
+        }
+        q
+    }
+}
