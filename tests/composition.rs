@@ -143,3 +143,58 @@ fn n_phases_have_21n_minus_9_parameters_in_time_order() {
         assert_eq!(cost.phases.last().unwrap().target, task.rest_state());
     }
 }
+
+/// Re-planning every T steps is plan-once, bit for bit; re-planning every 25 steps from
+/// the measured state, without noise, keeps balance and costs no more than planning once
+/// (the simulator's finer integration is the only disturbance); a second push mid-movement
+/// is a real disturbance that re-planning answers from the measured state.
+#[test]
+fn replanning_every_t_steps_is_plan_once_and_replanning_keeps_balance() {
+    use pmp::experiments::balance;
+    let task = BalanceTask {
+        noise: 0.0,
+        ..BalanceTask::default()
+    };
+    let pmp = BalancePmp::upright_example(&task);
+    let first = balance::plan(&pmp, 0.1, &task, None).unwrap();
+    let run = |c: &dyn pmp::dynamics::Controller<8, 4>, t: &BalanceTask| {
+        t.rollout(c, &mut rng::stream(1, &[4]))
+    };
+    let once = run(&first.controller, &task);
+    let never = balance::replanning(&pmp, 0.1, &[], &task, task.horizon, first.clone());
+    let r = run(&never, &task);
+    assert_eq!(r.states, once.states);
+    assert_eq!(r.commands, once.commands);
+    assert_eq!(never.stats().replans, 0);
+
+    let every = balance::replanning(&pmp, 0.1, &[], &task, 25, first.clone());
+    let r = run(&every, &task);
+    assert!(!r.fallen);
+    assert!(every.stats().replans >= 19, "{:?}", every.stats());
+    assert!(
+        r.cost.total() <= once.cost.total() * 1.01,
+        "re-planned {} against once {}",
+        r.cost.total(),
+        once.cost.total()
+    );
+    // A second push of 15 N s at 1.5 s: the roll-outs see it, the plans did not.
+    let pushed = BalanceTask {
+        second_push: Some([1.5, 15.0]),
+        ..task.clone()
+    };
+    let once = run(&first.controller, &pushed);
+    let k = (1.5 / task.dt).round() as usize;
+    let jump = (once.states[k].fixed_rows::<4>(4) - first.mean[k].fixed_rows::<4>(4)).amax();
+    assert!(
+        jump > 0.05,
+        "the second push moved the velocities by {jump}"
+    );
+    let every = balance::replanning(&pmp, 0.1, &[], &pushed, 10, first.clone());
+    let r = run(&every, &pushed);
+    assert!(
+        !r.fallen,
+        "re-planning fell after the second push at {}",
+        r.t_s
+    );
+    assert!(every.stats().replans > 0);
+}

@@ -170,6 +170,13 @@ struct GeneralizeArgs {
     /// (weight 1 by default; repeatable): one plan for both primitives (composition).
     #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
     with: Vec<String>,
+    /// Balance PMP: re-plan from the measured state every K control steps (the via-points
+    /// keep their times; warm-started from the rest of the last plan) [default: plan once].
+    #[arg(long, value_name = "K")]
+    replan_every: Option<usize>,
+    /// Balance: a second, unexpected push during the movement: its time (s) and F (N s).
+    #[arg(long, value_names = ["S", "F"], num_args = 2, allow_negative_numbers = true)]
+    second_push: Option<Vec<f64>>,
     /// New start positions φ_1.
     #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
     start: Option<Vec<f64>>,
@@ -295,6 +302,13 @@ struct EvaluateArgs {
     /// (weight 1 by default; repeatable): one plan for both primitives (composition).
     #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
     with: Vec<String>,
+    /// Balance PMP: re-plan from the measured state every K control steps (the via-points
+    /// keep their times; warm-started from the rest of the last plan) [default: plan once].
+    #[arg(long, value_name = "K")]
+    replan_every: Option<usize>,
+    /// Balance: a second, unexpected push during the movement: its time (s) and F (N s).
+    #[arg(long, value_names = ["S", "F"], num_args = 2, allow_negative_numbers = true)]
+    second_push: Option<Vec<f64>>,
     /// Number of roll-outs [default: via-point 1000, balance 100].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     rollouts: Option<usize>,
@@ -488,6 +502,12 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         if !a.with.is_empty() {
             s.with = a.with.clone();
         }
+        if a.replan_every.is_some() {
+            s.replan_every = a.replan_every;
+        }
+        if let Some(v) = &a.second_push {
+            s.second_push = Some([v[0], v[1]]);
+        }
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
         }
@@ -619,6 +639,12 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
         }
         if !a.with.is_empty() {
             s.with = a.with.clone();
+        }
+        if a.replan_every.is_some() {
+            s.replan_every = a.replan_every;
+        }
+        if let Some(v) = &a.second_push {
+            s.second_push = Some([v[0], v[1]]);
         }
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();

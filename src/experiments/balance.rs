@@ -7,7 +7,10 @@ use super::{MethodKind, Provenance, TaskKind};
 use crate::dynamics::Controller;
 use crate::output::{OutDir, mean_std, num, plot};
 use crate::planner::Plan;
-use crate::primitives::balance_pmp::{MAX_PHASES, Weighted, extrinsic_stage_cost, plan_sum_on};
+use crate::planner::{CostSum, ViaPointCost};
+use crate::primitives::balance_pmp::{
+    MAX_PHASES, Replanning, Weighted, extrinsic_stage_cost, plan_sum_on,
+};
 use crate::primitives::{BalanceDmp, BalancePmp, BalancePmpPrimitive, Primitive};
 use crate::rng::{self, purpose};
 use crate::tasks::Task;
@@ -43,6 +46,8 @@ pub enum BalancePolicy {
         model: Option<SharedModel>,
         /// Other PMPs whose intrinsic costs are added to its own, weighted (`--with`).
         with: Vec<Weighted>,
+        /// Re-plan from the measured state every this many steps (`None`: plan once).
+        replan_every: Option<usize>,
     },
     /// A DMP's 48 parameters.
     Dmp {
@@ -68,6 +73,7 @@ impl BalancePolicy {
                     kappa,
                     model: None,
                     with: vec![],
+                    replan_every: None,
                 }
             }
             MethodKind::Dmp => {
@@ -90,9 +96,19 @@ impl BalancePolicy {
                 kappa,
                 model,
                 with,
+                replan_every,
             } => {
                 let p = plan_with(pmp, *kappa, with, task, model.as_ref())?;
-                (Box::new(p.controller.clone()), Some(p))
+                match replan_every {
+                    Some(every) => {
+                        if model.is_some() {
+                            bail!("--replan-every plans on the analytic model; drop --model");
+                        }
+                        let c = replanning(pmp, *kappa, with, task, *every, p.clone());
+                        (Box::new(c), Some(p))
+                    }
+                    None => (Box::new(p.controller.clone()), Some(p)),
+                }
             }
             Self::Dmp { theta } => (BalanceDmp::new(task).controller(theta, task)?, None),
         })
@@ -105,12 +121,17 @@ impl BalancePolicy {
         };
         match self {
             Self::Pmp {
-                pmp, kappa, with, ..
+                pmp,
+                kappa,
+                with,
+                replan_every,
+                ..
             } => Ok(Self::Pmp {
                 pmp,
                 kappa,
                 model: Some(shared),
                 with,
+                replan_every,
             }),
             Self::Dmp { .. } => bail!("--model applies to a PMP, not a DMP"),
         }
@@ -124,14 +145,42 @@ impl BalancePolicy {
         let parts = load_parts(&s.with, task)?;
         match self {
             Self::Pmp {
-                pmp, kappa, model, ..
+                pmp,
+                kappa,
+                model,
+                replan_every,
+                ..
             } => Ok(Self::Pmp {
                 pmp,
                 kappa,
                 model,
                 with: parts,
+                replan_every,
             }),
             Self::Dmp { .. } => bail!("--with adds PMPs' costs; a DMP has none"),
+        }
+    }
+
+    /// The policy re-planning every `s.replan_every` steps, if set (PMPs only).
+    pub fn with_replanning(self, s: &BalanceSettings) -> Result<Self> {
+        let Some(every) = s.replan_every else {
+            return Ok(self);
+        };
+        match self {
+            Self::Pmp {
+                pmp,
+                kappa,
+                model,
+                with,
+                ..
+            } => Ok(Self::Pmp {
+                pmp,
+                kappa,
+                model,
+                with,
+                replan_every: Some(every),
+            }),
+            Self::Dmp { .. } => bail!("--replan-every re-plans a PMP; a DMP has no planner"),
         }
     }
 
@@ -178,6 +227,11 @@ pub struct BalanceSettings {
     /// PMP: other PMPs' policy files, `FILE[:WEIGHT]`, whose intrinsic costs are added to
     /// the policy's own (composition, paper section 5).
     pub with: Vec<String>,
+    /// PMP: re-plan from the measured state every this many control steps (`None`: plan
+    /// once, at the push).
+    pub replan_every: Option<usize>,
+    /// A second push during the movement, `[time (s), F (N s)]`.
+    pub second_push: Option<[f64; 2]>,
     /// Output folder.
     pub out: Option<PathBuf>,
 }
@@ -199,6 +253,8 @@ impl Default for BalanceSettings {
             arm_starts: vec![],
             model: None,
             with: vec![],
+            replan_every: None,
+            second_push: None,
             out: None,
         }
     }
@@ -209,6 +265,9 @@ impl BalanceSettings {
     pub fn validate(&self) -> Result<()> {
         use super::limits;
         limits::count("--rollouts", self.rollouts, 1, limits::MAX_BALANCE_ROLLOUTS)?;
+        if let Some(k) = self.replan_every {
+            limits::count("--replan-every", k, 1, 100_000)?;
+        }
         if self.arm_target.len() + self.arm_starts.len() > 1000 {
             bail!(
                 "at most 1000 arm targets and starts, not {}",
@@ -226,6 +285,7 @@ impl BalanceSettings {
             force: self.force,
             arm_start: self.arm_start,
             joint_limit_stiffness: self.joint_limit_stiffness,
+            second_push: self.second_push,
             ..BalanceTask::default()
         }
         .with_ankle_range(self.ankle_range);
@@ -293,6 +353,28 @@ pub fn plan_with(
         Some(m) => plan_sum_on(&*m.0, &parts, task, limits, &settings)?,
         None => plan_sum_on(&task.planning_model(), &parts, task, limits, &settings)?,
     })
+}
+
+/// The re-planning controller of a policy (its own cost plus `with`'s) from its first plan.
+pub fn replanning(
+    pmp: &BalancePmp,
+    kappa: f64,
+    with: &[Weighted],
+    task: &BalanceTask,
+    every: usize,
+    first: Plan<8, 4>,
+) -> Replanning<CostSum<ViaPointCost<8, 4>>> {
+    let mut terms = vec![(1.0, pmp.cost(task, kappa))];
+    terms.extend(with.iter().map(|w| (w.weight, w.pmp.cost(task, w.kappa))));
+    let prim = BalancePmpPrimitive::new(kappa);
+    Replanning::new(
+        task,
+        CostSum { terms },
+        prim.torque_limits,
+        &prim.aico,
+        every,
+        first,
+    )
 }
 
 /// Plans a policy for a task with the training's planner settings, on `model` (a learned
@@ -465,7 +547,8 @@ pub fn evaluate(s: &BalanceSettings) -> Result<BalanceEvaluation> {
             None => {
                 let policy = BalancePolicy::load(s.method, &s.policy, &task)?
                     .with_model(s, &task)?
-                    .with_parts(s, &task)?;
+                    .with_parts(s, &task)?
+                    .with_replanning(s)?;
                 let (c, p) = policy.controller(&task)?;
                 (Some(policy), c, p)
             }
@@ -958,7 +1041,8 @@ pub fn generalize(s: &BalanceSettings, dir: &OutDir) -> Result<GeneralizeSummary
     }
     let policy = BalancePolicy::load(s.method, &s.policy, &base)?
         .with_model(s, &base)?
-        .with_parts(s, &base)?;
+        .with_parts(s, &base)?
+        .with_replanning(s)?;
     let mut out = vec![];
     let mut rows = vec![];
     let mut panels = vec![vec![]; 4];

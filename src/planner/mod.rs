@@ -15,7 +15,7 @@ pub use crate::dynamics::LinearFeedback;
 pub use aico::{AicoSettings, plan, plan_around};
 pub use limits::{ControlLimited, StateLimited};
 pub use phase_cost::{Phase, ViaPointCost};
-pub use sum::CostSum;
+pub use sum::{CostSum, Shifted};
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;

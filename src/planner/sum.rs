@@ -35,3 +35,28 @@ impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> f
         q
     }
 }
+
+/// A cost seen from step `offset` on: step `k` of the shifted problem is step
+/// `k + offset` of `inner` (re-planning the rest of a horizon from a later state).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Shifted<C> {
+    /// The whole horizon's cost.
+    pub inner: C,
+    /// The step the shifted problem starts at.
+    pub offset: usize,
+}
+
+impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> for Shifted<C> {
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
+        self.inner.cost(k + self.offset, x, u)
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU> {
+        self.inner.quadratise(k + self.offset, x, u)
+    }
+}

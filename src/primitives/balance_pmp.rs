@@ -309,6 +309,157 @@ pub fn plan_sum_on<D: Dynamics<8, 4>>(
     plan_constrained_on(model, task, cost, limits, settings, &init, &controls, false)
 }
 
+/// The PMP's controller re-planned from the measured state every `every` control steps
+/// (issue 12): the rest of the horizon is planned again with the same intrinsic cost (the
+/// via-points keep their times, [`planner::Shifted`]), warm-started from the rest of the
+/// last plan, with the hard torque limits. `every >= T - 1` never re-plans: it is the
+/// plan-once controller. Roll-outs must run one after another (the state restarts at
+/// step 0).
+pub struct Replanning<C> {
+    task: BalanceTask,
+    cost: C,
+    limits: TorqueLimits,
+    settings: AicoSettings,
+    every: usize,
+    first: Plan<8, 4>,
+    state: std::sync::Mutex<ReplanState>,
+}
+
+/// The plan in force, the step it starts at, and the re-planning statistics.
+struct ReplanState {
+    start: usize,
+    plan: Plan<8, 4>,
+    replans: usize,
+    failed: usize,
+    seconds: f64,
+}
+
+/// How often and how fast a [`Replanning`] controller re-planned.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ReplanStats {
+    /// Re-plans made.
+    pub replans: usize,
+    /// Re-plans that failed (the last plan was kept).
+    pub failed: usize,
+    /// Their mean wall time (s).
+    pub mean_seconds: f64,
+}
+
+/// Re-plans go straight to the hard limits from the last plan (`true`), or through the
+/// soft stage first as a plan from the start does (`false`).
+const REPLAN_HARD_ONLY: bool = false;
+
+/// Re-plans stop this many steps before the horizon's end (too short to matter).
+const REPLAN_TAIL: usize = 10;
+
+impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
+    /// The controller of `first` (the plan of `cost` from the task's start), re-planned
+    /// every `every` steps.
+    pub fn new(
+        task: &BalanceTask,
+        cost: C,
+        limits: TorqueLimits,
+        settings: &AicoSettings,
+        every: usize,
+        first: Plan<8, 4>,
+    ) -> Self {
+        let settings = AicoSettings {
+            covariance: false,
+            ..settings.clone()
+        };
+        Self {
+            task: task.clone(),
+            cost,
+            limits,
+            settings,
+            every: every.max(1),
+            state: std::sync::Mutex::new(ReplanState {
+                start: 0,
+                plan: first.clone(),
+                replans: 0,
+                failed: 0,
+                seconds: 0.0,
+            }),
+            first,
+        }
+    }
+
+    /// How often and how fast it re-planned, over every roll-out so far.
+    pub fn stats(&self) -> ReplanStats {
+        let st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        let made = st.replans + st.failed;
+        ReplanStats {
+            replans: st.replans,
+            failed: st.failed,
+            mean_seconds: if made > 0 {
+                st.seconds / made as f64
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// The plan of the rest of the horizon from `x` at step `k`, from the rest of `last`
+    /// (which starts at step `start`).
+    fn replan(
+        &self,
+        k: usize,
+        x: &State,
+        start: usize,
+        last: &Plan<8, 4>,
+    ) -> Result<Plan<8, 4>, PlanError> {
+        let from = k - start;
+        let mut init: Vec<State> = last.mean[from..].to_vec();
+        init[0] = *x;
+        let controls: Vec<Torques> = last.controls[from..].to_vec();
+        let cost = planner::Shifted {
+            inner: self.cost.clone(),
+            offset: k,
+        };
+        plan_constrained_on(
+            &self.task.planning_model(),
+            &self.task,
+            cost,
+            self.limits,
+            &self.settings,
+            &init,
+            &controls,
+            REPLAN_HARD_ONLY,
+        )
+    }
+}
+
+impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Controller<8, 4> for Replanning<C> {
+    fn control(&self, k: usize, x: &State) -> Torques {
+        let mut st = self.state.lock().unwrap_or_else(|e| e.into_inner());
+        if k == 0 {
+            st.start = 0;
+            st.plan = self.first.clone();
+        } else if k.is_multiple_of(self.every)
+            && k + REPLAN_TAIL < self.task.horizon
+            && k != st.start
+        {
+            let started = std::time::Instant::now();
+            match self.replan(k, x, st.start, &st.plan) {
+                Ok(p)
+                    if p.controller
+                        .gains
+                        .iter()
+                        .all(|g| g.iter().all(|v| v.is_finite())) =>
+                {
+                    st.plan = p;
+                    st.start = k;
+                    st.replans += 1;
+                }
+                _ => st.failed += 1,
+            }
+            st.seconds += started.elapsed().as_secs_f64();
+        }
+        let start = st.start;
+        st.plan.controller.control(k - start, x)
+    }
+}
+
 /// How the balancing planner keeps the torque limits (`shared/spec/algorithms.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -357,14 +508,16 @@ where
     D: Dynamics<8, 4>,
     C: crate::planner::StageCost<8, 4> + Clone,
 {
+    // The horizon is the first guess's: the task's, or what is left of it when re-planning.
+    let horizon = init.len();
     let TorqueLimits::Hard = limits else {
         let cost = constrained(task, inner, limits);
-        return Aico::new(task.horizon, settings.clone())?.solve(model, &cost, init, controls);
+        return Aico::new(horizon, settings.clone())?.solve(model, &cost, init, controls);
     };
     let l = Torques::from(task.torque_limits);
     let hard = |init: &[State], controls: &[Torques]| {
         let cost = constrained(task, inner.clone(), limits);
-        Aico::new(task.horizon, settings.clone())?
+        Aico::new(horizon, settings.clone())?
             .with_control_bounds(-l, l)?
             .solve(model, &cost, init, controls)
     };
@@ -382,7 +535,7 @@ where
             covariance: false,
             ..settings.clone()
         };
-        Aico::new(task.horizon, coarse)?.solve(model, &cost, init, controls)?
+        Aico::new(horizon, coarse)?.solve(model, &cost, init, controls)?
     };
     let mut plan = hard(&soft.mean, &soft.controls)?;
     plan.sweeps += soft.sweeps;

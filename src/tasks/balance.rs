@@ -71,6 +71,9 @@ pub struct BalanceTask {
     /// learned policy fell in 1-38 % of 100 noisy roll-outs (mean cost 3.6e5), where
     /// without the pull the learned policies keep balance.
     pub joint_limit_stiffness: f64,
+    /// A second, unexpected push during the movement: `[time (s), F (N s)]`, at the same
+    /// point as the first, on the posture of that moment (issue 12; none by default).
+    pub second_push: Option<[f64; 2]>,
 }
 
 impl Default for BalanceTask {
@@ -95,6 +98,7 @@ impl Default for BalanceTask {
             r_velocity: 10.0,
             h_control: 5e-6,
             joint_limit_stiffness: 0.0,
+            second_push: None,
         }
     }
 }
@@ -148,6 +152,18 @@ impl BalanceTask {
             return Err(format!(
                 "joint_limit_stiffness must be a number in [0, 1e6], not {:e}",
                 self.joint_limit_stiffness
+            ));
+        }
+        if let Some([t, f]) = self.second_push
+            && !(t > 0.0
+                && t < (self.horizon - 1) as f64 * self.dt
+                && f.is_finite()
+                && f.abs() <= 1e3)
+        {
+            return Err(format!(
+                "the second push must come inside the movement with at most 1000 N s, not {} s, {} N s",
+                crate::text::show(t),
+                crate::text::show(f)
             ));
         }
         if !self.force.is_finite() || self.force.abs() > 1e3 {
@@ -260,9 +276,22 @@ impl Task<8, 4> for BalanceTask {
         let mut commands = Vec::with_capacity(self.horizon - 1);
         states.push(x);
         let mut fallen = self.fallen(&x);
+        let second = self
+            .second_push
+            .map(|[t, f]| (((t / self.dt).round() as usize).max(1), f));
         for k in 0..self.horizon - 1 {
             if fallen {
                 break;
+            }
+            if let Some((at, f)) = second
+                && k == at
+            {
+                let q = [x[0], x[1], x[2], x[3]];
+                let dq = self.robot.impulse_response(&q, 2, self.push_height, f);
+                for j in 0..4 {
+                    x[4 + j] += dq[j];
+                }
+                *states.last_mut().expect("the start state") = x;
             }
             let noise = Torques::from_fn(|_, _| self.noise * rng.normal());
             let command = controller.control(k, &x);
