@@ -53,6 +53,10 @@ enum Command {
     /// averaging their controllers: the learned push recovery plus the arm at a target
     /// at a time (falls, the arm's error, the cost over noisy roll-outs).
     Compose(ComposeArgs),
+    /// Balancing task: the learned PMP re-planned from the measured state every k steps,
+    /// against planning once and the learned DMP, on new arm starts, other pushes and a
+    /// second push during the movement (falls, cost, time per re-plan).
+    Replan(ReplanArgs),
     /// Balancing task: check the learned (LWR) model against the analytic robot, its
     /// q̈ and Jacobians on held-out roll-outs as the buffer grows, and a PMP planned on it.
     Model(ModelArgs),
@@ -79,6 +83,30 @@ struct ComposeArgs {
     #[arg(long, value_name = "W", allow_hyphen_values = true)]
     weight: Option<f64>,
     /// Noisy roll-outs per target and method [default: 100].
+    #[arg(long, value_name = "N")]
+    rollouts: Option<usize>,
+    /// The seed of the roll-out noise [default: 1].
+    #[arg(long, value_name = "S")]
+    seed: Option<u64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args, Debug)]
+struct ReplanArgs {
+    /// A TOML file of replan settings; flags given here override it.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The learned PMP [default: the trained one].
+    #[arg(long, value_name = "FILE")]
+    policy: Option<String>,
+    /// The learned DMP to compare with [default: the trained one; "" for none].
+    #[arg(long, value_name = "FILE")]
+    dmp_policy: Option<String>,
+    /// Re-planning intervals k, control steps [default: 5 10 25 50].
+    #[arg(long, value_name = "K", num_args = 1..)]
+    every: Option<Vec<usize>>,
+    /// Noisy roll-outs per setting and method [default: 20].
     #[arg(long, value_name = "N")]
     rollouts: Option<usize>,
     /// The seed of the roll-out noise [default: 1].
@@ -726,6 +754,27 @@ fn compose_cmd(a: ComposeArgs) -> Result<()> {
     finish(summary, &a.common, dir)
 }
 
+fn replan_cmd(a: ReplanArgs) -> Result<()> {
+    use pmp::experiments::replan::{self, ReplanSettings};
+    let mut s: ReplanSettings = match &a.config {
+        Some(p) => read_config(p)?,
+        None => ReplanSettings::default(),
+    };
+    macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
+    set!(policy, dmp_policy, every, rollouts, seed);
+    if a.common.out.is_some() {
+        s.out = a.common.out.clone();
+    }
+    let dir = OutDir::staged(
+        s.out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results/replan-balance")),
+    )?;
+    let r = replan::run(&s)?;
+    let summary = replan::write(&r, &dir)?;
+    finish(summary, &a.common, dir)
+}
+
 fn model_cmd(a: ModelArgs) -> Result<()> {
     use pmp::experiments::model::{self, ModelCheckSettings};
     let mut s: ModelCheckSettings = match &a.config {
@@ -863,6 +912,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => simulate_cmd(a),
         Command::Model(a) => model_cmd(a),
         Command::Compose(a) => compose_cmd(a),
+        Command::Replan(a) => replan_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

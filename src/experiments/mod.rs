@@ -16,6 +16,7 @@ pub mod paper;
 pub mod plan;
 pub mod policy;
 pub mod registry;
+pub mod replan;
 pub mod reproduce;
 pub mod reproduce_balance;
 pub mod rollouts;
@@ -118,7 +119,7 @@ pub fn read_text(path: &Path, limit: u64, what: &str) -> Result<String> {
 
 /// The keys of a config that name files or folders: a relative path in them is relative
 /// to the config's own folder (so a config works from any working directory).
-const PATH_KEYS: [&str; 4] = ["out", "policy", "model", "controls"];
+const PATH_KEYS: [&str; 5] = ["out", "policy", "dmp_policy", "model", "controls"];
 
 /// Values of those keys that are names, not paths.
 const PATH_NAMES: [&str; 5] = ["optimal", "imitation", "linear", "extrinsic", "zero"];

@@ -114,7 +114,73 @@ fn check_configs(s: &ReproduceSettings) -> Result<()> {
     for name in COMPOSITIONS {
         composition_settings(s, name)?;
     }
+    replanning_settings(s)?;
     Ok(())
+}
+
+/// The re-planning study's settings (`balance_replan`), in the results folder.
+fn replanning_settings(s: &ReproduceSettings) -> Result<(super::replan::ReplanSettings, PathBuf)> {
+    let mut r: super::replan::ReplanSettings =
+        read_config(&s.experiments.join("balance_replan.toml"))?;
+    for p in [&mut r.policy, &mut r.dmp_policy] {
+        *p = retarget(Path::new(p.as_str()), s)
+            .to_string_lossy()
+            .to_string();
+    }
+    let out = match &r.out {
+        Some(o) => retarget(o, s),
+        None => s.out.join("replan-balance"),
+    };
+    if s.quick {
+        r.rollouts = r.rollouts.min(2);
+        r.every = vec![25];
+        r.every_step_rollouts = 0;
+        r.arm_starts.truncate(2);
+        r.forces.truncate(1);
+        r.second_pushes.truncate(1);
+    }
+    r.out = Some(out.clone());
+    Ok((r, out))
+}
+
+/// Runs the re-planning study; returns its summary.
+fn replanning(s: &ReproduceSettings) -> Result<super::replan::ReplanSummary> {
+    let (r, out) = replanning_settings(s)?;
+    let dir = OutDir::staged(out)?;
+    let result = super::replan::run(&r)?;
+    let summary = super::replan::write(&result, &dir)?;
+    dir.commit()?;
+    Ok(summary)
+}
+
+/// The re-planning study's row for one kind of setting: per method, the values at which
+/// most roll-outs kept balance.
+fn replanned(r: &super::replan::ReplanSummary, setting: &str) -> String {
+    let mut methods: Vec<&str> = vec![];
+    for row in r.rows.iter().filter(|x| x.setting == setting) {
+        if !methods.contains(&row.method.as_str()) {
+            methods.push(&row.method);
+        }
+    }
+    methods
+        .iter()
+        .map(|m| {
+            let rows: Vec<_> = r
+                .rows
+                .iter()
+                .filter(|x| x.setting == setting && x.method == *m)
+                .collect();
+            let kept: Vec<String> = rows
+                .iter()
+                .filter(|x| 2 * x.falls < x.rollouts)
+                .map(|x| format!("{}", x.value))
+                .collect();
+            let falls: usize = rows.iter().map(|x| x.falls).sum();
+            let total: usize = rows.iter().map(|x| x.rollouts).sum();
+            format!("{m}: kept [{}] ({falls} of {total} fell)", kept.join(", "))
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// A composition's settings: its config with its paths in the results folder.
@@ -428,6 +494,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     learning_figure(s, &trained)?;
     let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
+    let replans = replanning(s)?;
     let compositions: Vec<_> = COMPOSITIONS
         .iter()
         .map(|n| composition(s, n))
@@ -666,6 +733,28 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         ],
     ];
     let mut rows = rows;
+    for (setting, what, paper_says) in [
+        (
+            "arm_start",
+            "new arm starts (Fig. 11)",
+            paper("balance/fig11/pmp"),
+        ),
+        ("force", "pushes from -50 to 50 N s", "-".to_string()),
+        (
+            "second_push",
+            "a second push during the movement",
+            "-".to_string(),
+        ),
+    ] {
+        rows.push([
+            format!(
+                "re-planning every k steps against planning once and the DMP: {what} ({} roll-outs each)",
+                replans.settings.rollouts
+            ),
+            paper_says,
+            replanned(&replans, setting),
+        ]);
+    }
     for (n, &i) in PHASES.iter().enumerate() {
         rows.push([
             format!("phases: N = {} ({} parameters)", n + 1, 21 * (n + 1) - 9),
