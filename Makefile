@@ -69,6 +69,9 @@ docs-images: figures
 	-cp results/evaluate-balance-dmp/joint_angles.png docs/img/balance_dmp_joint_angles.png
 	-cp results/evaluate-balance-dmp/variance.png docs/img/balance_dmp_variance.png
 	-cp results/generalize-balance-dmp-arm-targets/generalize.png docs/img/balance_dmp_arm_targets.png
+	-cp results/compose-balance/compose.png docs/img/balance_compose.png
+	-cp results/replan-balance/replan.png docs/img/balance_replan.png
+	-cp results/figure_phases.png docs/img/balance_phases.png
 
 clean:
 	$(CARGO) clean

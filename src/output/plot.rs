@@ -282,7 +282,10 @@ fn draw_panel<DB: DrawingBackend>(
             for (bx, by) in background {
                 chart
                     .draw_series(LineSeries::new(
-                        bx.iter().zip(by).map(|(x, y)| (*x, $clamp(*y))),
+                        bx.iter()
+                            .zip(by)
+                            .filter(|(x, y)| x.is_finite() && y.is_finite())
+                            .map(|(x, y)| (*x, $clamp(*y))),
                         RGBColor(120, 120, 120).mix(0.25),
                     ))
                     .map_err(err)?;
@@ -328,7 +331,11 @@ fn draw_panel<DB: DrawingBackend>(
                 }
                 chart
                     .draw_series(LineSeries::new(
-                        b.x.iter().zip(&b.y).map(|(x, y)| (*x, $clamp(*y))),
+                        // A missing value (NaN: no roll-out left to average) is left out.
+                        b.x.iter()
+                            .zip(&b.y)
+                            .filter(|(x, y)| x.is_finite() && y.is_finite())
+                            .map(|(x, y)| (*x, $clamp(*y))),
                         c.stroke_width(2),
                     ))
                     .map_err(err)?
