@@ -271,6 +271,10 @@ struct TrainArgs {
     /// (21 N - 9 parameters) [default: 2, the paper's].
     #[arg(long, value_name = "N")]
     phases: Option<usize>,
+    /// Balance PMP: re-plan from the measured state every K steps in every roll-out,
+    /// learning included (each episode then takes 10-50 times longer) [default: plan once].
+    #[arg(long, value_name = "K")]
+    replan_every: Option<usize>,
     /// Balance PMP: the model the planner plans with; `lwr` is PMP-M, each run learning
     /// its own by locally weighted regression (a config's `[model_learning]` sets its
     /// details) [default: analytic].
@@ -453,6 +457,9 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
         ankle_range,
         phases
     );
+    if a.replan_every.is_some() {
+        s.replan_every = a.replan_every;
+    }
     if a.noise.is_some() {
         s.noise = a.noise;
     }

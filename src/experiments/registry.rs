@@ -65,6 +65,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--ankle-range", s.ankle_range != d.ankle_range),
             ("--fix-via-velocities", s.via_velocities != d.via_velocities),
             ("--phases", s.phases != d.phases),
+            ("--replan-every", s.replan_every.is_some()),
             (
                 "joint_limit_stiffness",
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
@@ -89,6 +90,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--kappa", s.kappa != 0.0),
             ("--fix-via-velocities", !s.via_velocities),
             ("--phases", s.phases != 2),
+            ("--replan-every", s.replan_every.is_some()),
             ("planner_sweeps", s.planner_sweeps.is_some()),
             ("--model lwr", s.model_learning.is_some()),
         ],
@@ -103,6 +105,7 @@ pub fn paper_key(s: &TrainSettings) -> Option<String> {
     if s.kappa != d.kappa
         || s.via_velocities != d.via_velocities
         || s.phases != d.phases
+        || s.replan_every.is_some()
         || s.joint_limit_stiffness != d.joint_limit_stiffness
         || s.ankle_range != d.ankle_range
         || s.model_learning.is_some()
@@ -187,6 +190,7 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
                     let mut p = BalancePmpPrimitive {
                         fixed_via_velocities: !s.via_velocities,
                         phases: s.phases,
+                        replan_every: s.replan_every,
                         ..BalancePmpPrimitive::new(s.kappa)
                     };
                     if let Some(n) = s.planner_sweeps {

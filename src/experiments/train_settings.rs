@@ -53,6 +53,9 @@ pub struct TrainSettings {
     pub via_velocities: bool,
     /// Balance PMP: the number of phases N (the paper's 2; N - 1 free via-points).
     pub phases: usize,
+    /// Balance PMP: re-plan from the measured state every this many steps in every
+    /// roll-out, learning included (`None`: plan once).
+    pub replan_every: Option<usize>,
     /// Balance: the planner's joint-limit stiffness (0: off; see `BalanceTask`).
     pub joint_limit_stiffness: f64,
     /// Independent learning runs.
@@ -99,6 +102,7 @@ impl Default for TrainSettings {
             ankle_range: BalanceTask::default().valid[3][1],
             via_velocities: true,
             phases: 2,
+            replan_every: None,
             joint_limit_stiffness: 0.0,
             runs: 15,
             episodes: 2000,
@@ -226,6 +230,14 @@ impl TrainSettings {
             1,
             crate::primitives::balance_pmp::MAX_PHASES,
         )?;
+        if let Some(k) = self.replan_every {
+            limits::count("--replan-every", k, 1, 100_000)?;
+            if self.model_learning.is_some() {
+                bail!(
+                    "--replan-every plans on the analytic model; it does not go with --model lwr"
+                );
+            }
+        }
         if let Some(n) = self.planner_sweeps
             && !(1..=10_000).contains(&n)
         {

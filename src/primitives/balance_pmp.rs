@@ -571,6 +571,9 @@ pub struct BalancePmpPrimitive {
     /// In a learning run, start each plan from the run's previous plan (off by default:
     /// see [`WARM_SWEEPS`]).
     pub warm_start: bool,
+    /// Re-plan from the measured state every this many steps ([`Replanning`]; `None`:
+    /// plan once), in learning as in evaluation.
+    pub replan_every: Option<usize>,
     /// PMP-M (paper section 3.3): each learning run learns its own model of the robot and
     /// plans on it; `None` plans on the analytic model.
     pub model_learning: Option<ModelLearning>,
@@ -688,6 +691,7 @@ impl BalancePmpPrimitive {
             phases: 2,
             fixed_via_velocities: false,
             warm_start: false,
+            replan_every: None,
             model_learning: None,
             model: None,
         }
@@ -765,6 +769,40 @@ impl BalancePmpPrimitive {
     }
 }
 
+impl BalancePmpPrimitive {
+    /// The controller of `plan`: re-planned every [`Self::replan_every`] steps if set
+    /// (on the analytic model).
+    fn replanned(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        plan: Plan<8, 4>,
+    ) -> Box<dyn Controller<8, 4>> {
+        match self.replan_every {
+            Some(every) if self.model.is_none() => {
+                let cost = planner::CostSum {
+                    terms: vec![(
+                        1.0,
+                        BalancePmp {
+                            theta: theta.to_vec(),
+                        }
+                        .cost(task, self.kappa),
+                    )],
+                };
+                Box::new(Replanning::new(
+                    task,
+                    cost,
+                    self.torque_limits,
+                    &self.aico,
+                    every,
+                    plan,
+                ))
+            }
+            _ => Box::new(plan.controller),
+        }
+    }
+}
+
 impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
     fn space(&self, task: &BalanceTask) -> ParamSpace {
         let mut space = BalancePmp::space_n(task, self.phases);
@@ -794,9 +832,8 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         theta: &[f64],
         task: &BalanceTask,
     ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
-        Ok(Box::new(
-            self.controller_plan(theta, task, None)?.controller,
-        ))
+        let plan = self.controller_plan(theta, task, None)?;
+        Ok(self.replanned(theta, task, plan))
     }
 
     fn controller_in_run(
@@ -825,10 +862,10 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         let warm = memory.as_ref().and_then(|m| m.downcast_ref::<WarmStart>());
         let plan = self.controller_plan(theta, task, warm)?;
         *memory = Some(Box::new(WarmStart {
-            mean: plan.mean,
-            controls: plan.controls,
+            mean: plan.mean.clone(),
+            controls: plan.controls.clone(),
         }));
-        Ok(Box::new(plan.controller))
+        Ok(self.replanned(theta, task, plan))
     }
 
     fn learns_from_rollouts(&self) -> bool {
