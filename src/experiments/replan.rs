@@ -92,12 +92,27 @@ pub struct ReplanSummary {
     pub provenance: Provenance,
 }
 
-/// The summary and the wall times of re-planning: (k, re-plans, mean seconds).
+/// How fast re-planning was at one interval.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Timing {
+    /// The interval k.
+    pub every: usize,
+    /// Warm-started from the rest of the last plan (else cold, from the held posture).
+    pub warm: bool,
+    /// Re-plans made.
+    pub replans: usize,
+    /// Planner sweeps, in all.
+    pub sweeps: usize,
+    /// Mean wall time per re-plan (s).
+    pub seconds: f64,
+}
+
+/// The summary and the wall times of re-planning.
 pub struct ReplanResult {
     /// The summary.
     pub summary: ReplanSummary,
-    /// Wall time per re-plan for each k.
-    pub timing: Vec<(usize, usize, f64)>,
+    /// Wall time per re-plan for each k (and cold against warm at one k).
+    pub timing: Vec<Timing>,
 }
 
 /// The methods' names, in order.
@@ -160,7 +175,17 @@ pub fn run(s: &ReplanSettings) -> Result<ReplanResult> {
         .then(|| BalancePolicy::load(MethodKind::Dmp, &s.dmp_policy, first_task))
         .transpose()?;
     let mut rows = vec![];
-    let mut timing: Vec<(usize, usize, f64)> = s.every.iter().map(|&k| (k, 0, 0.0)).collect();
+    let mut timing: Vec<Timing> = s
+        .every
+        .iter()
+        .map(|&k| Timing {
+            every: k,
+            warm: true,
+            replans: 0,
+            sweeps: 0,
+            seconds: 0.0,
+        })
+        .collect();
     for (i, (kind, value, task)) in settings.iter().enumerate() {
         let path = [i as u64];
         let summarise = |method: String, rs: &[crate::tasks::balance::BalanceRollout], replans| {
@@ -185,8 +210,9 @@ pub fn run(s: &ReplanSettings) -> Result<ReplanResult> {
                     let rs = super::rollouts::rollouts(task, &c, s.rollouts, s.seed, &path);
                     let st = c.stats();
                     let made = st.replans + st.failed;
-                    timing[j].1 += made;
-                    timing[j].2 += st.mean_seconds * made as f64;
+                    timing[j].replans += made;
+                    timing[j].sweeps += st.sweeps;
+                    timing[j].seconds += st.mean_seconds * made as f64;
                     rows.push(summarise(format!("re-plan every {k}"), &rs, st.replans));
                 }
             }
@@ -212,8 +238,8 @@ pub fn run(s: &ReplanSettings) -> Result<ReplanResult> {
         }
     }
     for t in &mut timing {
-        if t.1 > 0 {
-            t.2 /= t.1 as f64;
+        if t.replans > 0 {
+            t.seconds /= t.replans as f64;
         }
     }
     if s.every_step_rollouts > 0 {
@@ -223,10 +249,20 @@ pub fn run(s: &ReplanSettings) -> Result<ReplanResult> {
             .unwrap_or(&settings[0])
             .2;
         let first = balance::plan(&pmp, kappa, task, None)?;
-        let c = balance::replanning(&pmp, kappa, &[], task, 1, first);
-        super::rollouts::rollouts(task, &c, s.every_step_rollouts, s.seed, &[u64::MAX]);
-        let st = c.stats();
-        timing.insert(0, (1, st.replans + st.failed, st.mean_seconds));
+        // Every step; and what the warm start saves, at k = 25.
+        for (every, warm) in [(1, true), (25, true), (25, false)] {
+            let mut c = balance::replanning(&pmp, kappa, &[], task, every, first.clone());
+            c.warm = warm;
+            super::rollouts::rollouts(task, &c, s.every_step_rollouts, s.seed, &[u64::MAX]);
+            let st = c.stats();
+            timing.push(Timing {
+                every,
+                warm,
+                replans: st.replans + st.failed,
+                sweeps: st.sweeps,
+                seconds: st.mean_seconds,
+            });
+        }
     }
     Ok(ReplanResult {
         summary: ReplanSummary {
@@ -266,10 +302,22 @@ pub fn write(r: &ReplanResult, dir: &OutDir) -> Result<ReplanSummary> {
     )?;
     dir.write_csv(
         "timing.csv",
-        &["every", "replans", "mean_ms_per_replan"],
-        r.timing
-            .iter()
-            .map(|(k, n, t)| [k.to_string(), n.to_string(), format!("{:.2}", 1e3 * t)]),
+        &[
+            "every",
+            "start",
+            "replans",
+            "sweeps_per_replan",
+            "mean_ms_per_replan",
+        ],
+        r.timing.iter().map(|t| {
+            [
+                t.every.to_string(),
+                if t.warm { "warm" } else { "cold" }.to_string(),
+                t.replans.to_string(),
+                format!("{:.1}", t.sweeps as f64 / t.replans.max(1) as f64),
+                format!("{:.2}", 1e3 * t.seconds),
+            ]
+        }),
     )?;
     let panel = |setting: &str, title: &str, x_label: &str| {
         let values: Vec<f64> = {

@@ -323,6 +323,9 @@ pub struct Replanning<C> {
     every: usize,
     first: Plan<8, 4>,
     state: std::sync::Mutex<ReplanState>,
+    /// Warm-start each re-plan from the rest of the last plan (`false`: cold, from the
+    /// measured posture held still, as the first plan starts).
+    pub warm: bool,
 }
 
 /// The plan in force, the step it starts at, and the re-planning statistics.
@@ -332,6 +335,7 @@ struct ReplanState {
     replans: usize,
     failed: usize,
     seconds: f64,
+    sweeps: usize,
 }
 
 /// How often and how fast a [`Replanning`] controller re-planned.
@@ -339,6 +343,8 @@ struct ReplanState {
 pub struct ReplanStats {
     /// Re-plans made.
     pub replans: usize,
+    /// Their planner sweeps, in all.
+    pub sweeps: usize,
     /// Re-plans that failed (the last plan was kept).
     pub failed: usize,
     /// Their mean wall time (s).
@@ -379,8 +385,10 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
                 replans: 0,
                 failed: 0,
                 seconds: 0.0,
+                sweeps: 0,
             }),
             first,
+            warm: true,
         }
     }
 
@@ -390,6 +398,7 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
         let made = st.replans + st.failed;
         ReplanStats {
             replans: st.replans,
+            sweeps: st.sweeps,
             failed: st.failed,
             mean_seconds: if made > 0 {
                 st.seconds / made as f64
@@ -409,9 +418,13 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
         last: &Plan<8, 4>,
     ) -> Result<Plan<8, 4>, PlanError> {
         let from = k - start;
-        let mut init: Vec<State> = last.mean[from..].to_vec();
-        init[0] = *x;
-        let controls: Vec<Torques> = last.controls[from..].to_vec();
+        let (init, controls) = if self.warm {
+            let mut init: Vec<State> = last.mean[from..].to_vec();
+            init[0] = *x;
+            (init, last.controls[from..].to_vec())
+        } else {
+            held_from(&self.task, x, last.mean.len() - from)
+        };
         let cost = planner::Shifted {
             inner: self.cost.clone(),
             offset: k,
@@ -447,6 +460,7 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Controller<8, 4> 
                         .iter()
                         .all(|g| g.iter().all(|v| v.is_finite())) =>
                 {
+                    st.sweeps += p.sweeps;
                     st.plan = p;
                     st.start = k;
                     st.replans += 1;
@@ -946,14 +960,18 @@ pub fn model_table(model: &LearnedRobot) -> Table {
 /// robot cannot keep) made the first sweep diverge from -0.2, -0.4 and -0.6; at rest it
 /// plans all seven and keeps balance from all but 1 (as the paper's PMP).
 pub fn held_start(task: &BalanceTask) -> (Vec<State>, Vec<Torques>) {
-    let x1 = task.start_state();
+    held_from(task, &task.start_state(), task.horizon)
+}
+
+/// [`held_start`] from any state `x1`, over `horizon` states.
+pub fn held_from(task: &BalanceTask, x1: &State, horizon: usize) -> (Vec<State>, Vec<Torques>) {
     let q = [x1[0], x1[1], x1[2], x1[3]];
     let hold = task.clip(&Torques::from(task.robot.gravity_torques(&q)));
-    let mut rest = x1;
+    let mut rest = *x1;
     rest.fixed_rows_mut::<4>(4).fill(0.0);
-    let mut xs = vec![rest; task.horizon];
-    xs[0] = x1;
-    (xs, vec![hold; task.horizon - 1])
+    let mut xs = vec![rest; horizon];
+    xs[0] = *x1;
+    (xs, vec![hold; horizon - 1])
 }
 
 /// How far inside the valid ranges the planner keeps the joint angles (rad). Our choice:
