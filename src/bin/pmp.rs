@@ -168,7 +168,8 @@ struct ReproduceArgs {
     /// Worker threads for training; results do not depend on it [default: all cores].
     #[arg(long, value_name = "N")]
     threads: Option<usize>,
-    /// Balance: keep trainings whose summary.json is already in the results folder.
+    /// Balance: keep the trainings, and the re-planning study, whose summary.json is already
+    /// in the results folder (made with the same settings).
     #[arg(long)]
     reuse: bool,
     /// Print the report as JSON on standard output.

@@ -143,9 +143,26 @@ fn replanning_settings(s: &ReproduceSettings) -> Result<(super::replan::ReplanSe
     Ok((r, out))
 }
 
-/// Runs the re-planning study; returns its summary.
-fn replanning(s: &ReproduceSettings) -> Result<super::replan::ReplanSummary> {
+/// Runs the re-planning study (or, with `reuse`, reads the one already in the results
+/// folder if it was made with the same settings); returns its summary.
+fn replanning(s: &ReproduceSettings, reuse: bool) -> Result<super::replan::ReplanSummary> {
     let (r, out) = replanning_settings(s)?;
+    let file = out.join("summary.json");
+    if reuse && file.exists() {
+        let made: super::replan::ReplanSummary = serde_json::from_value(read_json(&file)?)
+            .with_context(|| format!("{} is not a re-planning summary", file.display()))?;
+        let same = super::replan::ReplanSettings {
+            out: r.out.clone(),
+            ..made.settings.clone()
+        } == r;
+        if same {
+            return Ok(made);
+        }
+        anyhow::bail!(
+            "{} was made with other settings than balance_replan.toml asks for: remove it or run without --reuse",
+            file.display()
+        );
+    }
     let dir = OutDir::staged(out)?;
     let result = super::replan::run(&r)?;
     let summary = super::replan::write(&result, &dir)?;
@@ -494,7 +511,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     learning_figure(s, &trained)?;
     let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
-    let replans = replanning(s)?;
+    let replans = replanning(s, reuse)?;
     let compositions: Vec<_> = COMPOSITIONS
         .iter()
         .map(|n| composition(s, n))
