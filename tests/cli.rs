@@ -276,6 +276,26 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     let empty_out = dir.join("empty_out.toml");
     std::fs::write(&empty_out, "out = \"\"\n").unwrap();
     refuses(&["train", "--config", empty_out.to_str().unwrap()], "`out`");
+    // The balance task's own settings on the via-point task, a DMP asked to re-plan.
+    refuses(&["evaluate", "--replan-every", "5"], "--replan-every");
+    refuses(
+        &["generalize", "--with", "x.json", "--target", "0.5"],
+        "--with",
+    );
+    refuses(&["train", "--phases", "3"], "--phases");
+    refuses(&["train", "--task", "balance", "--phases", "0"], "--phases");
+    refuses(
+        &[
+            "evaluate",
+            "--task",
+            "balance",
+            "--method",
+            "dmp",
+            "--replan-every",
+            "5",
+        ],
+        "re-plans a PMP",
+    );
 }
 
 #[test]

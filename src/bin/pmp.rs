@@ -514,6 +514,9 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     if !a.with.is_empty() && !balance {
         anyhow::bail!("--with applies to the balance task's PMPs");
     }
+    if (a.replan_every.is_some() || a.second_push.is_some()) && !balance {
+        anyhow::bail!("--replan-every and --second-push belong to the balance task");
+    }
     if balance {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
@@ -649,6 +652,9 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     }
     if !a.with.is_empty() && !balance {
         anyhow::bail!("--with applies to the balance task's PMPs");
+    }
+    if (a.replan_every.is_some() || a.second_push.is_some()) && !balance {
+        anyhow::bail!("--replan-every and --second-push belong to the balance task");
     }
     if balance {
         let mut s = balance_settings(&a.config)?;

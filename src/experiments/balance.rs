@@ -268,6 +268,14 @@ impl BalanceSettings {
         if let Some(k) = self.replan_every {
             limits::count("--replan-every", k, 1, 100_000)?;
         }
+        if self.method == MethodKind::Dmp {
+            if self.replan_every.is_some() {
+                bail!("--replan-every re-plans a PMP; a DMP has no planner");
+            }
+            if !self.with.is_empty() {
+                bail!("--with adds PMPs' costs; a DMP has none");
+            }
+        }
         if self.arm_target.len() + self.arm_starts.len() > 1000 {
             bail!(
                 "at most 1000 arm targets and starts, not {}",
