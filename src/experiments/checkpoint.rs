@@ -6,8 +6,9 @@
 //! The folder is locked while a training uses it: a second training into the same
 //! results folder is refused instead of mixing its runs into the first one's.
 
-use super::train::{RunResult, TrainSettings};
 use anyhow::{Context, Result, bail};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 
@@ -19,23 +20,23 @@ pub struct RunStore {
     _lock: File,
 }
 
-/// The settings as they decide the results (threads and the output folder do not).
-fn fingerprint(s: &TrainSettings) -> Result<serde_json::Value> {
-    let mut s = s.clone();
-    s.threads = None;
-    s.out = None;
-    let mut v = serde_json::to_value(&s)?;
-    if let Some(m) = v.as_object_mut() {
-        m.insert(
-            "pmp_version".into(),
-            serde_json::Value::String(env!("CARGO_PKG_VERSION").into()),
-        );
-    }
-    Ok(v)
+/// What decides a run's results, as the store records it: `settings` (the caller leaves
+/// out what does not decide them, such as threads and the output folder) and this pmp's
+/// version.
+fn fingerprint(settings: &impl Serialize) -> Result<serde_json::Value> {
+    Ok(serde_json::json!({
+        "settings": settings,
+        "pmp_version": env!("CARGO_PKG_VERSION"),
+    }))
 }
 
-/// The keys in which two fingerprints differ.
+/// The keys in which two fingerprints differ (the settings' own keys where both have
+/// them).
 fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
+    if a.get("pmp_version") != b.get("pmp_version") {
+        return vec!["pmp_version".into()];
+    }
+    let (a, b) = (&a["settings"], &b["settings"]);
     match (a.as_object(), b.as_object()) {
         (Some(a), Some(b)) => {
             let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
@@ -54,7 +55,7 @@ impl RunStore {
     /// The store of a training into `target`: `<target>.partial`, created or (with the
     /// same settings) resumed. Refused when another training holds it, or when it holds
     /// runs of other settings.
-    pub fn open(target: &Path, settings: &TrainSettings) -> Result<Self> {
+    pub fn open(target: &Path, settings: &impl Serialize) -> Result<Self> {
         let name = target
             .file_name()
             .map(|s| s.to_string_lossy().to_string())
@@ -117,7 +118,7 @@ impl RunStore {
     }
 
     /// Run `run`, if it is finished.
-    pub fn load(&self, run: usize) -> Result<Option<RunResult>> {
+    pub fn load<T: DeserializeOwned>(&self, run: usize) -> Result<Option<T>> {
         let file = self.run_file(run);
         if !file.is_file() {
             return Ok(None);
@@ -134,7 +135,7 @@ impl RunStore {
     }
 
     /// Keeps a finished run.
-    pub fn save(&self, run: usize, result: &RunResult) -> Result<()> {
+    pub fn save<T: Serialize>(&self, run: usize, result: &T) -> Result<()> {
         let text = serde_json::to_string(result)?;
         self.write(&format!("run_{run:04}.json"), &text)
     }

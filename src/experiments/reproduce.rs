@@ -266,17 +266,6 @@ fn evaluate_panels(r: &EvaluateResult, label: &str) -> (plot::Panel, plot::Panel
     (traj, var)
 }
 
-/// The optimum as a reference line; with noise it is an expected cost, which the best so
-/// far of noisy estimates falls below (the README's "Best so far under noise").
-pub fn optimum_level(o: f64, noisy: bool, x0: f64, x1: f64) -> plot::Band {
-    let label = if noisy {
-        format!("optimum's expected cost {o:.1} (a best so far of noisy costs falls below it)")
-    } else {
-        format!("optimum {o:.1}")
-    };
-    plot::Band::level(label, x0, x1, o)
-}
-
 fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>) -> plot::Panel {
     let noisy = runs.iter().any(|(_, r)| r.settings.noise() > 0.0);
     let mut bands = vec![];
@@ -303,7 +292,7 @@ fn curve_panel(title: &str, runs: &[(&str, &TrainResult)], optimum: Option<f64>)
         });
     }
     if let Some(o) = optimum {
-        bands.push(optimum_level(o, noisy, 1.0, max_ep));
+        bands.push(plot::Band::optimum(o, noisy, 1.0, max_ep));
     }
     learning_panel(title, bands)
 }

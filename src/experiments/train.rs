@@ -253,7 +253,7 @@ pub fn train_into(
 ) -> Result<(TrainResult, TrainSummary)> {
     settings.validate()?;
     let dir = OutDir::staged(settings.out_dir())?;
-    let store = RunStore::open(dir.target(), settings)?;
+    let store = RunStore::open(dir.target(), &deciding(settings))?;
     let done = store.finished(settings.runs);
     if done > 0 {
         crate::note!(
@@ -271,6 +271,16 @@ pub fn train_into(
     dir.commit()?;
     store.finish()?;
     Ok((result, summary))
+}
+
+/// The settings as they decide a training's runs (the thread count and the output folder
+/// do not).
+fn deciding(s: &TrainSettings) -> TrainSettings {
+    TrainSettings {
+        threads: None,
+        out: None,
+        ..s.clone()
+    }
 }
 
 /// [`run`], taking finished runs from `store` and keeping each new one there.
@@ -721,7 +731,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
         reference: false,
     }];
     if let Some(opt) = result.optimum {
-        bands.push(super::reproduce::optimum_level(
+        bands.push(plot::Band::optimum(
             opt,
             s.noise() > 0.0,
             1.0,

@@ -57,6 +57,17 @@ pub struct Band {
 }
 
 impl Band {
+    /// A task's optimum as a reference line; with noise it is an expected cost, which the
+    /// best so far of noisy costs falls below (the README's "Best so far under noise").
+    pub fn optimum(o: f64, noisy: bool, x0: f64, x1: f64) -> Self {
+        let label = if noisy {
+            format!("optimum's expected cost {o:.1} (a best so far of noisy costs falls below it)")
+        } else {
+            format!("optimum {o:.1}")
+        };
+        Self::level(label, x0, x1, o)
+    }
+
     /// A horizontal reference line at `y` from `x0` to `x1` (see [`Band::reference`]).
     pub fn level(label: String, x0: f64, x1: f64, y: f64) -> Self {
         Self {
