@@ -277,7 +277,7 @@ pub fn check(task: &BalanceTask, s: &ModelCheckSettings) -> Result<ModelCheck> {
 }
 
 /// Writes the model check: `model_accuracy.csv`, `plan_on_model.csv`, the figure
-/// `model_accuracy.png` and `model_check.json`.
+/// `model_accuracy.png` and `summary.json`.
 pub fn write_check(
     check: &ModelCheck,
     dir: &crate::output::OutDir,
@@ -383,7 +383,7 @@ pub fn write_check(
         #[serde(flatten)]
         check: &'a ModelCheck,
     }
-    dir.write_json("model_check.json", &Out { provenance, check })?;
+    dir.write_json("summary.json", &Out { provenance, check })?;
     Ok(())
 }
 

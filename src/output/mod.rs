@@ -202,7 +202,11 @@ pub fn check_target(target: &Path) -> Result<()> {
             let mut entries = fs::read_dir(target)
                 .with_context(|| format!("cannot read the output folder {}", target.display()))?;
             let empty = entries.next().is_none();
-            if empty || target.join("summary.json").is_file() {
+            // `model_check.json`: what `pmp model` wrote before its summary was named so.
+            if empty
+                || target.join("summary.json").is_file()
+                || target.join("model_check.json").is_file()
+            {
                 Ok(())
             } else {
                 bail!(
