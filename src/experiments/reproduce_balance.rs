@@ -474,7 +474,7 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
     )];
     OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
     let panel = [learning_panel(
-        "How many phases: PMP-CMA with N = 1 .. 5, F = 25 N s (mean ± std over runs)",
+        "PMP-CMA with N = 1 .. 5 phases, F = 25 N s (mean ± std)",
         pick(&PHASES),
     )];
     OutDir::new(&s.out).write_png("figure_phases.png", |p| plot::grid(p, 1, &panel))?;
