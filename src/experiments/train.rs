@@ -262,14 +262,20 @@ pub fn train_into(
             store.dir().display()
         );
     }
-    crate::output::on_interrupt(format!(
+    let note = format!(
         "finished runs are kept in {}; the same command resumes from them",
         store.dir().display()
-    ));
-    let result = run_stored(settings, show_progress, Some(&store))?;
-    let summary = write(&result, &dir)?;
-    dir.commit()?;
-    store.finish()?;
+    );
+    crate::output::on_interrupt(note.clone());
+    let result = run_stored(settings, show_progress, Some(&store));
+    let written = result.and_then(|result| {
+        let summary = write(&result, &dir)?;
+        dir.commit()?;
+        store.finish()?;
+        Ok((result, summary))
+    });
+    crate::output::forget_interrupt_note(&note);
+    let (result, summary) = written?;
     Ok((result, summary))
 }
 

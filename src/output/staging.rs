@@ -180,6 +180,14 @@ pub fn on_interrupt(note: String) {
     NOTES.lock().unwrap_or_else(|e| e.into_inner()).push(note);
 }
 
+/// Takes back a line of [`on_interrupt`] (what it said no longer holds).
+pub fn forget_interrupt_note(note: &str) {
+    NOTES
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .retain(|n| n != note);
+}
+
 /// Whether an interrupt has arrived.
 pub fn interrupted() -> bool {
     INTERRUPTED.load(Ordering::SeqCst)
