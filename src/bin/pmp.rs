@@ -45,7 +45,8 @@ enum Command {
     Generalize(GeneralizeArgs),
     /// Regenerate every figure and table of a study from experiments/*.toml, with the
     /// paper's numbers beside ours: the via-point study (Figures 3-5, Table 1) in REPORT.md,
-    /// the balancing robot (Figures 7-11, 13) in REPORT-balance.md.
+    /// the balancing robot (Figures 7-13, composition, re-planning, phases) in
+    /// REPORT-balance.md.
     Reproduce(ReproduceArgs),
     /// Balancing task: replay open-loop torques after the push (trajectory, fall, cost).
     Simulate(SimulateArgs),
