@@ -852,8 +852,9 @@ fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     finish(summary, &a.common, dir)
 }
 
-/// An error that names a flag the user did not give names the config key the value
-/// came from instead (`noise` in experiments/x.toml, not `--noise`).
+/// An error that names a flag the user did not give, whose key the config file sets,
+/// names that key and file instead (`noise` in experiments/x.toml, not `--noise`); a
+/// command quoted in backticks is left as it is.
 fn from_config(text: &str) -> String {
     let args: Vec<String> = std::env::args().collect();
     let config = args
@@ -867,25 +868,47 @@ fn from_config(text: &str) -> String {
     let Some(config) = config else {
         return text.to_string();
     };
+    let keys: Vec<String> = experiments::read_text(
+        std::path::Path::new(&config),
+        experiments::MAX_SETTINGS_FILE,
+        "config file",
+    )
+    .ok()
+    .and_then(|t| t.parse::<toml::Table>().ok())
+    .map(|t| t.keys().cloned().collect())
+    .unwrap_or_default();
     let given = |flag: &str| {
         args.iter()
             .any(|a| a == flag || a.starts_with(&format!("{flag}=")))
     };
     let mut out = String::new();
+    let mut quoted = false;
     let mut rest = text;
-    while let Some(i) = rest.find("--") {
+    while let Some(i) = rest.find(['`', '-']) {
         out.push_str(&rest[..i]);
-        let tail = &rest[i + 2..];
+        rest = &rest[i..];
+        if rest.starts_with('`') {
+            quoted = !quoted;
+            out.push('`');
+            rest = &rest[1..];
+            continue;
+        }
+        if !rest.starts_with("--") {
+            out.push('-');
+            rest = &rest[1..];
+            continue;
+        }
+        let tail = &rest[2..];
         let len = tail
             .find(|c: char| !(c.is_ascii_lowercase() || c == '-'))
             .unwrap_or(tail.len());
-        let flag = &rest[i..i + 2 + len];
-        if len > 0 && !given(flag) {
-            out.push_str(&format!("`{}` in {config}", tail[..len].replace('-', "_")));
+        let (flag, key) = (&rest[..2 + len], tail[..len].replace('-', "_"));
+        if len > 0 && !quoted && !given(flag) && keys.contains(&key) {
+            out.push_str(&format!("`{key}` in {config}"));
         } else {
             out.push_str(flag);
         }
-        rest = &rest[i + 2 + len..];
+        rest = &rest[2 + len..];
     }
     out.push_str(rest);
     out

@@ -62,7 +62,7 @@ impl BalancePolicy {
         let p = Path::new(path);
         if path == default_policy(method) && !p.exists() {
             bail!(
-                "no policy at {path}: run `pmp train --task balance --method {method}` first, or give --policy FILE"
+                "no policy at {path}: run `pmp train --task balance --method {method}` first, or name another policy file"
             );
         }
         Ok(match method {
@@ -307,7 +307,7 @@ pub fn load_policy(path: &str, task: &BalanceTask) -> Result<(BalancePmp, f64)> 
     let p = Path::new(path);
     if path == DEFAULT_POLICY && !p.exists() {
         bail!(
-            "no policy at {DEFAULT_POLICY}: run `pmp train --task balance` first, or give --policy FILE"
+            "no policy at {DEFAULT_POLICY}: run `pmp train --task balance` first, or name another policy file"
         );
     }
     // The number of phases is the file's: one more than its via-point durations.
