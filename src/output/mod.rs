@@ -12,9 +12,7 @@
 pub mod plot;
 mod staging;
 
-pub use staging::{
-    forget_interrupt_note, interrupted, on_interrupt, sweep_stale, watch_interrupts,
-};
+pub use staging::{forget_interrupt_note, on_interrupt, sweep_stale, watch_interrupts};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;

@@ -5,13 +5,11 @@ use anyhow::{Context, Result, bail};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Staging folders of this process not yet published: removed on an interrupt.
 static ACTIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 /// What to tell the user on an interrupt (e.g. where finished runs were kept).
 static NOTES: Mutex<Vec<String>> = Mutex::new(Vec::new());
-static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// `<pid>-<random>`: a name part no other process (and no earlier call) uses.
 pub fn token() -> String {
@@ -155,7 +153,6 @@ pub fn sweep_stale(dir: &Path) {
 /// folders, prints what was registered with [`on_interrupt`] and exits with 130.
 pub fn watch_interrupts() -> Result<()> {
     let installed = ctrlc::set_handler(|| {
-        INTERRUPTED.store(true, Ordering::SeqCst);
         let dirs: Vec<PathBuf> = ACTIVE.lock().unwrap_or_else(|e| e.into_inner()).clone();
         for d in dirs {
             let _ = fs::remove_dir_all(d);
@@ -186,9 +183,4 @@ pub fn forget_interrupt_note(note: &str) {
         .lock()
         .unwrap_or_else(|e| e.into_inner())
         .retain(|n| n != note);
-}
-
-/// Whether an interrupt has arrived.
-pub fn interrupted() -> bool {
-    INTERRUPTED.load(Ordering::SeqCst)
 }
