@@ -27,5 +27,3 @@ pub fn count(flag: &str, value: usize, min: usize, max: usize) -> Result<()> {
     }
     Ok(())
 }
-
-pub use crate::text::show;

@@ -58,7 +58,7 @@ impl PlanSettings {
         {
             bail!(
                 "--kappa must be a number in [0, 1e6], not {}",
-                super::limits::show(k)
+                crate::text::show(k)
             );
         }
         let balance_only = [

@@ -59,6 +59,14 @@ const PHASES: [usize; 5] = [10, 11, 12, 13, 14];
 /// The composition experiments (`pmp compose`), by config name.
 const COMPOSITIONS: [&str; 2] = ["balance_compose", "balance_compose_late"];
 
+/// A config's output folder moved into the chosen results folder, else `default` there.
+fn out_of(out: &Option<PathBuf>, s: &ReproduceSettings, default: &str) -> PathBuf {
+    match out {
+        Some(o) => retarget(o, s),
+        None => s.out.join(default),
+    }
+}
+
 /// A config's path moved into the chosen results folder.
 fn retarget(path: &Path, s: &ReproduceSettings) -> PathBuf {
     super::reproduce::retarget(path, &s.experiments, &s.out)
@@ -127,10 +135,7 @@ fn replanning_settings(s: &ReproduceSettings) -> Result<(super::replan::ReplanSe
             .to_string_lossy()
             .to_string();
     }
-    let out = match &r.out {
-        Some(o) => retarget(o, s),
-        None => s.out.join("replan-balance"),
-    };
+    let out = out_of(&r.out, s, "replan-balance");
     if s.quick {
         r.rollouts = r.rollouts.min(2);
         r.every = vec![25];
@@ -210,10 +215,7 @@ fn composition_settings(
     c.policy = retarget(Path::new(&c.policy), s)
         .to_string_lossy()
         .to_string();
-    let out = match &c.out {
-        Some(o) => retarget(o, s),
-        None => s.out.join(name),
-    };
+    let out = out_of(&c.out, s, name);
     if s.quick {
         c.rollouts = c.rollouts.min(5);
         c.arm_targets.truncate(2);
@@ -309,10 +311,7 @@ fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, PathB
             .to_string_lossy()
             .to_string();
     }
-    let out = match &b.out {
-        Some(o) => retarget(o, s),
-        None => s.out.join(name),
-    };
+    let out = out_of(&b.out, s, name);
     if s.quick {
         b.rollouts = b.rollouts.min(5);
     }

@@ -174,7 +174,8 @@ impl TrainSettings {
 
     /// Checks the settings, naming the first that is off.
     pub fn validate(&self) -> Result<()> {
-        use super::limits::{self, show};
+        use super::limits;
+        use crate::text::show;
         limits::count("--runs", self.runs, 1, limits::MAX_RUNS)?;
         limits::count("--episodes", self.episodes, 1, limits::MAX_EPISODES)?;
         if self.runs * self.episodes > limits::MAX_TOTAL_EPISODES {
