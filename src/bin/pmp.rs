@@ -3,6 +3,7 @@
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use pmp::experiments::balance::{self, BalanceSettings};
+use pmp::experiments::checkpoint::{MAX_SHARDS, Shard, Split};
 use pmp::experiments::train::Algorithm;
 use pmp::experiments::{
     self, MethodKind, TaskKind, evaluate, generalize, plan, read_config, train,
@@ -176,6 +177,8 @@ struct ReproduceArgs {
     /// Print the report as JSON on standard output.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    split: SplitArgs,
 }
 
 #[derive(Args, Debug)]
@@ -245,6 +248,32 @@ struct Common {
     out: Option<PathBuf>,
 }
 
+/// Splitting a study across machines (what `pmp slurm` runs on each node).
+#[derive(Args, Debug)]
+struct SplitArgs {
+    /// Compute only shard K of N of the learning runs, into <out>.shards/K-of-N (resumed if
+    /// run again); nothing else is written. Results do not depend on how a study is split.
+    #[arg(long, value_name = "K/N", conflicts_with = "merge_shards")]
+    shard: Option<Shard>,
+    /// Write the results from the runs of N shards (each checked: present, finished, same
+    /// settings and version), computing no learning run: the bytes of an unsplit run.
+    #[arg(long, value_name = "N")]
+    merge_shards: Option<usize>,
+}
+
+impl SplitArgs {
+    fn split(&self) -> Result<Split> {
+        Ok(match (self.shard, self.merge_shards) {
+            (Some(k), _) => Split::Shard(k),
+            (None, Some(n)) if n == 0 || n > MAX_SHARDS => {
+                anyhow::bail!("--merge-shards must be from 1 to {MAX_SHARDS}, not {n}")
+            }
+            (None, Some(n)) => Split::Merge(n),
+            (None, None) => Split::Whole,
+        })
+    }
+}
+
 #[derive(Args, Debug)]
 struct TrainArgs {
     /// A TOML file of train settings (experiments/*.toml); flags given here override it.
@@ -309,6 +338,8 @@ struct TrainArgs {
     exploration: Option<f64>,
     #[command(flatten)]
     common: Common,
+    #[command(flatten)]
+    split: SplitArgs,
 }
 
 #[derive(Args, Debug)]
@@ -487,7 +518,21 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     if a.common.out.is_some() {
         s.out = a.common.out.clone();
     }
-    let (_, summary) = train::train_into(&s, std::io::stderr().is_terminal())?;
+    let progress = std::io::stderr().is_terminal();
+    let (_, summary) = match a.split.split()? {
+        Split::Whole => train::train_into(&s, progress)?,
+        Split::Merge(n) => train::train_merged(&s, n, 0, progress)?,
+        Split::Shard(k) => {
+            train::train_shard(&s, k, 0, progress)?;
+            let dir = k.dir(&s.out_dir());
+            if a.common.json {
+                print_json(&serde_json::json!({ "shard": k.to_string(), "runs": dir }))?;
+            } else {
+                say(&format!("shard {k}: its runs are in {}", dir.display()));
+            }
+            return Ok(());
+        }
+    };
     report(summary, &a.common, &s.out_dir())
 }
 
@@ -729,6 +774,7 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
         quick: a.quick,
         threads: a.threads,
         progress: std::io::stderr().is_terminal(),
+        split: a.split.split()?,
     };
     let (report, file) = match a.task {
         TaskKind::ViaPoint => (experiments::reproduce::via_point(&s)?, "REPORT.md"),
@@ -739,6 +785,13 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
     };
     if a.json {
         print_json(&report)?;
+    } else if let Split::Shard(k) = s.split {
+        say(&format!(
+            "shard {k}: its runs of the study's trainings are in {}/*.shards/{}-of-{}",
+            a.out.display(),
+            k.index,
+            k.count
+        ));
     } else {
         say(&format!("wrote {}", a.out.join(file).display()));
     }

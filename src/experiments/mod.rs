@@ -153,6 +153,10 @@ fn read_table(path: &Path) -> Result<toml::Table> {
     let folder = path.parent().unwrap_or(Path::new(""));
     for key in PATH_KEYS {
         if let Some(toml::Value::String(v)) = table.get_mut(key) {
+            // `dmp_policy = ""` is documented as "no DMP to compare with".
+            if v.is_empty() && key == "dmp_policy" {
+                continue;
+            }
             if v.is_empty() {
                 bail!(
                     "malformed config file {}: `{key}` must name a file or folder, not \"\"",

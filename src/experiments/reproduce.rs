@@ -6,7 +6,13 @@
 //! `report.json` and `REPORT.md` go to `<out>/`. `--quick` cuts every experiment down
 //! (3 runs, a tenth of the episodes, 200 roll-outs) to check the pipeline, not the
 //! figures.
+//!
+//! A study splits into shards ([`Split`]): `--shard K/N` computes shard K's share of the
+//! runs of every training and nothing else; `--merge-shards N` checks and gathers every
+//! training's shards, then runs the study, computing no learning run, into the same bytes
+//! as an unsplit study.
 
+use super::checkpoint::{Shard, Split};
 use super::evaluate::{self, EvaluateResult, EvaluateSettings};
 use super::generalize::{self, GeneralizeSettings, SettingResult};
 use super::paper::value as paper;
@@ -33,6 +39,75 @@ pub struct ReproduceSettings {
     pub threads: Option<usize>,
     /// Show progress bars.
     pub progress: bool,
+    /// All here, one shard of the trainings' runs, or a merge of shards.
+    pub split: Split,
+}
+
+/// The place of each training's first run in its study's list of runs.
+pub(super) fn offsets(trainings: &[TrainSettings]) -> Vec<usize> {
+    trainings
+        .iter()
+        .scan(0, |next, t| {
+            let first = *next;
+            *next += t.runs;
+            Some(first)
+        })
+        .collect()
+}
+
+/// Shard `shard`'s share of every training of a study (`None`: one kept as it is, which
+/// the merge keeps too); nothing else of the study runs. Returns what it did, as JSON.
+pub(super) fn study_shard(
+    trainings: &[Option<TrainSettings>],
+    all: &[TrainSettings],
+    shard: Shard,
+    progress: bool,
+) -> Result<Value> {
+    let offsets = offsets(all);
+    let mut runs = 0;
+    for (t, offset) in trainings.iter().zip(offsets) {
+        if let Some(t) = t {
+            let mine = shard.runs(offset, t.runs).len();
+            if progress && mine > 0 {
+                crate::note!(
+                    "{}: {mine} of its {} runs, in shard {shard}",
+                    t.out_dir().display(),
+                    t.runs
+                );
+            }
+            train::train_shard(t, shard, offset, progress)?;
+            runs += mine;
+        }
+    }
+    Ok(json!({ "shard": shard.to_string(), "runs": runs }))
+}
+
+/// Before a merged study computes anything: every training's shards (`None`: a training
+/// kept as it is) checked and gathered, so that a missing shard stops it at once.
+pub(super) fn gather_study(
+    trainings: &[Option<TrainSettings>],
+    all: &[TrainSettings],
+    count: usize,
+) -> Result<()> {
+    for (t, offset) in trainings.iter().zip(offsets(all)) {
+        if let Some(t) = t {
+            train::gather_shards(t, count, offset)?;
+        }
+    }
+    Ok(())
+}
+
+/// One training of a study: whole, or merged from its shards.
+pub(super) fn study_training(
+    t: &TrainSettings,
+    split: Split,
+    offset: usize,
+    progress: bool,
+) -> Result<(TrainResult, TrainSummary)> {
+    match split {
+        Split::Merge(count) => train::train_merged(t, count, offset, progress),
+        _ => train::train_into(t, progress),
+    }
 }
 
 /// Moves a path of a config that lies in the study's own results folder (`results/`
@@ -97,7 +172,20 @@ impl ReproduceSettings {
         if self.progress {
             crate::note!("{name}: {} runs x {} episodes", s.runs, s.episodes);
         }
-        train::train_into(&s, self.progress)
+        let all = self.trainings()?;
+        let i = VIA_POINT_TRAININGS
+            .iter()
+            .position(|n| *n == name)
+            .expect("a training of the study");
+        study_training(&s, self.split, offsets(&all)[i], self.progress)
+    }
+
+    /// Every training of the study, in order.
+    fn trainings(&self) -> Result<Vec<TrainSettings>> {
+        VIA_POINT_TRAININGS
+            .iter()
+            .map(|n| self.train_settings(n))
+            .collect()
     }
 
     fn evaluate(&self, name: &str) -> Result<(EvaluateResult, evaluate::EvaluateSummary)> {
@@ -383,6 +471,13 @@ const VIA_POINT_GENERALIZATIONS: [&str; 4] = [
 /// Runs the whole via-point study.
 pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     s.check_configs()?;
+    let all = s.trainings()?;
+    let some: Vec<Option<TrainSettings>> = all.iter().cloned().map(Some).collect();
+    match s.split {
+        Split::Shard(shard) => return study_shard(&some, &all, shard, s.progress),
+        Split::Merge(count) => gather_study(&some, &all, count)?,
+        Split::Whole => {}
+    }
     let root = OutDir::new(&s.out);
 
     // Figure 3: the optimal policies.

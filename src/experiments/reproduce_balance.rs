@@ -9,10 +9,11 @@
 //! down to check the pipeline, not the figures.
 
 use super::balance::{self, BalanceSettings};
+use super::checkpoint::Split;
 use super::paper::value as paper;
 use super::read_config;
 use super::reproduce::{ReproduceSettings, learning_panel, log_thinned, write_report};
-use super::train::{self, TrainSettings, TrainSummary};
+use super::train::{TrainSettings, TrainSummary};
 use crate::output::{OutDir, plot};
 use anyhow::{Context, Result};
 use serde_json::{Value, json};
@@ -268,39 +269,58 @@ fn composed(c: &super::compose::ComposeSummary) -> String {
         .join("; ")
 }
 
-/// Runs (or, with `reuse`, reads) one training; returns its summary.
-fn training(s: &ReproduceSettings, name: &str, reuse: bool) -> Result<TrainSummary> {
-    let t = training_settings(s, name)?;
-    let out = t.out_dir();
-    let file = out.join("summary.json");
-    if reuse && file.exists() {
-        let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
-            .with_context(|| format!("{} is not a training summary", file.display()))?;
-        // The thread count and the folder do not change the results; every other
-        // setting must match.
-        let made = TrainSettings {
-            threads: t.threads,
-            out: t.out.clone(),
-            ..summary.settings.clone()
-        };
-        if made != t {
-            anyhow::bail!(
-                "{} was made with other settings than {name}.toml asks for ({} runs x {} episodes against {} x {}, seed {} against {}): remove it or run without --reuse",
-                file.display(),
-                made.runs,
-                made.episodes,
-                t.runs,
-                t.episodes,
-                made.seed,
-                t.seed
-            );
-        }
-        return Ok(summary);
+/// With `reuse`, the summary of a training already in the results folder (made with the
+/// same settings; else an error), which the study keeps.
+fn reused(name: &str, t: &TrainSettings, reuse: bool) -> Result<Option<TrainSummary>> {
+    let file = t.out_dir().join("summary.json");
+    if !(reuse && file.exists()) {
+        return Ok(None);
+    }
+    let summary: TrainSummary = serde_json::from_value(read_json(&file)?)
+        .with_context(|| format!("{} is not a training summary", file.display()))?;
+    // The thread count and the folder do not change the results; every other
+    // setting must match.
+    let made = TrainSettings {
+        threads: t.threads,
+        out: t.out.clone(),
+        ..summary.settings.clone()
+    };
+    if made != *t {
+        anyhow::bail!(
+            "{} was made with other settings than {name}.toml asks for ({} runs x {} episodes against {} x {}, seed {} against {}): remove it or run without --reuse",
+            file.display(),
+            made.runs,
+            made.episodes,
+            t.runs,
+            t.episodes,
+            made.seed,
+            t.seed
+        );
+    }
+    Ok(Some(summary))
+}
+
+/// Every training of the study, in order.
+fn trainings(s: &ReproduceSettings) -> Result<Vec<TrainSettings>> {
+    TRAININGS
+        .iter()
+        .map(|(n, _)| training_settings(s, n))
+        .collect()
+}
+
+/// Runs (or, with `reuse`, reads) training `i` of [`TRAININGS`]; returns its summary.
+fn training(s: &ReproduceSettings, i: usize, reuse: bool) -> Result<TrainSummary> {
+    let name = TRAININGS[i].0;
+    let all = trainings(s)?;
+    let t = &all[i];
+    if let Some(kept) = reused(name, t, reuse)? {
+        return Ok(kept);
     }
     if s.progress {
         crate::note!("{name}: {} runs x {} episodes", t.runs, t.episodes);
     }
-    Ok(train::train_into(&t, s.progress)?.1)
+    let offset = super::reproduce::offsets(&all)[i];
+    Ok(super::reproduce::study_training(t, s.split, offset, s.progress)?.1)
 }
 
 /// Reads a balance config with its paths moved into the results folder.
@@ -501,11 +521,25 @@ fn model_check(s: &ReproduceSettings) -> Result<super::model::ModelCheck> {
 /// The whole study; `reuse` keeps trainings already done.
 pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     check_configs(s)?;
+    if s.split != Split::Whole {
+        let all = trainings(s)?;
+        let mut some = vec![];
+        for ((name, _), t) in TRAININGS.iter().zip(&all) {
+            some.push(reused(name, t, reuse)?.is_none().then(|| t.clone()));
+        }
+        match s.split {
+            Split::Shard(shard) => {
+                return super::reproduce::study_shard(&some, &all, shard, s.progress);
+            }
+            Split::Merge(count) => super::reproduce::gather_study(&some, &all, count)?,
+            Split::Whole => {}
+        }
+    }
     let (linear, _) = evaluation(s, "balance_baseline_linear")?;
     let (extrinsic, _) = evaluation(s, "balance_baseline_extrinsic")?;
     let mut trained = vec![];
-    for (name, _) in TRAININGS {
-        trained.push(training(s, name, reuse)?);
+    for i in 0..TRAININGS.len() {
+        trained.push(training(s, i, reuse)?);
     }
     learning_figure(s, &trained)?;
     let model = model_check(s)?;

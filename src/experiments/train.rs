@@ -14,7 +14,7 @@
 //! A run's learned policy is the final mean of its search distribution; the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
-use super::checkpoint::RunStore;
+use super::checkpoint::{RunStore, Shard};
 use super::objective::{Assessment, Objective};
 use super::policy::PolicyFile;
 use super::registry::{self, Learner};
@@ -24,7 +24,7 @@ use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
 use crate::rng::{self, purpose};
 use crate::search::{CmaEs, CurveRecorder, Evaluation, Observer, Optimizer, learn, learn_pi2};
-use anyhow::Result;
+use anyhow::{Result, bail};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -251,11 +251,92 @@ pub fn train_into(
     settings: &TrainSettings,
     show_progress: bool,
 ) -> Result<(TrainResult, TrainSummary)> {
+    publish(settings, show_progress, None)
+}
+
+/// One shard's share of a training split across machines ([`super::checkpoint::Split`]): its runs computed
+/// into its store `<out>.shards/K-of-N`, which a re-run resumes; nothing else is written.
+/// `offset` is the place of the training's first run in its study (0 alone).
+pub fn train_shard(
+    settings: &TrainSettings,
+    shard: Shard,
+    offset: usize,
+    show_progress: bool,
+) -> Result<()> {
+    settings.validate()?;
+    let target = settings.out_dir();
+    crate::output::check_target(&target)?;
+    let store = RunStore::open_shard(&target, shard, &deciding(settings))?;
+    let mine = shard.runs(offset, settings.runs);
+    let note = format!(
+        "shard {shard}: finished runs are kept in {}; the same command resumes from them",
+        store.dir().display()
+    );
+    crate::output::on_interrupt(note.clone());
+    let done = compute_runs(settings, show_progress, Some(&store), &mine)
+        .and_then(|_| store.complete(&mine));
+    crate::output::forget_interrupt_note(&note);
+    done
+}
+
+/// The merge of a training split into `count` shards: their runs checked and gathered
+/// ([`super::checkpoint::gather`]), then written as [`train_into`] writes them, without computing
+/// a run; the same bytes as the unsplit training. The shards go once it is published.
+pub fn train_merged(
+    settings: &TrainSettings,
+    count: usize,
+    offset: usize,
+    show_progress: bool,
+) -> Result<(TrainResult, TrainSummary)> {
+    publish(settings, show_progress, Some((count, offset)))
+}
+
+/// The shards of a training checked and their runs gathered into its `<out>.partial`
+/// ([`super::checkpoint::gather`]), without writing its folder.
+pub fn gather_shards(settings: &TrainSettings, count: usize, offset: usize) -> Result<()> {
+    settings.validate()?;
+    let target = settings.out_dir();
+    crate::output::check_target(&target)?;
+    let store = RunStore::open(&target, &deciding(settings))?;
+    super::checkpoint::gather(
+        &target,
+        &deciding(settings),
+        offset,
+        settings.runs,
+        count,
+        &store,
+    )
+}
+
+/// [`train_into`], or with `merge = (count, offset)` [`train_merged`].
+fn publish(
+    settings: &TrainSettings,
+    show_progress: bool,
+    merge: Option<(usize, usize)>,
+) -> Result<(TrainResult, TrainSummary)> {
     settings.validate()?;
     let dir = OutDir::staged(settings.out_dir())?;
     let store = RunStore::open(dir.target(), &deciding(settings))?;
+    if let Some((count, offset)) = merge {
+        super::checkpoint::gather(
+            dir.target(),
+            &deciding(settings),
+            offset,
+            settings.runs,
+            count,
+            &store,
+        )?;
+        let done = store.finished(settings.runs);
+        if done < settings.runs {
+            bail!(
+                "the shards of {} hold {done} of its {} runs",
+                dir.target().display(),
+                settings.runs
+            );
+        }
+    }
     let done = store.finished(settings.runs);
-    if done > 0 {
+    if done > 0 && merge.is_none() {
         crate::note!(
             "resuming: {done} of {} runs already finished in {}",
             settings.runs,
@@ -268,10 +349,14 @@ pub fn train_into(
     );
     crate::output::on_interrupt(note.clone());
     let result = run_stored(settings, show_progress, Some(&store));
+    let target = dir.target().to_path_buf();
     let written = result.and_then(|result| {
         let summary = write(&result, &dir)?;
         dir.commit()?;
         store.finish()?;
+        if merge.is_some() {
+            super::checkpoint::remove_shards(&target)?;
+        }
         Ok((result, summary))
     });
     crate::output::forget_interrupt_note(&note);
@@ -289,21 +374,23 @@ fn deciding(s: &TrainSettings) -> TrainSettings {
     }
 }
 
-/// [`run`], taking finished runs from `store` and keeping each new one there.
-pub fn run_stored(
+/// The learning runs `which` (in parallel over `threads`, with a progress bar), each
+/// taken from `store` when it is there and kept there when it is new.
+fn compute_runs(
     settings: &TrainSettings,
     show_progress: bool,
     store: Option<&RunStore>,
-) -> Result<TrainResult> {
-    settings.validate()?;
+    which: &[usize],
+) -> Result<Vec<RunResult>> {
     let learner = super::learner(settings)?;
     let obj = learner.objective.as_ref();
     let threads = settings
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .min(settings.runs);
+        .min(which.len())
+        .max(1);
     let bar = if show_progress {
-        let b = indicatif::ProgressBar::new((settings.runs * settings.episodes) as u64);
+        let b = indicatif::ProgressBar::new((which.len() * settings.episodes) as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "train {bar:40} {pos}/{len} episodes [{elapsed} < {eta}]",
@@ -316,14 +403,14 @@ pub fn run_stored(
     };
     let next = AtomicUsize::new(0);
     let results: Mutex<Vec<Option<Result<RunResult>>>> =
-        Mutex::new((0..settings.runs).map(|_| None).collect());
+        Mutex::new(which.iter().map(|_| None).collect());
     let done = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| {
         // Without a terminal (a batch job's log), a line every PMP_PROGRESS_SECONDS.
         if let Some(every) = progress_log_interval().filter(|_| !show_progress) {
             let (bar, done) = (&bar, &done);
             let started = std::time::Instant::now();
-            let total = settings.runs * settings.episodes;
+            let total = which.len() * settings.episodes;
             s.spawn(move || {
                 let mut last = std::time::Instant::now();
                 while !done.load(Ordering::Relaxed) {
@@ -343,10 +430,10 @@ pub fn run_stored(
             .map(|_| {
                 s.spawn(|| {
                     loop {
-                        let r = next.fetch_add(1, Ordering::SeqCst);
-                        if r >= settings.runs {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        let Some(&r) = which.get(i) else {
                             break;
-                        }
+                        };
                         let kept = store.map(|st| st.load(r)).transpose();
                         let res = match kept.map(Option::flatten) {
                             Ok(Some(done)) => {
@@ -365,9 +452,9 @@ pub fn run_stored(
                             Err(e) => Err(e),
                         };
                         let failed = res.is_err();
-                        results.lock().expect("no worker panics")[r] = Some(res);
+                        results.lock().expect("no worker panics")[i] = Some(res);
                         if failed {
-                            next.store(settings.runs, Ordering::SeqCst);
+                            next.store(which.len(), Ordering::SeqCst);
                         }
                     }
                 })
@@ -382,7 +469,7 @@ pub fn run_stored(
         }
     });
     bar.finish_and_clear();
-    let mut runs = Vec::with_capacity(settings.runs);
+    let mut runs = Vec::with_capacity(which.len());
     for r in results.into_inner().expect("no worker panics") {
         match r {
             Some(Ok(run)) => runs.push(run),
@@ -391,6 +478,20 @@ pub fn run_stored(
             None => {}
         }
     }
+    Ok(runs)
+}
+
+/// [`run`], taking finished runs from `store` and keeping each new one there.
+pub fn run_stored(
+    settings: &TrainSettings,
+    show_progress: bool,
+    store: Option<&RunStore>,
+) -> Result<TrainResult> {
+    settings.validate()?;
+    let learner = super::learner(settings)?;
+    let obj = learner.objective.as_ref();
+    let all: Vec<usize> = (0..settings.runs).collect();
+    let mut runs = compute_runs(settings, show_progress, store, &all)?;
     // Balance: each run's learned policy (CMA-ES runs choose theirs with what they
     // learned, inside the run).
     let assessed = registry::assesses_learned_policies(settings.task).then(|| {
