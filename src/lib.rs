@@ -21,5 +21,6 @@ pub mod planner;
 pub mod primitives;
 pub mod rng;
 pub mod search;
+pub mod slurm;
 pub mod tasks;
 pub mod text;

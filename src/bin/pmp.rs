@@ -62,6 +62,62 @@ enum Command {
     /// Balancing task: check the learned (LWR) model against the analytic robot, its
     /// q̈ and Jacobians on held-out roll-outs as the buffer grows, and a PMP planned on it.
     Model(ModelArgs),
+    /// Run a `train` or `reproduce` on a SLURM cluster: a job array of shards of its
+    /// learning runs and a merge job after them, with the results of a run on one machine.
+    /// Example: pmp slurm --shards 10 --partition short -- reproduce --task balance
+    Slurm(SlurmArgs),
+}
+
+#[derive(Args, Debug)]
+struct SlurmArgs {
+    /// Shards (array tasks) the learning runs are split into.
+    #[arg(long, value_name = "N", default_value_t = 4)]
+    shards: usize,
+    /// CPUs of each job; the command runs with as many threads unless it sets --threads.
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    cpus_per_task: usize,
+    /// The partition (sbatch --partition) [default: the cluster's].
+    #[arg(long, value_name = "NAME")]
+    partition: Option<String>,
+    /// The time limit of each shard (sbatch --time, e.g. 02:00:00).
+    #[arg(long, value_name = "TIME")]
+    time: Option<String>,
+    /// The time limit of the merge job.
+    #[arg(long, value_name = "TIME")]
+    merge_time: Option<String>,
+    /// Memory of each job (sbatch --mem, e.g. 4G).
+    #[arg(long, value_name = "SIZE")]
+    mem: Option<String>,
+    /// The account to charge (sbatch --account).
+    #[arg(long, value_name = "NAME")]
+    account: Option<String>,
+    /// A further sbatch option for both jobs, as sbatch takes it (repeatable):
+    /// --sbatch-option=--qos=normal
+    #[arg(
+        long = "sbatch-option",
+        value_name = "OPTION",
+        allow_hyphen_values = true
+    )]
+    sbatch_option: Vec<String>,
+    /// The jobs' name [default: pmp-<command>].
+    #[arg(long, value_name = "NAME")]
+    job_name: Option<String>,
+    /// Re-submit only these shards (e.g. 3 or 2,5), with a merge job after them.
+    #[arg(long, value_name = "K,...", value_delimiter = ',')]
+    only: Option<Vec<usize>>,
+    /// Where the scripts and the jobs' logs go, beside the results [default: <out>.slurm
+    /// for train, <out>.slurm-<task> for reproduce].
+    #[arg(long, value_name = "DIR")]
+    scripts: Option<PathBuf>,
+    /// The sbatch to run.
+    #[arg(long, value_name = "PROGRAM", default_value = "sbatch")]
+    sbatch: PathBuf,
+    /// Print the scripts and the sbatch commands; write and submit nothing.
+    #[arg(long)]
+    dry_run: bool,
+    /// The pmp command to split (`train …` or `reproduce …`), after `--`.
+    #[arg(last = true, required = true, value_name = "COMMAND")]
+    command: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -467,12 +523,42 @@ fn report<S: serde::Serialize>(summary: S, common: &Common, path: &std::path::Pa
 }
 
 /// A line on standard error; a closed or full standard error is not worth a panic.
+/// Text on standard output (a closed pipe is not an error).
+fn say_out(text: &str) -> Result<()> {
+    use std::io::Write;
+    match writeln!(std::io::stdout().lock(), "{text}") {
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        r => Ok(r?),
+    }
+}
+
 fn say(line: &str) {
     use std::io::Write;
     let _ = writeln!(std::io::stderr().lock(), "{line}");
 }
 
 fn train_cmd(a: TrainArgs) -> Result<()> {
+    let s = train_settings(&a)?;
+    let progress = std::io::stderr().is_terminal();
+    let (_, summary) = match a.split.split()? {
+        Split::Whole => train::train_into(&s, progress)?,
+        Split::Merge(n) => train::train_merged(&s, n, 0, progress)?,
+        Split::Shard(k) => {
+            train::train_shard(&s, k, 0, progress)?;
+            let dir = k.dir(&s.out_dir());
+            if a.common.json {
+                print_json(&serde_json::json!({ "shard": k.to_string(), "runs": dir }))?;
+            } else {
+                say(&format!("shard {k}: its runs are in {}", dir.display()));
+            }
+            return Ok(());
+        }
+    };
+    report(summary, &a.common, &s.out_dir())
+}
+
+/// The settings of `pmp train`: its config, then its flags.
+fn train_settings(a: &TrainArgs) -> Result<train::TrainSettings> {
     let mut s = match &a.config {
         Some(p) => train::TrainSettings::from_config(p, a.task)?,
         None => train::TrainSettings::for_task(a.task.unwrap_or(TaskKind::ViaPoint)),
@@ -518,22 +604,117 @@ fn train_cmd(a: TrainArgs) -> Result<()> {
     if a.common.out.is_some() {
         s.out = a.common.out.clone();
     }
-    let progress = std::io::stderr().is_terminal();
-    let (_, summary) = match a.split.split()? {
-        Split::Whole => train::train_into(&s, progress)?,
-        Split::Merge(n) => train::train_merged(&s, n, 0, progress)?,
-        Split::Shard(k) => {
-            train::train_shard(&s, k, 0, progress)?;
-            let dir = k.dir(&s.out_dir());
-            if a.common.json {
-                print_json(&serde_json::json!({ "shard": k.to_string(), "runs": dir }))?;
-            } else {
-                say(&format!("shard {k}: its runs are in {}", dir.display()));
+    s.validate()?;
+    Ok(s)
+}
+
+/// The last part of a path (`""` for none).
+fn file_name(p: &std::path::Path) -> String {
+    p.file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default()
+}
+
+/// `pmp slurm`: the command checked here as its shards would check it, then the scripts
+/// written (or printed) and submitted.
+fn slurm_cmd(a: SlurmArgs) -> Result<()> {
+    let parsed = Cli::try_parse_from(std::iter::once("pmp".to_string()).chain(a.command.clone()))
+        .map_err(|e| {
+        let text = e.to_string();
+        let first = text.lines().next().unwrap_or("bad arguments");
+        anyhow::anyhow!(
+            "the command to run on the cluster: {}",
+            first.trim_start_matches("error: ")
+        )
+    })?;
+    let (what, out, default_scripts) = match &parsed.command {
+        Command::Train(t) => {
+            if t.split.shard.is_some() || t.split.merge_shards.is_some() {
+                anyhow::bail!(
+                    "give the command without --shard or --merge-shards: pmp slurm adds them"
+                );
             }
-            return Ok(());
+            let s = train_settings(t)?;
+            let out = s.out_dir();
+            pmp::output::check_target(&out)?;
+            (
+                "train",
+                out.clone(),
+                out.with_file_name(format!("{}.slurm", file_name(&out))),
+            )
         }
+        Command::Reproduce(r) => {
+            if r.split.shard.is_some() || r.split.merge_shards.is_some() {
+                anyhow::bail!(
+                    "give the command without --shard or --merge-shards: pmp slurm adds them"
+                );
+            }
+            let s = experiments::reproduce::ReproduceSettings {
+                experiments: r.experiments.clone(),
+                out: r.out.clone(),
+                quick: r.quick,
+                threads: r.threads,
+                progress: false,
+                split: Split::Whole,
+            };
+            experiments::reproduce::check_study(&s, r.task)?;
+            let task = match r.task {
+                TaskKind::ViaPoint => "via-point",
+                TaskKind::Balance => "balance",
+            };
+            (
+                "reproduce",
+                r.out.clone(),
+                r.out
+                    .with_file_name(format!("{}.slurm-{task}", file_name(&r.out))),
+            )
+        }
+        _ => anyhow::bail!(
+            "pmp slurm splits `train` and `reproduce`, not `{}`",
+            a.command.first().map_or("", |c| c.as_str())
+        ),
     };
-    report(summary, &a.common, &s.out_dir())
+    let workdir = std::env::current_dir()?;
+    let absolute = |p: PathBuf| if p.is_absolute() { p } else { workdir.join(p) };
+    let s = pmp::slurm::SlurmSettings {
+        shards: a.shards,
+        partition: a.partition,
+        time: a.time,
+        merge_time: a.merge_time,
+        cpus_per_task: a.cpus_per_task,
+        mem: a.mem,
+        account: a.account,
+        sbatch_options: a.sbatch_option,
+        job_name: a.job_name.unwrap_or_else(|| format!("pmp-{what}")),
+        only: a.only,
+        scripts: absolute(a.scripts.unwrap_or(default_scripts)),
+        pmp: std::env::current_exe()?,
+        workdir: workdir.clone(),
+        command: a.command,
+    };
+    s.validate()?;
+    if a.dry_run {
+        let [array, merge] = s.sbatch_lines();
+        say_out(&format!(
+            "# shards.sbatch\n{}\n# merge.sbatch\n{}\n# submitted with\n{array}\n{merge}",
+            s.array_script(),
+            s.merge_script()
+        ))?;
+        return Ok(());
+    }
+    let jobs = pmp::slurm::submit(&s, &a.sbatch)?;
+    say_out(&format!(
+        "submitted shards {} of {} as job {} and their merge as job {}; logs in {}; results in {} \
+         (squeue -j {},{})",
+        s.array(),
+        s.shards,
+        jobs.array_job,
+        jobs.merge_job,
+        s.scripts.display(),
+        absolute(out).display(),
+        jobs.array_job,
+        jobs.merge_job
+    ))
 }
 
 fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {
@@ -1004,6 +1185,7 @@ fn main() -> ExitCode {
         Command::Model(a) => model_cmd(a),
         Command::Compose(a) => compose_cmd(a),
         Command::Replan(a) => replan_cmd(a),
+        Command::Slurm(a) => slurm_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -43,6 +43,15 @@ pub struct ReproduceSettings {
     pub split: Split,
 }
 
+/// Every config of a study read and checked, computing nothing (what `pmp slurm` does
+/// before it submits one).
+pub fn check_study(s: &ReproduceSettings, task: super::TaskKind) -> Result<()> {
+    match task {
+        super::TaskKind::ViaPoint => s.check_configs(),
+        super::TaskKind::Balance => super::reproduce_balance::check_configs(s),
+    }
+}
+
 /// The place of each training's first run in its study's list of runs.
 pub(super) fn offsets(trainings: &[TrainSettings]) -> Vec<usize> {
     trainings
