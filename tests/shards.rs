@@ -82,6 +82,9 @@ fn a_training_split_in_three_and_merged_is_the_unsplit_training() {
     same_tree(&whole.join("r"), &split.join("r"));
     assert!(!split.join("r.shards").exists(), "the merged shards go");
     assert!(!split.join("r.partial").exists());
+    for d in [whole, split] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -114,6 +117,9 @@ fn a_missing_shard_or_shards_of_two_settings_are_refused_and_a_rerun_shard_compl
     ok(train(&split, "4", &["--shard", "2/3"]));
     ok(train(&split, "4", &["--merge-shards", "3"]));
     same_tree(&whole.join("r"), &split.join("r"));
+    for d in [whole, split] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -140,6 +146,9 @@ fn a_whole_study_split_in_three_and_merged_is_the_unsplit_study() {
     a.extend(["--merge-shards", "3"]);
     ok(pmp_in(&split, &a));
     same_tree(&whole.join("results"), &split.join("results"));
+    for d in [whole, split] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -201,4 +210,5 @@ fn slurm_dry_run_prints_the_scripts_and_bad_commands_are_refused() {
         let e = err(pmp_in(&d, &args));
         assert!(e.contains(says), "{args:?}: {e}");
     }
+    std::fs::remove_dir_all(d).unwrap();
 }

@@ -108,6 +108,23 @@ fn a_study_on_slurm_in_three_shards_is_the_study_run_here() {
     );
     common::same_tree(&here.join("results"), &cluster.join("results"));
     assert!(cluster.join("results.slurm-via-point/shard-3.log").exists());
+    // A submission sbatch refuses (a partition the cluster does not have) is an error
+    // with sbatch's reason, and no job runs.
+    let o = Command::new(env!("CARGO_BIN_EXE_pmp"))
+        .current_dir(&cluster)
+        .args(["slurm", "--partition", "no-such-partition", "--"])
+        .args(["train", "--runs", "2", "--out", "refused"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("sbatch refused the job array") && e.contains("partition"),
+        "{e}"
+    );
+    for d in [here, cluster] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
 
 #[test]
@@ -140,4 +157,7 @@ fn a_shard_that_failed_on_slurm_is_resubmitted_alone_and_the_merge_completes() {
     std::fs::remove_file(cluster.join("r.shards/2-of-3")).unwrap();
     submit(&["--only", "2"]);
     common::same_tree(&here.join("r"), &cluster.join("r"));
+    for d in [here, cluster] {
+        std::fs::remove_dir_all(d).unwrap();
+    }
 }
