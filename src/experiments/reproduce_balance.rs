@@ -123,23 +123,41 @@ pub(super) fn check_configs(s: &ReproduceSettings) -> Result<()> {
     for name in COMPOSITIONS {
         composition_settings(s, name)?;
     }
-    replanning_settings(s)?;
+    for (name, _) in REPLANNING {
+        replanning_settings(s, name)?;
+    }
     Ok(())
 }
 
-/// The re-planning study's settings (`balance_replan`), in the results folder.
-fn replanning_settings(s: &ReproduceSettings) -> Result<(super::replan::ReplanSettings, PathBuf)> {
+/// The re-planning studies (`pmp replan`): every k of 5 to 50 steps against planning once
+/// and the DMP, and every step (k = 1, fewer roll-outs); config names and default folders.
+const REPLANNING: [(&str, &str); 2] = [
+    ("balance_replan", "replan-balance"),
+    ("balance_replan_every_step", "replan-balance-every-step"),
+];
+
+/// A re-planning study's settings, in the results folder.
+fn replanning_settings(
+    s: &ReproduceSettings,
+    name: &str,
+) -> Result<(super::replan::ReplanSettings, PathBuf)> {
     let mut r: super::replan::ReplanSettings =
-        read_config(&s.experiments.join("balance_replan.toml"))?;
+        read_config(&s.experiments.join(format!("{name}.toml")))?;
+    let default = REPLANNING
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map_or("replan-balance", |(_, d)| d);
     for p in [&mut r.policy, &mut r.dmp_policy] {
-        *p = retarget(Path::new(p.as_str()), s)
-            .to_string_lossy()
-            .to_string();
+        if !p.is_empty() {
+            *p = retarget(Path::new(p.as_str()), s)
+                .to_string_lossy()
+                .to_string();
+        }
     }
-    let out = out_of(&r.out, s, "replan-balance");
+    let out = out_of(&r.out, s, default);
     if s.quick {
         r.rollouts = r.rollouts.min(2);
-        r.every = vec![25];
+        r.every.truncate(1);
         r.every_step_rollouts = 0;
         r.arm_starts.truncate(2);
         r.forces.truncate(1);
@@ -151,8 +169,12 @@ fn replanning_settings(s: &ReproduceSettings) -> Result<(super::replan::ReplanSe
 
 /// Runs the re-planning study (or, with `reuse`, reads the one already in the results
 /// folder if it was made with the same settings); returns its summary.
-fn replanning(s: &ReproduceSettings, reuse: bool) -> Result<super::replan::ReplanSummary> {
-    let (r, out) = replanning_settings(s)?;
+fn replanning(
+    s: &ReproduceSettings,
+    name: &str,
+    reuse: bool,
+) -> Result<super::replan::ReplanSummary> {
+    let (r, out) = replanning_settings(s, name)?;
     let file = out.join("summary.json");
     if reuse && file.exists() {
         let made: super::replan::ReplanSummary = serde_json::from_value(read_json(&file)?)
@@ -165,7 +187,7 @@ fn replanning(s: &ReproduceSettings, reuse: bool) -> Result<super::replan::Repla
             return Ok(made);
         }
         anyhow::bail!(
-            "{} was made with other settings than balance_replan.toml asks for: remove it or run without --reuse",
+            "{} was made with other settings than {name}.toml asks for: remove it or run without --reuse",
             file.display()
         );
     }
@@ -544,7 +566,8 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     learning_figure(s, &trained)?;
     let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
-    let replans = replanning(s, reuse)?;
+    let replans = replanning(s, REPLANNING[0].0, reuse)?;
+    let every_step = replanning(s, REPLANNING[1].0, reuse)?;
     let compositions: Vec<_> = COMPOSITIONS
         .iter()
         .map(|n| composition(s, n))
@@ -803,6 +826,20 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             ),
             paper_says,
             replanned(&replans, setting),
+        ]);
+    }
+    for (setting, what) in [
+        ("arm_start", "new arm starts"),
+        ("force", "pushes from -50 to 50 N s"),
+        ("second_push", "a second push during the movement"),
+    ] {
+        rows.push([
+            format!(
+                "re-planning at every step (k = 1) against planning once: {what} ({} roll-outs each)",
+                every_step.settings.rollouts
+            ),
+            "-".to_string(),
+            replanned(&every_step, setting),
         ]);
     }
     for (n, &i) in PHASES.iter().enumerate() {
