@@ -657,7 +657,10 @@ fn slurm_cmd(a: SlurmArgs) -> Result<()> {
                 progress: false,
                 split: Split::Whole,
             };
-            experiments::reproduce::check_study(&s, r.task)?;
+            match r.task {
+                TaskKind::ViaPoint => s.check_configs()?,
+                TaskKind::Balance => experiments::reproduce_balance::check_configs(&s)?,
+            }
             let task = match r.task {
                 TaskKind::ViaPoint => "via-point",
                 TaskKind::Balance => "balance",

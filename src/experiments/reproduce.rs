@@ -43,15 +43,6 @@ pub struct ReproduceSettings {
     pub split: Split,
 }
 
-/// Every config of a study read and checked, computing nothing (what `pmp slurm` does
-/// before it submits one).
-pub fn check_study(s: &ReproduceSettings, task: super::TaskKind) -> Result<()> {
-    match task {
-        super::TaskKind::ViaPoint => s.check_configs(),
-        super::TaskKind::Balance => super::reproduce_balance::check_configs(s),
-    }
-}
-
 /// The place of each training's first run in its study's list of runs.
 pub(super) fn offsets(trainings: &[TrainSettings]) -> Vec<usize> {
     trainings
@@ -161,8 +152,9 @@ impl ReproduceSettings {
     }
 
     /// Every config of the study read and checked before anything runs, so that a bad
-    /// key in the last one does not leave the first ones' folders behind a failed study.
-    fn check_configs(&self) -> Result<()> {
+    /// key in the last one does not leave the first ones' folders behind a failed study
+    /// (and before `pmp slurm` submits it).
+    pub fn check_configs(&self) -> Result<()> {
         for name in VIA_POINT_TRAININGS {
             self.train_settings(name)?;
         }

@@ -107,7 +107,7 @@ const BALANCE_CONFIGS: [&str; 8] = [
 
 /// Every config of the study read and checked before anything runs, so that a bad key
 /// in the last one does not leave the first ones' folders behind a failed study.
-pub(super) fn check_configs(s: &ReproduceSettings) -> Result<()> {
+pub fn check_configs(s: &ReproduceSettings) -> Result<()> {
     for (name, _) in TRAININGS {
         training_settings(s, name)?;
     }
