@@ -101,6 +101,16 @@ fn a_missing_shard_or_shards_of_two_settings_are_refused_and_a_rerun_shard_compl
     let e = err(train(&split, "4", &["--merge-shards", "3"]));
     assert!(e.contains("shard 2/3") && e.contains("seed"), "{e}");
     assert!(!split.join("r").exists());
+    // A shard from another build of pmp: the same settings, another source.
+    std::fs::remove_dir_all(split.join("r.shards/2-of-3")).unwrap();
+    ok(train(&split, "4", &["--shard", "2/3"]));
+    let file = split.join("r.shards/2-of-3/settings.json");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v["pmp_source"] = serde_json::json!("0123456789abcdef");
+    std::fs::write(&file, v.to_string()).unwrap();
+    let e = err(train(&split, "4", &["--merge-shards", "3"]));
+    assert!(e.contains("shard 2/3") && e.contains("source"), "{e}");
     // Shards of another split beside them.
     std::fs::remove_dir_all(split.join("r.shards/2-of-3")).unwrap();
     ok(train(&split, "4", &["--shard", "2/4"]));

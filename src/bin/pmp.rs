@@ -312,7 +312,7 @@ struct SplitArgs {
     #[arg(long, value_name = "K/N", conflicts_with = "merge_shards")]
     shard: Option<Shard>,
     /// Write the results from the runs of N shards (each checked: present, finished, same
-    /// settings and version), computing no learning run: the bytes of an unsplit run.
+    /// settings, version and source), computing no learning run: the bytes of an unsplit run.
     #[arg(long, value_name = "N")]
     merge_shards: Option<usize>,
 }

@@ -27,12 +27,13 @@ pub struct RunStore {
 }
 
 /// What decides a run's results, as the store records it: `settings` (the caller leaves
-/// out what does not decide them, such as threads and the output folder) and this pmp's
-/// version.
+/// out what does not decide them, such as threads and the output folder), this pmp's
+/// version and the source it was built from (`build.rs`).
 fn fingerprint(settings: &impl Serialize) -> Result<serde_json::Value> {
     Ok(serde_json::json!({
         "settings": settings,
         "pmp_version": env!("CARGO_PKG_VERSION"),
+        "pmp_source": env!("PMP_SOURCE_HASH"),
     }))
 }
 
@@ -41,6 +42,9 @@ fn fingerprint(settings: &impl Serialize) -> Result<serde_json::Value> {
 fn differences(a: &serde_json::Value, b: &serde_json::Value) -> Vec<String> {
     if a.get("pmp_version") != b.get("pmp_version") {
         return vec!["pmp_version".into()];
+    }
+    if a.get("pmp_source") != b.get("pmp_source") {
+        return vec!["the source pmp was built from (pmp_source)".into()];
     }
     let (a, b) = (&a["settings"], &b["settings"]);
     match (a.as_object(), b.as_object()) {
