@@ -253,9 +253,9 @@ pub struct Submitted {
     pub merge_job: String,
 }
 
-/// Runs `sbatch` with `args`; its job id (`--parsable`: `id` or `id;cluster`).
-fn sbatch(program: &Path, args: &[String], what: &str) -> Result<String> {
-    let out = Command::new(program).args(args).output().map_err(|e| {
+/// `program` run with `args`, its failure to start named.
+fn run(program: &Path, args: &[String]) -> Result<std::process::Output> {
+    Command::new(program).args(args).output().map_err(|e| {
         if e.kind() == std::io::ErrorKind::NotFound {
             anyhow::anyhow!(
                 "{} was not found: run `pmp slurm` where SLURM's commands are (a login node), \
@@ -265,7 +265,12 @@ fn sbatch(program: &Path, args: &[String], what: &str) -> Result<String> {
         } else {
             anyhow::anyhow!("cannot run {}: {e}", program.display())
         }
-    })?;
+    })
+}
+
+/// Runs `sbatch` with `args`; its job id (`--parsable`: `id` or `id;cluster`).
+fn sbatch(program: &Path, args: &[String], what: &str) -> Result<String> {
+    let out = run(program, args)?;
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
         bail!(
@@ -295,6 +300,8 @@ fn sbatch(program: &Path, args: &[String], what: &str) -> Result<String> {
 /// `program` is the `sbatch` to run.
 pub fn submit(s: &SlurmSettings, program: &Path) -> Result<Submitted> {
     s.validate()?;
+    // Found before any script is written.
+    run(program, &["--version".into()])?;
     let (a, m) = s.write_scripts()?;
     let array_job = sbatch(
         program,

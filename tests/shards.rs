@@ -220,5 +220,9 @@ fn slurm_dry_run_prints_the_scripts_and_bad_commands_are_refused() {
         let e = err(pmp_in(&d, &args));
         assert!(e.contains(says), "{args:?}: {e}");
     }
+    assert!(
+        std::fs::read_dir(&d).unwrap().next().is_none(),
+        "nothing written"
+    );
     std::fs::remove_dir_all(d).unwrap();
 }
