@@ -2,7 +2,7 @@
 CARGO ?= cargo
 PMP = target/release/pmp
 
-.PHONY: all build run test lint figures figures-quick figures-balance bench docs-images clean
+.PHONY: all build run test test-slurm lint figures figures-quick figures-balance bench docs-images clean
 
 all: build
 
@@ -15,6 +15,13 @@ run: build
 
 test:
 	$(CARGO) test --release
+
+# The SLURM tests on a real cluster of one node (root: installs and starts slurm-wlm and
+# munge under /tmp/pmp-slurm-make, runs tests/slurm.rs, stops exactly those daemons).
+test-slurm:
+	trap 'scripts/slurm-local stop /tmp/pmp-slurm-make' EXIT; \
+	eval "$$(scripts/slurm-local start /tmp/pmp-slurm-make)" && \
+	PMP_REQUIRE_SLURM=1 $(CARGO) test --release --test slurm
 
 lint:
 	$(CARGO) fmt --all -- --check
