@@ -46,7 +46,8 @@ figures-quick: build
 # one training at a time: PMP 20 runs x 1000 episodes 17 min, F = -25 10 x 1000 8.5 min,
 # DMP-CMA and DMP-PI2 20 x 4000 12-18 min each, the two PMP variants 2-3 min each, PMP-M
 # 2 x 200 twice, 10 min each, the phases N = 1..5 10 x 1000 each 10-15 min, the
-# re-planning study about 30 min on one core and re-planning at every step 27 min,
+# re-planning study about 30 min on one core and re-planning at every step 27 min (both
+# now run their settings in parallel over the cores),
 # evaluations, generalisation, compositions and
 # the model check a few). `pmp reproduce --task balance --reuse` keeps trainings (and the
 # re-planning studies) already done, and an interrupted training resumes.

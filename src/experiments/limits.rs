@@ -27,3 +27,13 @@ pub fn count(flag: &str, value: usize, min: usize, max: usize) -> Result<()> {
     }
     Ok(())
 }
+
+/// Threads when none are set: the CPUs SLURM gave the job (`SLURM_CPUS_PER_TASK`), else
+/// the CPUs this process may use.
+pub fn default_threads() -> usize {
+    std::env::var("SLURM_CPUS_PER_TASK")
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok())
+        .filter(|&n| (1..=MAX_THREADS).contains(&n))
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}

@@ -115,6 +115,14 @@ pub struct ReplanResult {
     pub timing: Vec<Timing>,
 }
 
+/// What one setting gives: its rows, and per interval k the re-plans made, their sweeps
+/// and their wall time in all.
+#[derive(Default)]
+struct Part {
+    rows: Vec<ReplanRow>,
+    timing: Vec<(usize, usize, f64)>,
+}
+
 /// The methods' names, in order.
 fn methods(s: &ReplanSettings) -> Vec<String> {
     let mut m = vec!["plan once".to_string()];
@@ -174,6 +182,80 @@ pub fn run(s: &ReplanSettings) -> Result<ReplanResult> {
     let dmp = (!s.dmp_policy.is_empty())
         .then(|| BalancePolicy::load(MethodKind::Dmp, &s.dmp_policy, first_task))
         .transpose()?;
+    // Each setting on its own (every roll-out draws its own stream, so the rows do not
+    // depend on the order or the threads); in parallel, the rows then put in order.
+    let one = |kind: &str, value: f64, task: &BalanceTask, i: usize| -> Result<Part> {
+        let path = [i as u64];
+        let summarise = |method: String, rs: &[crate::tasks::balance::BalanceRollout], replans| {
+            let costs: Vec<f64> = rs.iter().map(|r| r.cost.total()).collect();
+            ReplanRow {
+                setting: kind.to_string(),
+                value,
+                method,
+                falls: rs.iter().filter(|r| r.fallen).count(),
+                rollouts: rs.len(),
+                cost_mean: mean_std(&costs).0,
+                replans,
+            }
+        };
+        let mut part = Part::default();
+        match balance::plan(&pmp, kappa, task, None) {
+            Ok(first) => {
+                let rs =
+                    super::rollouts::rollouts(task, &first.controller, s.rollouts, s.seed, &path);
+                part.rows.push(summarise("plan once".into(), &rs, 0));
+                for &k in &s.every {
+                    let c = balance::replanning(&pmp, kappa, &[], task, k, first.clone());
+                    let rs = super::rollouts::rollouts(task, &c, s.rollouts, s.seed, &path);
+                    let st = c.stats();
+                    let made = st.replans + st.failed;
+                    part.timing
+                        .push((made, st.sweeps, st.mean_seconds * made as f64));
+                    part.rows
+                        .push(summarise(format!("re-plan every {k}"), &rs, st.replans));
+                }
+            }
+            // A plan that fails is a fall in every roll-out, for each PMP method.
+            Err(_) => {
+                for m in methods(s).iter().filter(|m| *m != "DMP") {
+                    part.rows.push(ReplanRow {
+                        setting: kind.to_string(),
+                        value,
+                        method: m.clone(),
+                        falls: s.rollouts,
+                        rollouts: s.rollouts,
+                        cost_mean: task.w_fall * ((task.horizon - 1) as f64).powi(2),
+                        replans: 0,
+                    });
+                }
+                part.timing = vec![(0, 0, 0.0); s.every.len()];
+            }
+        }
+        if let Some(d) = &dmp {
+            let (c, _) = d.controller(task)?;
+            let rs = super::rollouts::rollouts(task, &*c, s.rollouts, s.seed, &path);
+            part.rows.push(summarise("DMP".into(), &rs, 0));
+        }
+        Ok(part)
+    };
+    let threads = super::limits::default_threads().min(settings.len());
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let parts: std::sync::Mutex<Vec<Option<Result<Part>>>> =
+        std::sync::Mutex::new(settings.iter().map(|_| None).collect());
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                    let Some((kind, value, task)) = settings.get(i) else {
+                        break;
+                    };
+                    let part = one(kind, *value, task, i);
+                    parts.lock().expect("no worker panics")[i] = Some(part);
+                }
+            });
+        }
+    });
     let mut rows = vec![];
     let mut timing: Vec<Timing> = s
         .every
@@ -186,55 +268,13 @@ pub fn run(s: &ReplanSettings) -> Result<ReplanResult> {
             seconds: 0.0,
         })
         .collect();
-    for (i, (kind, value, task)) in settings.iter().enumerate() {
-        let path = [i as u64];
-        let summarise = |method: String, rs: &[crate::tasks::balance::BalanceRollout], replans| {
-            let costs: Vec<f64> = rs.iter().map(|r| r.cost.total()).collect();
-            ReplanRow {
-                setting: kind.to_string(),
-                value: *value,
-                method,
-                falls: rs.iter().filter(|r| r.fallen).count(),
-                rollouts: rs.len(),
-                cost_mean: mean_std(&costs).0,
-                replans,
-            }
-        };
-        match balance::plan(&pmp, kappa, task, None) {
-            Ok(first) => {
-                let rs =
-                    super::rollouts::rollouts(task, &first.controller, s.rollouts, s.seed, &path);
-                rows.push(summarise("plan once".into(), &rs, 0));
-                for (j, &k) in s.every.iter().enumerate() {
-                    let c = balance::replanning(&pmp, kappa, &[], task, k, first.clone());
-                    let rs = super::rollouts::rollouts(task, &c, s.rollouts, s.seed, &path);
-                    let st = c.stats();
-                    let made = st.replans + st.failed;
-                    timing[j].replans += made;
-                    timing[j].sweeps += st.sweeps;
-                    timing[j].seconds += st.mean_seconds * made as f64;
-                    rows.push(summarise(format!("re-plan every {k}"), &rs, st.replans));
-                }
-            }
-            // A plan that fails is a fall in every roll-out, for each PMP method.
-            Err(_) => {
-                for m in methods(s).iter().filter(|m| *m != "DMP") {
-                    rows.push(ReplanRow {
-                        setting: kind.to_string(),
-                        value: *value,
-                        method: m.clone(),
-                        falls: s.rollouts,
-                        rollouts: s.rollouts,
-                        cost_mean: task.w_fall * ((task.horizon - 1) as f64).powi(2),
-                        replans: 0,
-                    });
-                }
-            }
-        }
-        if let Some(d) = &dmp {
-            let (c, _) = d.controller(task)?;
-            let rs = super::rollouts::rollouts(task, &*c, s.rollouts, s.seed, &path);
-            rows.push(summarise("DMP".into(), &rs, 0));
+    for part in parts.into_inner().expect("no worker panics") {
+        let part = part.expect("every setting ran")?;
+        rows.extend(part.rows);
+        for (t, (made, sweeps, seconds)) in timing.iter_mut().zip(part.timing) {
+            t.replans += made;
+            t.sweeps += sweeps;
+            t.seconds += seconds;
         }
     }
     for t in &mut timing {

@@ -374,16 +374,6 @@ fn deciding(s: &TrainSettings) -> TrainSettings {
     }
 }
 
-/// Threads when none are set: the CPUs SLURM gave the job (`SLURM_CPUS_PER_TASK`), else
-/// the CPUs this process may use.
-fn default_threads() -> usize {
-    std::env::var("SLURM_CPUS_PER_TASK")
-        .ok()
-        .and_then(|v| v.trim().parse::<usize>().ok())
-        .filter(|&n| (1..=super::limits::MAX_THREADS).contains(&n))
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-}
-
 /// The learning runs `which` (in parallel over `threads`, with a progress bar), each
 /// taken from `store` when it is there and kept there when it is new.
 fn compute_runs(
@@ -396,7 +386,7 @@ fn compute_runs(
     let obj = learner.objective.as_ref();
     let threads = settings
         .threads
-        .unwrap_or_else(default_threads)
+        .unwrap_or_else(super::limits::default_threads)
         .min(which.len())
         .max(1);
     let bar = if show_progress {
