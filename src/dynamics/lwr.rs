@@ -430,6 +430,47 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
     }
 }
 
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> super::DataSupport<NX>
+    for Lwr<NQ, NX, NU, P>
+{
+    /// Over the fit's neighbours at the kernel's own bandwidths (no widening), by
+    /// log-sum-exp, so that far from every point the gradient still points to the data.
+    fn log_support(&self, x: &SVector<f64, NX>) -> (f64, SVector<f64, NX>) {
+        let mut near = Vec::with_capacity(self.settings.neighbours);
+        if self.samples.is_empty() {
+            return (f64::NEG_INFINITY, SVector::zeros());
+        }
+        self.search.nearest(
+            &self.points,
+            &self.scaled(x),
+            self.settings.neighbours,
+            &mut near,
+        );
+        let top = near
+            .iter()
+            .map(|p| -0.5 * p.1)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let mut sum = 0.0;
+        let mut grad = SVector::<f64, NX>::zeros();
+        for &(i, d2) in &near {
+            let w = (-0.5 * d2 - top).exp();
+            sum += w;
+            for j in 0..NX {
+                grad[j] += w * (self.samples[i].x[j] - x[j]) * self.inv_h[j] * self.inv_h[j];
+            }
+        }
+        (top + sum.ln(), grad / sum)
+    }
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> super::DataSupport<NX>
+    for LearnedDynamics<NQ, NX, NU, P>
+{
+    fn log_support(&self, x: &SVector<f64, NX>) -> (f64, SVector<f64, NX>) {
+        self.lwr.log_support(x)
+    }
+}
+
 /// The learned plant as a discrete model: each step integrates the fitted acceleration
 /// held over the step, `q' = q + Δt q̇ + ½Δt² q̈`, `q̇' = q̇ + Δt q̈` (exact for the data's
 /// mean acceleration over a step), and linearises with the fit's slopes.
@@ -691,5 +732,40 @@ mod tests {
         let far = lwr.fit(&SVector::<f64, 2>::new(1.0, 0.0), &SVector::zeros());
         assert!(far.widening > 1.0);
         assert!((far.accel[0] - 2.0).abs() < 1e-6);
+    }
+
+    /// The data density is the log-sum of the kernel weights, with its exact gradient;
+    /// far from the data it falls and its gradient points back to them.
+    #[test]
+    fn the_data_density_and_its_gradient() {
+        use crate::dynamics::DataSupport;
+        let mut lwr = Lwr1::new(settings(SearchKind::KdTree)).unwrap();
+        let mut rng = crate::rng::stream(4, &[]);
+        for _ in 0..40 {
+            let x = SVector::<f64, 2>::new(0.2 * rng.normal(), 0.2 * rng.normal());
+            lwr.push(Sample {
+                x,
+                u: SVector::zeros(),
+                accel: SVector::zeros(),
+            });
+        }
+        lwr.reindex();
+        let x = SVector::<f64, 2>::new(0.3, -0.1);
+        let (l, g) = lwr.log_support(&x);
+        let h = lwr.inv_h;
+        let direct: f64 = lwr
+            .samples()
+            .map(|s| (-0.5 * ((s.x - x).component_mul(&h)).norm_squared()).exp())
+            .sum();
+        assert!((l - direct.ln()).abs() < 1e-12);
+        for i in 0..2 {
+            let mut e = SVector::<f64, 2>::zeros();
+            e[i] = 1e-6;
+            let fd = (lwr.log_support(&(x + e)).0 - lwr.log_support(&(x - e)).0) / 2e-6;
+            assert!((g[i] - fd).abs() < 1e-6, "{i}: {} {fd}", g[i]);
+        }
+        let far = SVector::<f64, 2>::new(5.0, 0.0);
+        let (l_far, g_far) = lwr.log_support(&far);
+        assert!(l_far < l - 10.0 && g_far[0] < 0.0);
     }
 }

@@ -51,6 +51,14 @@ pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
 /// A policy on a plant: the command `u = π(k, x)` at control step `k` (0-based) in state
 /// `x`. The planner's time-varying feedback (paper eq. 5) is one; a DMP tracked by
 /// inverse dynamics is another; any closure `Fn(usize, &x) -> u` is one too.
+/// A learned model's data density at a state: `L(x) = log Σ_i exp(−½ d_i(x)²)` over the
+/// data near `x` (the kernel's scaled distances), and its gradient. Where `L` is low the
+/// model extrapolates; a planner may pay to stay where it is not (issue 10).
+pub trait DataSupport<const NX: usize>: Sync {
+    /// `L(x)` and `∂L/∂x`.
+    fn log_support(&self, x: &SVector<f64, NX>) -> (f64, SVector<f64, NX>);
+}
+
 pub trait Controller<const NX: usize, const NU: usize>: Sync {
     /// The command at step `k` in state `x`.
     fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU>;

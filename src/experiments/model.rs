@@ -146,34 +146,72 @@ pub struct PlanComparison {
     pub falls: usize,
     /// Roll-outs.
     pub rollouts: usize,
+    /// On a learned model: the lowest log data density `L` along the planned mean.
+    #[serde(default)]
+    pub lowest_log_support: Option<f64>,
 }
 
-/// The upright PMP planned on `model` (or the analytic one with `None`) and judged over
-/// `rollouts` evaluation roll-outs of seed `seed`.
+/// The upright PMP planned on `model` (or the analytic one with `None`), with `support =
+/// (λ, L_0)` paying for leaving the model's data ([`crate::planner::Supported`]), and
+/// judged over `rollouts` evaluation roll-outs of seed `seed` on the true robot.
 pub fn compare_plan(
     task: &BalanceTask,
     model: Option<&LearnedRobot>,
+    support: Option<(f64, f64)>,
     rollouts: usize,
     seed: u64,
 ) -> Result<PlanComparison> {
     let pmp = BalancePmp::upright_example(task);
     let prim = BalancePmpPrimitive::new(0.1);
-    let plan = match model {
-        Some(m) => pmp.plan_on(m, task, 0.1, TorqueLimits::Hard, &prim.aico),
-        None => pmp.plan(task, 0.1, TorqueLimits::Hard, &prim.aico),
+    let plan = match (model, support) {
+        (Some(m), Some((weight, log_min))) => {
+            let (init, controls) = crate::primitives::held_start(task);
+            let cost = crate::planner::Supported {
+                inner: pmp.cost(task, 0.1),
+                support: m,
+                weight,
+                log_min,
+            };
+            crate::primitives::balance_pmp::plan_constrained_on(
+                m,
+                task,
+                cost,
+                TorqueLimits::Hard,
+                &prim.aico,
+                &init,
+                &controls,
+                false,
+            )
+        }
+        (Some(m), None) => pmp.plan_on(m, task, 0.1, TorqueLimits::Hard, &prim.aico),
+        (None, _) => pmp.plan(task, 0.1, TorqueLimits::Hard, &prim.aico),
     }?;
     let runs = super::rollouts::rollouts(task, &plan.controller, rollouts, seed, &[]);
     let summary = super::rollouts::CostSummary::of(&runs);
+    // The plan's lowest data density along its mean (how far it left the data).
+    let lowest = model.map(|m| {
+        use crate::dynamics::DataSupport;
+        plan.mean
+            .iter()
+            .map(|x| m.log_support(x).0)
+            .fold(f64::INFINITY, f64::min)
+    });
     Ok(PlanComparison {
-        model: model.map_or("analytic".into(), |m| {
-            format!("LWR, {} points", m.lwr.len())
-        }),
+        model: match (model, support) {
+            (None, _) => "analytic".into(),
+            (Some(m), None) => format!("LWR, {} points", m.lwr.len()),
+            (Some(m), Some((w, l))) => format!(
+                "LWR, {} points, paying {w} (L0 - L)^2 below L0 = {l} to stay in its data",
+                m.lwr.len()
+            ),
+        },
         plan_cost: plan.cost,
         sweeps: plan.sweeps,
         converged: plan.converged,
         cost_mean: summary.cost_mean,
         falls: summary.fallen,
         rollouts,
+        lowest_log_support: lowest,
     })
 }
 
@@ -193,6 +231,9 @@ pub struct ModelCheckSettings {
     pub lwr: LwrSettings,
     /// The seed.
     pub seed: u64,
+    /// The plan on the densest model once more, paying `λ (L_0 − L)²` for leaving its
+    /// data: `[λ, L_0]` (`None`: not made).
+    pub support: Option<(f64, f64)>,
 }
 
 impl Default for ModelCheckSettings {
@@ -207,6 +248,7 @@ impl Default for ModelCheckSettings {
                 ..Default::default()
             },
             seed: 1,
+            support: Some((1.0, 2.0)),
         }
     }
 }
@@ -266,10 +308,19 @@ pub fn check(task: &BalanceTask, s: &ModelCheckSettings) -> Result<ModelCheck> {
     }
     let densest = *s.points.iter().max().expect("non-empty");
     let model = model_from(&train, TorqueSignal::Measured, densest, &s.lwr, task.dt)?;
-    let plans = vec![
-        compare_plan(task, None, s.plan_rollouts, s.seed)?,
-        compare_plan(task, Some(&model), s.plan_rollouts, s.seed)?,
+    let mut plans = vec![
+        compare_plan(task, None, None, s.plan_rollouts, s.seed)?,
+        compare_plan(task, Some(&model), None, s.plan_rollouts, s.seed)?,
     ];
+    if let Some(support) = s.support {
+        plans.push(compare_plan(
+            task,
+            Some(&model),
+            Some(support),
+            s.plan_rollouts,
+            s.seed,
+        )?);
+    }
     Ok(ModelCheck {
         accuracy: rows,
         plans,
@@ -322,6 +373,7 @@ pub fn write_check(
             "cost_mean",
             "falls",
             "rollouts",
+            "lowest_log_support",
         ],
         check.plans.iter().map(|p| {
             vec![
@@ -332,6 +384,7 @@ pub fn write_check(
                 num(p.cost_mean),
                 p.falls.to_string(),
                 p.rollouts.to_string(),
+                p.lowest_log_support.map_or(String::new(), num),
             ]
         }),
     )?;

@@ -671,15 +671,21 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
                 .join("; "),
         ],
         [
-            "the upright PMP planned on the analytic and on the densest learned model".into(),
+            "the upright PMP planned on the analytic and on the densest learned model (and on it paying to stay in its data)".into(),
             "(not in the paper)".into(),
             model
                 .plans
                 .iter()
                 .map(|p| {
                     format!(
-                        "{}: plan cost {:.4}, {} of {} roll-outs fell, cost {:.1}",
-                        p.model, p.plan_cost, p.falls, p.rollouts, p.cost_mean
+                        "{}: plan cost {:.4}, {} of {} roll-outs fell, cost {:.1}{}",
+                        p.model,
+                        p.plan_cost,
+                        p.falls,
+                        p.rollouts,
+                        p.cost_mean,
+                        p.lowest_log_support
+                            .map_or(String::new(), |l| format!(", lowest log data density {l:.1}"))
                     )
                 })
                 .collect::<Vec<_>>()

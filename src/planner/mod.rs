@@ -10,12 +10,14 @@ pub mod limits;
 pub mod linalg;
 pub mod phase_cost;
 pub mod sum;
+pub mod support;
 
 pub use crate::dynamics::LinearFeedback;
 pub use aico::{AicoSettings, plan, plan_around};
 pub use limits::{ControlLimited, StateLimited};
 pub use phase_cost::{Phase, ViaPointCost};
 pub use sum::{CostSum, Shifted};
+pub use support::Supported;
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;

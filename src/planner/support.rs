@@ -1,0 +1,116 @@
+//! A cost on leaving a learned model's data (issue 10): where the data density `L(x)`
+//! ([`DataSupport`]) falls below `L_0`, the stage pays `λ (L_0 − L(x))²`, linearised in
+//! `L` (Gauss-Newton), so that a plan on the model stays where the model has seen data.
+
+use super::{StageCost, StageQuad};
+use crate::dynamics::DataSupport;
+use nalgebra::SVector;
+
+/// `inner` plus the cost of leaving `support`'s data.
+#[derive(Clone, Debug)]
+pub struct Supported<'a, C, S> {
+    /// The cost without it.
+    pub inner: C,
+    /// The model whose data count.
+    pub support: &'a S,
+    /// λ.
+    pub weight: f64,
+    /// `L_0`: the log data density below which a state pays.
+    pub log_min: f64,
+}
+
+impl<C, S, const NX: usize, const NU: usize> StageCost<NX, NU> for Supported<'_, C, S>
+where
+    C: StageCost<NX, NU>,
+    S: DataSupport<NX>,
+{
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
+        let (l, _) = self.support.log_support(x);
+        let short = (self.log_min - l).max(0.0);
+        self.inner.cost(k, x, u) + self.weight * short * short
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU> {
+        let mut q = self.inner.quadratise(k, x, u);
+        let (l, g) = self.support.log_support(x);
+        let short = self.log_min - l;
+        if short > 0.0 && short.is_finite() {
+            // λ (L_0 − L(x0) − gᵀ(x − x0))² = xᵀ(λ g gᵀ)x − 2 λ (gᵀx0 + L_0 − L) gᵀx + c.
+            q.r_mat += self.weight * g * g.transpose();
+            q.r_vec += self.weight * (g.dot(x) + short) * g;
+        }
+        q
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    /// Data in a Gaussian blob at the origin: `L(x) = −½ |x|²`.
+    struct Blob;
+    impl DataSupport<2> for Blob {
+        fn log_support(&self, x: &Vector2<f64>) -> (f64, Vector2<f64>) {
+            (-0.5 * x.norm_squared(), -x)
+        }
+    }
+
+    /// A cost that is zero everywhere.
+    struct Zero;
+    impl StageCost<2, 1> for Zero {
+        fn cost(&self, _: usize, _: &Vector2<f64>, _: Option<&nalgebra::Vector1<f64>>) -> f64 {
+            0.0
+        }
+        fn quadratise(
+            &self,
+            _: usize,
+            _: &Vector2<f64>,
+            _: Option<&nalgebra::Vector1<f64>>,
+        ) -> StageQuad<2, 1> {
+            StageQuad::zero()
+        }
+    }
+
+    /// Inside the data nothing is paid; outside, the cost is `λ (L_0 − L)²` and its
+    /// quadratic model `xᵀRx − 2rᵀx` has the cost's gradient at the point (by finite
+    /// differences) and a Gauss-Newton curvature that pulls towards the data.
+    #[test]
+    fn leaving_the_data_costs_and_the_quadratic_model_has_its_gradient() {
+        let c = Supported {
+            inner: Zero,
+            support: &Blob,
+            weight: 3.0,
+            log_min: -0.5,
+        };
+        let inside = Vector2::new(0.3, -0.4);
+        assert_eq!(c.cost(0, &inside, None), 0.0);
+        assert_eq!(
+            c.quadratise(0, &inside, None).r_mat,
+            nalgebra::Matrix2::zeros()
+        );
+        let x = Vector2::new(1.5, -0.8);
+        let short: f64 = -0.5 + 0.5 * x.norm_squared();
+        assert!((c.cost(0, &x, None) - 3.0 * short * short).abs() < 1e-12);
+        let q = c.quadratise(0, &x, None);
+        let model_grad = 2.0 * q.r_mat * x - 2.0 * q.r_vec;
+        for i in 0..2 {
+            let mut e = Vector2::zeros();
+            e[i] = 1e-6;
+            let fd = (c.cost(0, &(x + e), None) - c.cost(0, &(x - e), None)) / 2e-6;
+            assert!(
+                (model_grad[i] - fd).abs() < 1e-5 * fd.abs().max(1.0),
+                "{i}: {model_grad} {fd}"
+            );
+        }
+        // Positive semi-definite, and a step along −∇ of the model lowers the cost.
+        assert!(q.r_mat.symmetric_eigenvalues().min() >= -1e-12);
+        let step = x - 1e-3 * model_grad;
+        assert!(c.cost(0, &step, None) < c.cost(0, &x, None));
+    }
+}
