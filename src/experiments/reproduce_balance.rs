@@ -30,7 +30,7 @@ fn pv(p: f64) -> String {
 }
 
 /// The trainings of the study, by config name, with their labels in the figures.
-const TRAININGS: [(&str, &str); 15] = [
+const TRAININGS: [(&str, &str); 17] = [
     ("balance_train", "PMP-CMA"),
     ("balance_train_negative_push", "PMP-CMA"),
     (
@@ -52,7 +52,19 @@ const TRAININGS: [(&str, &str); 15] = [
     ("balance_train_phases_3", "PMP, N = 3"),
     ("balance_train_phases_4", "PMP, N = 4"),
     ("balance_train_phases_5", "PMP, N = 5"),
+    (
+        "balance_train_rollouts_20",
+        "PMP-CMA, 20 roll-outs per evaluation",
+    ),
+    (
+        "balance_train_negative_push_rollouts_20",
+        "PMP-CMA, F = -25, 20 roll-outs per evaluation",
+    ),
 ];
+
+/// The indices in [`TRAININGS`] of Figure 9's and Figure 13's PMP training with 20
+/// roll-outs per evaluation.
+const ROLLOUTS_20: [usize; 2] = [15, 16];
 
 /// The indices in [`TRAININGS`] of the phase study, N = 1 .. 5.
 const PHASES: [usize; 5] = [10, 11, 12, 13, 14];
@@ -720,6 +732,16 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "variant: within-phase weight κ = 0.01".into(),
             "(the spec asks)".into(),
             learned(&trained[3]),
+        ],
+        [
+            "PMP-CMA, F = 25 N s, 20 roll-outs per evaluation (10 above)".into(),
+            "451 ± 212 (20 runs), all balance".into(),
+            learned(&trained[ROLLOUTS_20[0]]),
+        ],
+        [
+            "PMP-CMA, F = −25 N s, 20 runs, 20 roll-outs per evaluation".into(),
+            paper("balance/fig13/pmp-cma"),
+            learned(&trained[ROLLOUTS_20[1]]),
         ],
         [
             "best learned PMP (Fig. 7, 8)".into(),
