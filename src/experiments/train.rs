@@ -254,8 +254,9 @@ pub fn train_into(
     publish(settings, show_progress, None)
 }
 
-/// One shard's share of a training split across machines ([`super::checkpoint::Split`]): its runs computed
-/// into its store `<out>.shards/K-of-N`, which a re-run resumes; nothing else is written.
+/// One shard's share of a training split across machines
+/// ([`super::checkpoint::Split`]): its runs computed into its store
+/// `<out>.shards/K-of-N`, which a re-run resumes; nothing else is written.
 /// `offset` is the place of the training's first run in its study (0 alone).
 pub fn train_shard(
     settings: &TrainSettings,
@@ -280,8 +281,9 @@ pub fn train_shard(
 }
 
 /// The merge of a training split into `count` shards: their runs checked and gathered
-/// ([`super::checkpoint::gather`]), then written as [`train_into`] writes them, without computing
-/// a run; the same bytes as the unsplit training. The shards go once it is published.
+/// ([`super::checkpoint::gather`]), then written as [`train_into`] writes them, without
+/// computing a run; the same bytes as the unsplit training. The shards go once it is
+/// published.
 pub fn train_merged(
     settings: &TrainSettings,
     count: usize,
@@ -298,14 +300,28 @@ pub fn gather_shards(settings: &TrainSettings, count: usize, offset: usize) -> R
     let target = settings.out_dir();
     crate::output::check_target(&target)?;
     let store = RunStore::open(&target, &deciding(settings))?;
-    super::checkpoint::gather(
-        &target,
-        &deciding(settings),
-        offset,
-        settings.runs,
-        count,
-        &store,
-    )
+    gather_into(&store, &target, settings, count, offset)
+}
+
+/// [`super::checkpoint::gather`] into `store`, which then holds every run.
+fn gather_into(
+    store: &RunStore,
+    target: &std::path::Path,
+    settings: &TrainSettings,
+    count: usize,
+    offset: usize,
+) -> Result<()> {
+    let deciding = deciding(settings);
+    super::checkpoint::gather(target, &deciding, offset, settings.runs, count, store)?;
+    let done = store.finished(settings.runs);
+    if done < settings.runs {
+        bail!(
+            "the shards of {} hold {done} of its {} runs",
+            target.display(),
+            settings.runs
+        );
+    }
+    Ok(())
 }
 
 /// [`train_into`], or with `merge = (count, offset)` [`train_merged`].
@@ -318,22 +334,7 @@ fn publish(
     let dir = OutDir::staged(settings.out_dir())?;
     let store = RunStore::open(dir.target(), &deciding(settings))?;
     if let Some((count, offset)) = merge {
-        super::checkpoint::gather(
-            dir.target(),
-            &deciding(settings),
-            offset,
-            settings.runs,
-            count,
-            &store,
-        )?;
-        let done = store.finished(settings.runs);
-        if done < settings.runs {
-            bail!(
-                "the shards of {} hold {done} of its {} runs",
-                dir.target().display(),
-                settings.runs
-            );
-        }
+        gather_into(&store, dir.target(), settings, count, offset)?;
     }
     let done = store.finished(settings.runs);
     if done > 0 && merge.is_none() {
