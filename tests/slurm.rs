@@ -95,10 +95,14 @@ fn a_study_on_slurm_in_three_shards_is_the_study_run_here() {
     let (here, cluster) = (scratch("here"), scratch("cluster"));
     pmp_in(&here, &study);
     let name = format!("pmp-test-{}", std::process::id());
-    let mut args = vec!["slurm", "--shards", "3", "--cpus-per-task", "1"];
+    let mut args = vec!["slurm", "--shards", "3", "--cpus-per-task", "1", "--json"];
     args.extend(["--job-name", &name, "--"]);
     args.extend(study);
-    pmp_in(&cluster, &args);
+    let o = pmp_in(&cluster, &args);
+    let jobs: serde_json::Value = serde_json::from_slice(&o.stdout).expect("--json prints JSON");
+    assert_eq!(jobs["shards"], "1-3");
+    assert!(jobs["array_job"].as_str().is_some_and(|j| !j.is_empty()));
+    assert!(jobs["merge_job"].as_str().is_some_and(|j| !j.is_empty()));
     wait_for(&name);
     wait_for(&format!("{name}-merge"));
     assert!(

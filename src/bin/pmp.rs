@@ -115,6 +115,9 @@ struct SlurmArgs {
     /// Print the scripts and the sbatch commands; write and submit nothing.
     #[arg(long)]
     dry_run: bool,
+    /// Print the submitted jobs' ids and folders as JSON on standard output.
+    #[arg(long)]
+    json: bool,
     /// The pmp command to split (`train …` or `reproduce …`), after `--`.
     #[arg(last = true, required = true, value_name = "COMMAND")]
     command: Vec<String>,
@@ -706,6 +709,15 @@ fn slurm_cmd(a: SlurmArgs) -> Result<()> {
         return Ok(());
     }
     let jobs = pmp::slurm::submit(&s, &a.sbatch)?;
+    if a.json {
+        return print_json(&serde_json::json!({
+            "array_job": jobs.array_job,
+            "merge_job": jobs.merge_job,
+            "shards": s.array(),
+            "scripts": s.scripts,
+            "results": absolute(out),
+        }));
+    }
     say_out(&format!(
         "submitted shards {} of {} as job {} and their merge as job {}; logs in {}; results in {} \
          (squeue -j {},{})",
