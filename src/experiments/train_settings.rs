@@ -1,7 +1,6 @@
 //! The settings of `pmp train` (flags or an `experiments/*.toml` config), with the
 //! defaults of the task and primitive they name.
 
-use super::registry;
 use super::{MethodKind, TaskKind};
 use crate::primitives::balance_pmp::ModelLearning;
 use crate::search::{CmaSettings, Pi2Settings};
@@ -121,9 +120,9 @@ impl Default for TrainSettings {
 }
 
 impl TrainSettings {
-    /// The defaults of `task` ([`registry::train_defaults`]).
+    /// The defaults of `task` ([`train_defaults`]).
     pub fn for_task(task: TaskKind) -> Self {
-        let d = registry::train_defaults(task, MethodKind::Pmp);
+        let d = train_defaults(task, MethodKind::Pmp);
         Self {
             task,
             runs: d.runs,
@@ -143,7 +142,7 @@ impl TrainSettings {
 
     /// The roll-outs per evaluation in force.
     pub fn rollouts(&self) -> usize {
-        let (noisy, quiet) = registry::train_defaults(self.task, self.method).rollouts;
+        let (noisy, quiet) = train_defaults(self.task, self.method).rollouts;
         self.rollouts_per_eval
             .unwrap_or(if self.noise() > 0.0 { noisy } else { quiet })
     }
@@ -158,13 +157,13 @@ impl TrainSettings {
     /// The task noise in force.
     pub fn noise(&self) -> f64 {
         self.noise
-            .unwrap_or(registry::train_defaults(self.task, self.method).noise)
+            .unwrap_or(train_defaults(self.task, self.method).noise)
     }
 
     /// The exploration rate in force.
     pub fn exploration(&self) -> f64 {
         self.exploration
-            .unwrap_or(registry::train_defaults(self.task, self.method).exploration)
+            .unwrap_or(train_defaults(self.task, self.method).exploration)
     }
 
     /// A short name: `pmp-cma`, `dmp-pi2`.
@@ -209,7 +208,7 @@ impl TrainSettings {
                 show(self.joint_limit_stiffness)
             );
         }
-        for (flag, given) in registry::task_only_settings(self) {
+        for (flag, given) in task_only_settings(self) {
             if given {
                 bail!(
                     "{flag} is a balance setting; the {} task has none",
@@ -217,7 +216,7 @@ impl TrainSettings {
                 );
             }
         }
-        for (flag, given) in registry::method_only_settings(self) {
+        for (flag, given) in method_only_settings(self) {
             if given {
                 bail!(
                     "{flag} does not apply to a {}",
@@ -307,5 +306,94 @@ impl TrainSettings {
             bail!("CMA-ES tol_x and stagnation must be finite numbers >= 0");
         }
         Ok(())
+    }
+}
+
+/// The defaults of training a primitive on a task.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainDefaults {
+    /// Independent runs.
+    pub runs: usize,
+    /// Episodes per run.
+    pub episodes: usize,
+    /// The task's noise σ.
+    pub noise: f64,
+    /// Roll-outs averaged per evaluation, with the task's noise and without.
+    pub rollouts: (usize, usize),
+    /// The CMA-ES exploration rate.
+    pub exploration: f64,
+}
+
+/// The training defaults of `method` on `task`.
+///
+/// - Via-point (section 4.1): 15 runs of 2000 episodes, σ = 20 with 20 roll-outs per
+///   evaluation (1 without noise), exploration 0.1 for PMPs and 0.05 for DMPs
+///   (appendix B.1).
+/// - Balance (section 4.2): 10 runs of 1000 episodes (a PMP episode takes about 0.1 s: 8
+///   minutes on 2 cores; `experiments/balance_train.toml` runs the paper's 20), σ = 10 N m
+///   with 10 roll-outs per evaluation (with 1, CMA-ES learns policies on the edge of
+///   falling), exploration 0.1 for both primitives (appendix B.2).
+pub fn train_defaults(task: TaskKind, method: MethodKind) -> TrainDefaults {
+    match task {
+        TaskKind::ViaPoint => TrainDefaults {
+            runs: 15,
+            episodes: 2000,
+            noise: 20.0,
+            rollouts: (20, 1),
+            exploration: match method {
+                MethodKind::Pmp => 0.1,
+                MethodKind::Dmp => 0.05,
+            },
+        },
+        TaskKind::Balance => TrainDefaults {
+            runs: 10,
+            episodes: 1000,
+            noise: 10.0,
+            rollouts: (10, 10),
+            exploration: 0.1,
+        },
+    }
+}
+
+/// The settings a training accepts only on one task, as (flag, differs from its
+/// default): the balance task's push, ranges and PMP variants; the via-point task has
+/// none of its own.
+pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
+    let d = TrainSettings::default();
+    match s.task {
+        TaskKind::ViaPoint => vec![
+            ("--force", s.force != d.force),
+            ("--ankle-range", s.ankle_range != d.ankle_range),
+            ("--fix-via-velocities", s.via_velocities != d.via_velocities),
+            ("--phases", s.phases != d.phases),
+            ("--replan-every", s.replan_every.is_some()),
+            (
+                "joint_limit_stiffness",
+                s.joint_limit_stiffness != d.joint_limit_stiffness,
+            ),
+            ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("--model lwr", s.model_learning.is_some()),
+        ],
+        TaskKind::Balance => vec![],
+    }
+}
+
+/// The settings a training accepts only for one primitive: the PMP's κ and via-point
+/// velocities; PI² only for a DMP (step-based exploration needs a policy linear in its
+/// parameters).
+pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
+    match s.method {
+        MethodKind::Pmp => vec![(
+            "--algorithm pi2 (DMP weights only; use --method dmp)",
+            s.algorithm == Algorithm::Pi2,
+        )],
+        MethodKind::Dmp => vec![
+            ("--kappa", s.kappa != 0.0),
+            ("--fix-via-velocities", !s.via_velocities),
+            ("--phases", s.phases != 2),
+            ("--replan-every", s.replan_every.is_some()),
+            ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("--model lwr", s.model_learning.is_some()),
+        ],
     }
 }
