@@ -436,30 +436,32 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> super::D
     /// Over the fit's neighbours at the kernel's own bandwidths (no widening), by
     /// log-sum-exp, so that far from every point the gradient still points to the data.
     fn log_support(&self, x: &SVector<f64, NX>) -> (f64, SVector<f64, NX>) {
-        let mut near = Vec::with_capacity(self.settings.neighbours);
+        thread_local! {
+            // A query's neighbours: one buffer per thread, nothing allocated per step.
+            static NEAR: std::cell::RefCell<Vec<(usize, f64)>> =
+                const { std::cell::RefCell::new(Vec::new()) };
+        }
         if self.samples.is_empty() {
             return (f64::NEG_INFINITY, SVector::zeros());
         }
-        self.search.nearest(
-            &self.points,
-            &self.scaled(x),
-            self.settings.neighbours,
-            &mut near,
-        );
-        let top = near
-            .iter()
-            .map(|p| -0.5 * p.1)
-            .fold(f64::NEG_INFINITY, f64::max);
-        let mut sum = 0.0;
-        let mut grad = SVector::<f64, NX>::zeros();
-        for &(i, d2) in &near {
-            let w = (-0.5 * d2 - top).exp();
-            sum += w;
-            for j in 0..NX {
-                grad[j] += w * (self.samples[i].x[j] - x[j]) * self.inv_h[j] * self.inv_h[j];
+        NEAR.with_borrow_mut(|near| {
+            let k = self.settings.neighbours;
+            self.search.nearest(&self.points, &self.scaled(x), k, near);
+            let top = near
+                .iter()
+                .map(|p| -0.5 * p.1)
+                .fold(f64::NEG_INFINITY, f64::max);
+            let mut sum = 0.0;
+            let mut grad = SVector::<f64, NX>::zeros();
+            for &(i, d2) in near.iter() {
+                let w = (-0.5 * d2 - top).exp();
+                sum += w;
+                for j in 0..NX {
+                    grad[j] += w * (self.samples[i].x[j] - x[j]) * self.inv_h[j] * self.inv_h[j];
+                }
             }
-        }
-        (top + sum.ln(), grad / sum)
+            (top + sum.ln(), grad / sum)
+        })
     }
 }
 
