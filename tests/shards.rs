@@ -35,10 +35,7 @@ fn err(o: Output) -> String {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pmp-shards-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::scratch("shards", name)
 }
 
 const TRAIN: [&str; 6] = ["train", "--runs", "5", "--episodes", "40", "--seed"];
@@ -134,17 +131,9 @@ fn a_missing_shard_or_shards_of_two_settings_are_refused_and_a_rerun_shard_compl
 
 #[test]
 fn a_whole_study_split_in_three_and_merged_is_the_unsplit_study() {
-    let experiments = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
-    let experiments = experiments.to_str().unwrap();
+    let experiments = common::experiments();
     let (whole, split) = (scratch("study-whole"), scratch("study-split"));
-    let study = [
-        "reproduce",
-        "--quick",
-        "--experiments",
-        experiments,
-        "--out",
-        "results",
-    ];
+    let study = common::quick_study(&experiments);
     ok(pmp_in(&whole, &study));
     for k in ["1/3", "2/3", "3/3"] {
         let mut a = study.to_vec();

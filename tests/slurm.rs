@@ -67,10 +67,7 @@ fn wait_for(name: &str) {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pmp-slurm-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::scratch("slurm", name)
 }
 
 #[test]
@@ -82,16 +79,8 @@ fn a_study_on_slurm_in_three_shards_is_the_study_run_here() {
         eprintln!("skipped: no SLURM cluster here ({why}); scripts/slurm-local start makes one");
         return;
     }
-    let experiments = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
-    let experiments = experiments.to_str().unwrap();
-    let study = [
-        "reproduce",
-        "--quick",
-        "--experiments",
-        experiments,
-        "--out",
-        "results",
-    ];
+    let experiments = common::experiments();
+    let study = common::quick_study(&experiments);
     let (here, cluster) = (scratch("here"), scratch("cluster"));
     pmp_in(&here, &study);
     let name = format!("pmp-test-{}", std::process::id());

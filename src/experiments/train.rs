@@ -274,7 +274,8 @@ pub fn train_shard(
         store.dir().display()
     );
     crate::output::on_interrupt(note.clone());
-    let done = compute_runs(settings, show_progress, Some(&store), &mine)
+    let learner = super::learner(settings)?;
+    let done = compute_runs(settings, &learner, show_progress, Some(&store), &mine)
         .and_then(|_| store.complete(&mine));
     crate::output::forget_interrupt_note(&note);
     done
@@ -379,11 +380,11 @@ fn deciding(s: &TrainSettings) -> TrainSettings {
 /// taken from `store` when it is there and kept there when it is new.
 fn compute_runs(
     settings: &TrainSettings,
+    learner: &Learner,
     show_progress: bool,
     store: Option<&RunStore>,
     which: &[usize],
 ) -> Result<Vec<RunResult>> {
-    let learner = super::learner(settings)?;
     let obj = learner.objective.as_ref();
     let threads = settings
         .threads
@@ -443,7 +444,7 @@ fn compute_runs(
                             }
                             Ok(None) => {
                                 let res = match settings.algorithm {
-                                    Algorithm::Pi2 => run_pi2(&learner, settings, r, &bar),
+                                    Algorithm::Pi2 => run_pi2(learner, settings, r, &bar),
                                     Algorithm::Cma => run_one(obj, settings, r, &bar),
                                 };
                                 check_run(&res, r)
@@ -492,7 +493,7 @@ pub fn run_stored(
     let learner = super::learner(settings)?;
     let obj = learner.objective.as_ref();
     let all: Vec<usize> = (0..settings.runs).collect();
-    let mut runs = compute_runs(settings, show_progress, store, &all)?;
+    let mut runs = compute_runs(settings, &learner, show_progress, store, &all)?;
     // Balance: each run's learned policy (CMA-ES runs choose theirs with what they
     // learned, inside the run).
     let assessed = registry::assesses_learned_policies(settings.task).then(|| {

@@ -1,6 +1,6 @@
 //! What the integration tests share.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Every file under `root` with its bytes, by relative path.
 fn tree(root: &Path) -> Vec<(String, Vec<u8>)> {
@@ -35,4 +35,32 @@ pub fn same_tree(a: &Path, b: &Path) {
         );
     }
     assert!(!ta.is_empty());
+}
+
+/// A fresh, empty folder `<tmp>/pmp-<prefix>-<pid>-<name>`.
+pub fn scratch(prefix: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("pmp-{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The project's configs.
+pub fn experiments() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments")
+        .to_string_lossy()
+        .to_string()
+}
+
+/// `pmp reproduce --quick` of the via-point study from `experiments` into `results`.
+pub fn quick_study(experiments: &str) -> Vec<&str> {
+    vec![
+        "reproduce",
+        "--quick",
+        "--experiments",
+        experiments,
+        "--out",
+        "results",
+    ]
 }
