@@ -139,3 +139,43 @@ fn restarts_keep_the_best_restart_as_the_result() {
     );
     assert!(sphere(&es.mean()) < 1e-6 && best < 1e-6);
 }
+
+#[test]
+fn a_run_on_a_plateau_restarts_after_its_window_with_a_doubled_population() {
+    // Flat costs: the best so far never falls, so each restart comes exactly when the
+    // window of 10 + ⌈30 n / λ⌉ generations has passed; IPOP doubles λ each time.
+    let settings = CmaSettings {
+        restarts: 3,
+        population_growth: 2.0,
+        ..CmaSettings::default()
+    };
+    let n = 4;
+    let mut es = CmaEs::new(
+        DVector::from_element(n, 0.5),
+        0.3,
+        None,
+        &settings,
+        rng::stream(3, &[]),
+    );
+    let mut lambdas = vec![es.population()];
+    let mut generations_between = vec![];
+    let mut since = 0;
+    while es.restarts < 3 {
+        let xs = es.ask();
+        let fs = vec![1.0; xs.len()];
+        es.tell(&xs, &fs);
+        since += 1;
+        if es.population() != *lambdas.last().unwrap() {
+            lambdas.push(es.population());
+            generations_between.push(since);
+            since = 0;
+        }
+        assert!(since < 1000, "never restarted");
+    }
+    assert_eq!(lambdas, vec![8, 16, 32, 64]);
+    let window = |l: usize| 10 + (30.0 * n as f64 / l as f64).ceil() as usize;
+    assert_eq!(
+        generations_between,
+        vec![window(8) + 1, window(16) + 1, window(32) + 1]
+    );
+}

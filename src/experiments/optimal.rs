@@ -48,7 +48,7 @@ fn minimise(
         rng::stream(0x0097_13A1, &[n as u64]),
     );
     let mut rec = CurveRecorder::default();
-    learn(&mut es, |_, z| f(z), evaluations, &mut [&mut rec]);
+    learn(&mut es, |_, _, z| f(z), evaluations, &mut [&mut rec]);
     rec.best.map(|(z, _)| z).unwrap_or_else(|| es.mean())
 }
 

@@ -184,14 +184,13 @@ pub fn run_one(
         &settings.cma,
         rng::stream(settings.seed, &[purpose::SEARCH, run as u64]),
     );
-    let lambda = es.population();
     let mut rec = CurveRecorder::default();
     let mut bar = Progress(progress);
     let seed = settings.seed;
     let mut learning = obj.learning_run();
     learn(
         &mut es,
-        |episode, z| {
+        |_, generation, z| {
             let theta = space.from_unit(z);
             learning.episode(&theta, &|i| {
                 rng::stream(
@@ -199,7 +198,7 @@ pub fn run_one(
                     &[
                         purpose::TRAIN_NOISE,
                         run as u64,
-                        ((episode - 1) / lambda) as u64,
+                        generation as u64,
                         i as u64,
                     ],
                 )

@@ -298,6 +298,13 @@ impl TrainSettings {
                 self.cma.restarts
             );
         }
+        let g = self.cma.population_growth;
+        if !((1.0..=100.0).contains(&g)) {
+            bail!(
+                "CMA-ES population_growth must be in [1, 100], not {}",
+                crate::text::show(g)
+            );
+        }
         if !(self.cma.tol_x >= 0.0
             && self.cma.tol_x.is_finite()
             && self.cma.stagnation >= 0.0

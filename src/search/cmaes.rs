@@ -23,15 +23,17 @@ use serde::{Deserialize, Serialize};
 pub struct CmaSettings {
     /// Population size λ; `None` is the default `4 + floor(3 ln n)`.
     pub population: Option<usize>,
-    /// Restarts from the initial mean and step size, with the same population, when a
-    /// run has stalled: at most this many (default none). The run's result is its best
-    /// restart.
+    /// Restarts from the initial mean and step size when a run has stalled: at most this
+    /// many (default none). The run's result is its best restart.
     pub restarts: usize,
+    /// Each restart multiplies the population by this (IPOP-CMA-ES, Auger and Hansen
+    /// 2005, use 2); the default 1 restarts with the same population.
+    pub population_growth: f64,
     /// Stalled when `σ √λ_max(C)` falls below this (in the normalised box).
     pub tol_x: f64,
-    /// Stalled when the median costs of the last `10 + ⌈30 n / λ⌉` generations lie
-    /// within this fraction of their least (a noise-free run in a local optimum; noisy
-    /// costs do not settle so).
+    /// Stalled when the best cost so far fell by less than this fraction over the last
+    /// `10 + ⌈30 n / λ⌉` generations (pycma's `tolstagnation` window; a noise-free run
+    /// settled or creeping in a local optimum).
     pub stagnation: f64,
 }
 
@@ -40,6 +42,7 @@ impl Default for CmaSettings {
         Self {
             population: None,
             restarts: 0,
+            population_growth: 1.0,
             tol_x: 1e-8,
             stagnation: 1e-3,
         }
@@ -75,13 +78,13 @@ pub struct CmaEs {
     /// Working memory: a standard normal sample and the rank-μ update.
     z: DVector<f64>,
     rank_mu: DMatrix<f64>,
-    /// Restarts: the settings, the start, the restarts made, the median costs of the
-    /// recent generations, and the best restart so far (its mean and best cost).
+    /// Restarts: the settings, the start, the restarts made, the best cost so far after
+    /// each recent generation, and the best restart so far (its mean and best cost).
     settings: CmaSettings,
     x0: DVector<f64>,
     /// How many restarts were made.
     pub restarts: usize,
-    recent_medians: std::collections::VecDeque<f64>,
+    recent_best: std::collections::VecDeque<f64>,
     this_best: f64,
     best_restart: Option<(DVector<f64>, f64)>,
     /// How many times the covariance had to be reset after a numerical breakdown.
@@ -91,6 +94,8 @@ pub struct CmaEs {
 impl CmaEs {
     /// How often a sample outside the bounds is drawn again before it is projected.
     pub const RESAMPLES: usize = 20;
+    /// The largest population a restart grows to.
+    pub const MAX_POPULATION: usize = 100_000;
 
     /// A new run from mean `x0` with step size `sigma0`, optionally bounded, drawing from `rng`.
     pub fn new(
@@ -173,7 +178,7 @@ impl CmaEs {
             settings: settings.clone(),
             x0: x0_kept,
             restarts: 0,
-            recent_medians: std::collections::VecDeque::new(),
+            recent_best: std::collections::VecDeque::new(),
             this_best: f64::INFINITY,
             best_restart: None,
             breakdowns: 0,
@@ -200,16 +205,12 @@ impl CmaEs {
         if self.sigma * self.scales.max() < self.settings.tol_x {
             return true;
         }
-        if self.recent_medians.len() < history {
-            return false;
+        match (self.recent_best.front(), self.recent_best.back()) {
+            (Some(&then), Some(&now)) if self.recent_best.len() > history => {
+                now.is_finite() && then - now <= self.settings.stagnation * now.abs()
+            }
+            _ => false,
         }
-        let (lo, hi) = self
-            .recent_medians
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &c| {
-                (a.min(c), b.max(c))
-            });
-        hi.is_finite() && hi - lo <= self.settings.stagnation * lo.abs().max(f64::MIN_POSITIVE)
     }
 
     /// Start again from the initial mean and step size; the best restart so far is kept
@@ -222,11 +223,14 @@ impl CmaEs {
         {
             self.best_restart = Some((self.mean.clone(), self.this_best));
         }
+        let mut settings = self.settings.clone();
+        let grown = (self.lambda as f64 * settings.population_growth).round();
+        settings.population = Some(grown.clamp(2.0, Self::MAX_POPULATION as f64) as usize);
         let mut next = Self::new(
             self.x0.clone(),
             self.sigma0,
             self.bounds.clone(),
-            &self.settings,
+            &settings,
             self.rng.clone(),
         );
         next.restarts = self.restarts + 1;
@@ -372,12 +376,10 @@ impl Optimizer for CmaEs {
         }
         let gen_best = costs.iter().copied().fold(f64::INFINITY, f64::min);
         self.this_best = self.this_best.min(gen_best);
-        let mut sorted: Vec<f64> = costs.iter().map(|&c| key(c)).collect();
-        sorted.sort_by(f64::total_cmp);
-        self.recent_medians.push_back(sorted[sorted.len() / 2]);
+        self.recent_best.push_back(self.this_best);
         let history = 10 + (30.0 * n / self.lambda as f64).ceil() as usize;
-        if self.recent_medians.len() > history {
-            self.recent_medians.pop_front();
+        if self.recent_best.len() > history + 1 {
+            self.recent_best.pop_front();
         }
         if self.restarts < self.settings.restarts && self.stalled(history) {
             self.restart();

@@ -159,7 +159,8 @@ impl Observer for CurveRecorder {
 }
 
 /// The executor: asks, evaluates, tells, until `episodes` evaluations are made. The last
-/// population is cut to the budget (its partial generation is not told).
+/// population is cut to the budget (its partial generation is not told). `evaluate` gets
+/// the 1-based episode and the 0-based generation (the `ask` it came from) with the point.
 pub fn learn<O, F>(
     optimizer: &mut O,
     mut evaluate: F,
@@ -167,9 +168,10 @@ pub fn learn<O, F>(
     observers: &mut [&mut dyn Observer],
 ) where
     O: Optimizer + ?Sized,
-    F: FnMut(usize, &DVector<f64>) -> f64,
+    F: FnMut(usize, usize, &DVector<f64>) -> f64,
 {
     let mut episode = 0;
+    let mut generation = 0;
     while episode < episodes {
         let points = optimizer.ask();
         let mut costs = Vec::with_capacity(points.len());
@@ -178,7 +180,7 @@ pub fn learn<O, F>(
                 break;
             }
             episode += 1;
-            let c = evaluate(episode, p);
+            let c = evaluate(episode, generation, p);
             for o in observers.iter_mut() {
                 o.observe(&Evaluation {
                     episode,
@@ -191,6 +193,7 @@ pub fn learn<O, F>(
         if costs.len() == points.len() {
             optimizer.tell(&points, &costs);
         }
+        generation += 1;
     }
 }
 
