@@ -55,7 +55,8 @@ fn reduced<const N: usize>(q: &SMatrix<f64, N, N>, active: &[Bound; N]) -> SMatr
 /// Minimises `½ x'Q x − c'x` over `lo ≤ x ≤ hi` from `x0` (clamped into the box first):
 /// solve for the free components with the others at their bounds, step as far as the box
 /// allows, release the bound component whose multiplier has the wrong sign; `None` when a
-/// free block of `Q` is not positive definite.
+/// free block of `Q` is not positive definite, or an input is not finite or the box is
+/// empty (a diverging planner).
 pub fn box_qp<const N: usize>(
     q: &SMatrix<f64, N, N>,
     c: &SVector<f64, N>,
@@ -63,6 +64,12 @@ pub fn box_qp<const N: usize>(
     hi: &SVector<f64, N>,
     x0: &SVector<f64, N>,
 ) -> Option<BoxQp<N>> {
+    let finite = |v: &[f64]| v.iter().all(|e| e.is_finite());
+    if !(finite(q.as_slice()) && finite(c.as_slice()) && finite(x0.as_slice()))
+        || (0..N).any(|i| !(lo[i] <= hi[i]))
+    {
+        return None;
+    }
     let mut x = SVector::<f64, N>::from_fn(|i, _| x0[i].clamp(lo[i], hi[i]));
     let mut active = [Bound::Free; N];
     for i in 0..N {
@@ -190,6 +197,22 @@ pub(crate) mod tests {
             }
         }
         best
+    }
+
+    #[test]
+    fn non_finite_inputs_or_an_empty_box_give_none_not_a_panic() {
+        let q = Matrix4::<f64>::identity();
+        let c = Vector4::new(1.0, -1.0, 0.5, 0.0);
+        let (lo, hi) = (Vector4::from_element(-1.0), Vector4::from_element(1.0));
+        let z = Vector4::zeros();
+        let nan = Vector4::new(f64::NAN, 0.0, 0.0, 0.0);
+        assert!(box_qp(&q, &c, &lo, &hi, &z).is_some());
+        assert!(box_qp(&q, &c, &nan, &hi, &z).is_none());
+        assert!(box_qp(&q, &c, &lo, &(hi - nan), &z).is_none());
+        assert!(box_qp(&q, &(c + nan), &lo, &hi, &z).is_none());
+        assert!(box_qp(&q, &c, &lo, &hi, &nan).is_none());
+        assert!(box_qp(&(q * f64::INFINITY), &c, &lo, &hi, &z).is_none());
+        assert!(box_qp(&q, &c, &hi, &lo, &z).is_none());
     }
 
     #[test]
