@@ -146,6 +146,22 @@ fn main() {
             "plan b warm-started from a nearby plan: {} sweeps (cold {}), cost {:.6} (cold {:.6})",
             warm.sweeps, cold.sweeps, warm.cost, cold.cost
         );
+        // Coarse to fine: the first plan on a grid twice as coarse (`AicoSettings::coarse`).
+        let coarse = pmp::planner::AicoSettings {
+            coarse: 2,
+            ..quiet.clone()
+        };
+        let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &coarse).unwrap();
+        println!(
+            "plan b coarse to fine (2x): cost {:.6}, {} sweeps (both grids), converged {}, max |u|/limit {:.4}",
+            p.cost,
+            p.sweeps,
+            p.converged,
+            btask.torque_ratio(&p.controls)
+        );
+        median_time("  plan b, coarse to fine", 10, || {
+            black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &coarse).unwrap());
+        });
         median_time("  plan b, warm start", 10, || {
             black_box(
                 plan_constrained(

@@ -452,3 +452,44 @@ fn a_running_state_cost_that_wants_more_torque_than_the_limits_give_is_planned_i
     // Keeping the limits exactly costs more than bending them.
     assert!(hard.cost > soft.cost);
 }
+
+#[test]
+fn coarse_to_fine_plans_reach_the_fine_plans_cost_inside_the_limits() {
+    // Plan b and problem a2 with a first plan on a grid twice as coarse: b keeps the
+    // coarse path (its hard stage converges) and lands within 0.01 % of the optimum; a2's
+    // coarse path stalls, so it falls back to the fine plan and loses nothing.
+    let task = BalanceTask::default();
+    let fine = AicoSettings {
+        covariance: false,
+        ..settings()
+    };
+    let coarse = AicoSettings {
+        coarse: 2,
+        ..fine.clone()
+    };
+    let b = BalancePmp::upright_example(&task);
+    let plan_b = |s: &AicoSettings| b.plan(&task, 0.1, TorqueLimits::Hard, s).unwrap();
+    let (pf, pc) = (plan_b(&fine), plan_b(&coarse));
+    assert!(pc.converged && task.torque_ratio(&pc.controls) <= 1.0);
+    assert!((pc.cost / OPTIMUM_B - 1.0).abs() < 1e-4, "{}", pc.cost);
+    assert_ne!(pc.sweeps, pf.sweeps, "the coarse path was not taken");
+    let (init, controls) = pmp::primitives::held_start(&task);
+    let a2 = |s: &AicoSettings| {
+        pmp::primitives::balance_pmp::plan_constrained(
+            &task,
+            pmp::primitives::balance_pmp::extrinsic_stage_cost(&task, 1.0),
+            TorqueLimits::Hard,
+            &AicoSettings {
+                max_sweeps: 1000,
+                stop: 1e-6,
+                ..s.clone()
+            },
+            &init,
+            &controls,
+            false,
+        )
+        .unwrap()
+    };
+    let (af, ac) = (a2(&fine), a2(&coarse));
+    assert!(ac.converged && ac.cost <= af.cost && task.torque_ratio(&ac.controls) <= 1.0);
+}

@@ -46,6 +46,12 @@ pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
     fn is_linear(&self) -> bool {
         false
     }
+    /// The same plant stepped `factor` times as far (Δt × factor), for a coarse first plan
+    /// ([`crate::planner::coarse`]); `None` where the model has no coarser form.
+    fn coarsened(&self, factor: usize) -> Option<Box<dyn Dynamics<NX, NU> + '_>> {
+        let _ = factor;
+        None
+    }
 }
 
 /// A policy on a plant: the command `u = π(k, x)` at control step `k` (0-based) in state
@@ -236,7 +242,7 @@ pub enum StepJacobian {
 
 impl<C, const NX: usize, const NU: usize> Dynamics<NX, NU> for Rk4<C>
 where
-    C: ContinuousDynamics<NX, NU>,
+    C: ContinuousDynamics<NX, NU> + Clone,
 {
     fn dt(&self) -> f64 {
         self.dt
@@ -280,6 +286,7 @@ where
         // d x / d x0 and d x / d u, carried through the sub-steps.
         let mut sx = id;
         let mut su = SMatrix::<f64, NX, NU>::zeros();
+        let mut first = true;
         for _ in 0..self.substeps {
             let (k1, a1, b1) = self.plant.xdot_and_jacobians(&x, u);
             let x2 = x + k1 * (0.5 * h);
@@ -299,8 +306,15 @@ where
             let d4u = a4 * d3u * h + b4;
             let step_x = id + (d1x + d2x * 2.0 + d3x * 2.0 + d4x) * (h / 6.0);
             let step_u = (d1u + d2u * 2.0 + d3u * 2.0 + d4u) * (h / 6.0);
-            su = step_x * su + step_u;
-            sx = step_x * sx;
+            // The first sub-step's derivatives are the step's (products with I and 0
+            // skipped: the same numbers).
+            if first {
+                (sx, su) = (step_x, step_u);
+                first = false;
+            } else {
+                su = step_x * su + step_u;
+                sx = step_x * sx;
+            }
             x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
         }
         Linearisation {
@@ -312,5 +326,13 @@ where
 
     fn is_linear(&self) -> bool {
         self.plant.is_linear()
+    }
+
+    fn coarsened(&self, factor: usize) -> Option<Box<dyn Dynamics<NX, NU> + '_>> {
+        Some(Box::new(Self {
+            plant: self.plant.clone(),
+            dt: self.dt * factor as f64,
+            ..*self
+        }))
     }
 }

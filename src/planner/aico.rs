@@ -51,6 +51,11 @@ pub struct AicoSettings {
     /// Whether to compute the belief covariances of the plan (roll-out mode computes them
     /// once, after the last sweep; learning, which needs only the controller, skips them).
     pub covariance: bool,
+    /// Coarse to fine ([`crate::planner::coarse`]): a plan from a start the model cannot
+    /// follow first solves the problem on a grid this many times coarser (1, the default:
+    /// not). Read by the pipelines that plan from such a start (the balancing PMP's);
+    /// README, "Speed", has what it saves and where it does not pay.
+    pub coarse: usize,
 }
 
 /// Where AICO re-linearises after a sweep.
@@ -80,6 +85,7 @@ impl Default for AicoSettings {
             linearise_on: LinearisationPoint::Beliefs,
             stop: 1e-9,
             covariance: true,
+            coarse: 1,
         }
     }
 }

@@ -66,7 +66,7 @@ pub fn box_qp<const N: usize>(
 ) -> Option<BoxQp<N>> {
     let finite = |v: &[f64]| v.iter().all(|e| e.is_finite());
     if !(finite(q.as_slice()) && finite(c.as_slice()) && finite(x0.as_slice()))
-        || (0..N).any(|i| !(lo[i] <= hi[i]))
+        || (0..N).any(|i| lo[i].partial_cmp(&hi[i]).is_none_or(|o| o.is_gt()))
     {
         return None;
     }

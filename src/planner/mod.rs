@@ -6,6 +6,7 @@
 
 pub mod aico;
 pub mod box_qp;
+pub mod coarse;
 pub mod limits;
 pub mod linalg;
 pub mod phase_cost;
@@ -14,6 +15,7 @@ pub mod support;
 
 pub use crate::dynamics::LinearFeedback;
 pub use aico::{AicoSettings, plan, plan_around};
+pub use coarse::{Coarsened, refine};
 pub use limits::{ControlLimited, StateLimited};
 pub use phase_cost::{Phase, ViaPointCost};
 pub use sum::{CostSum, Shifted};
@@ -48,6 +50,14 @@ impl<const NX: usize, const NU: usize> StageQuad<NX, NU> {
             h_mat: SMatrix::zeros(),
             h_vec: SVector::zeros(),
         }
+    }
+
+    /// Adds `w` times `other` (costs compose by adding their quadratic models).
+    pub fn add_scaled(&mut self, w: f64, other: &Self) {
+        self.r_mat += w * other.r_mat;
+        self.r_vec += w * other.r_vec;
+        self.h_mat += w * other.h_mat;
+        self.h_vec += w * other.h_vec;
     }
 }
 

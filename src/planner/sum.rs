@@ -26,11 +26,7 @@ impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> f
     ) -> StageQuad<NX, NU> {
         let mut q = StageQuad::zero();
         for (w, c) in &self.terms {
-            let t = c.quadratise(k, x, u);
-            q.r_mat += *w * t.r_mat;
-            q.r_vec += *w * t.r_vec;
-            q.h_mat += *w * t.h_mat;
-            q.h_vec += *w * t.h_vec;
+            q.add_scaled(*w, &c.quadratise(k, x, u));
         }
         q
     }

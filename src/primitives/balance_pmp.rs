@@ -538,6 +538,11 @@ where
     if warm {
         return hard(init, controls);
     }
+    if settings.coarse > 1
+        && let Some(plan) = coarse_first(model, task, &inner, settings, init, controls, &hard)
+    {
+        return Ok(plan);
+    }
     let soft = {
         let cost = constrained(
             task,
@@ -554,6 +559,70 @@ where
     let mut plan = hard(&soft.mean, &soft.controls)?;
     plan.sweeps += soft.sweeps;
     Ok(plan)
+}
+
+/// The soft-limit problem on the grid of [`AicoSettings::coarse`] from the guess taken at
+/// every `f`-th step, its controller rolled out on the fine model (torques clamped to the
+/// limits), and the hard problem from there. `None` when the model has no coarse form,
+/// either stage fails or the hard stage does not converge: the caller then plans on the
+/// fine grid alone, so the option never returns a worse plan than without it.
+type HardStage<'a> = dyn Fn(&[State], &[Torques]) -> Result<Plan<8, 4>, PlanError> + 'a;
+
+fn coarse_first<D, C>(
+    model: &D,
+    task: &BalanceTask,
+    inner: &C,
+    settings: &AicoSettings,
+    init: &[State],
+    controls: &[Torques],
+    hard: &HardStage<'_>,
+) -> Option<Plan<8, 4>>
+where
+    D: Dynamics<8, 4>,
+    C: crate::planner::StageCost<8, 4> + Clone,
+{
+    let f = settings.coarse;
+    let coarse_model = model.coarsened(f)?;
+    let cost = crate::planner::Coarsened {
+        inner: constrained(
+            task,
+            inner.clone(),
+            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
+        ),
+        factor: f,
+        fine_steps: controls.len(),
+    };
+    let n = cost.horizon();
+    let ci: Vec<State> = (0..n).map(|j| init[(f * j).min(init.len() - 1)]).collect();
+    let cu: Vec<Torques> = (0..n - 1)
+        .map(|j| controls[(f * j).min(controls.len() - 1)])
+        .collect();
+    let coarse_settings = AicoSettings {
+        stop: 1e-4,
+        covariance: false,
+        ..settings.clone()
+    };
+    let plan = Aico::new(n, coarse_settings)
+        .ok()?
+        .solve(&*coarse_model, &cost, &ci, &cu)
+        .ok()?;
+    let l = Torques::from(task.torque_limits);
+    let mut xs = init.to_vec();
+    let mut us = controls.to_vec();
+    crate::planner::refine(
+        model,
+        &init[0],
+        f,
+        &plan.mean,
+        &plan.controls,
+        &plan.controller,
+        |u| u.zip_zip_map(&-l, &l, |v, lo, hi| v.clamp(lo, hi)),
+        &mut xs,
+        &mut us,
+    );
+    let mut fine = hard(&xs, &us).ok()?;
+    fine.sweeps += plan.sweeps;
+    fine.converged.then_some(fine)
 }
 
 /// The sweeps a warm start may take before the plan starts cold instead: a warm start
