@@ -264,8 +264,8 @@ fn main() {
             ),
             2_000,
             || {
-                let xs = es.ask();
-                es.tell(&xs, &costs);
+                black_box(es.ask());
+                es.tell(&costs);
             },
         );
     }

@@ -35,13 +35,13 @@ fn evaluations(f: fn(&DVector<f64>) -> f64, x0: f64, seed: u64) -> usize {
     );
     let mut evals = 0;
     for _ in 0..100_000 {
-        let xs = es.ask();
+        let xs = es.ask().to_vec();
         let fs: Vec<f64> = xs.iter().map(f).collect();
         evals += xs.len();
         if fs.iter().any(|&v| v < 1e-8) {
             return evals;
         }
-        es.tell(&xs, &fs);
+        es.tell(&fs);
     }
     panic!("no convergence");
 }
@@ -80,7 +80,7 @@ fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
         rng::stream(3, &[]),
     );
     for _ in 0..300 {
-        let xs = es.ask();
+        let xs = es.ask().to_vec();
         assert!(xs.iter().all(|x| x.iter().all(|v| (0.0..=1.0).contains(v))));
         // Non-finite costs must not break the search.
         let fs: Vec<f64> = xs
@@ -94,7 +94,7 @@ fn bounded_points_are_inside_the_box_and_breakdown_recovers() {
                 }
             })
             .collect();
-        es.tell(&xs, &fs);
+        es.tell(&fs);
         assert!(es.mean().iter().all(|m| m.is_finite()) && es.sigma() > 0.0);
     }
     assert!(
@@ -123,10 +123,10 @@ fn restarts_keep_the_best_restart_as_the_result() {
     let mut best = f64::INFINITY;
     let mut worst_reported_after_first: f64 = 0.0;
     for _ in 0..2000 {
-        let xs = es.ask();
+        let xs = es.ask().to_vec();
         let fs: Vec<f64> = xs.iter().map(sphere).collect();
         best = fs.iter().copied().fold(best, f64::min);
-        es.tell(&xs, &fs);
+        es.tell(&fs);
         if es.restarts > 0 {
             worst_reported_after_first = worst_reported_after_first.max(sphere(&es.mean()));
         }
@@ -161,9 +161,9 @@ fn a_run_on_a_plateau_restarts_after_its_window_with_a_doubled_population() {
     let mut generations_between = vec![];
     let mut since = 0;
     while es.restarts < 3 {
-        let xs = es.ask();
+        let xs = es.ask().to_vec();
         let fs = vec![1.0; xs.len()];
-        es.tell(&xs, &fs);
+        es.tell(&fs);
         since += 1;
         if es.population() != *lambdas.last().unwrap() {
             lambdas.push(es.population());
@@ -178,4 +178,67 @@ fn a_run_on_a_plateau_restarts_after_its_window_with_a_doubled_population() {
         generations_between,
         vec![window(8) + 1, window(16) + 1, window(32) + 1]
     );
+}
+
+/// Counts this thread's heap allocations (the other tests' threads keep their own count).
+struct Counting;
+
+thread_local! {
+    static ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+unsafe impl std::alloc::GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        ALLOCATIONS.with(|a| a.set(a.get() + 1));
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static COUNTING: Counting = Counting;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|a| a.get())
+}
+
+#[test]
+fn asking_allocates_nothing_and_a_generation_allocates_the_same_for_any_population() {
+    // A 33-D search (the balancing PMP's size) with λ = 14 and λ = 28: `ask` allocates
+    // nothing, and `tell` no more for twice the samples (in the generations without
+    // an eigendecomposition of C, which allocates its own and comes as often as it pays).
+    let per_generation = |lambda: usize| {
+        let n = 33;
+        let mut es = CmaEs::new(
+            DVector::from_element(n, 0.5),
+            0.1,
+            Some((DVector::zeros(n), DVector::from_element(n, 1.0))),
+            &CmaSettings {
+                population: Some(lambda),
+                ..CmaSettings::default()
+            },
+            rng::stream(5, &[]),
+        );
+        let mut costs = vec![0.0; lambda];
+        let (mut asked, mut told) = (0, usize::MAX);
+        for g in 0..60 {
+            let before = allocations();
+            let xs = es.ask();
+            for (c, x) in costs.iter_mut().zip(xs) {
+                *c = sphere(x);
+            }
+            let mid = allocations();
+            es.tell(&costs);
+            if g >= 10 {
+                asked += mid - before;
+                told = told.min(allocations() - mid);
+            }
+        }
+        (asked, told)
+    };
+    let (small, large) = (per_generation(14), per_generation(28));
+    assert_eq!((small.0, large.0), (0, 0), "ask allocated");
+    assert_eq!(small.1, large.1, "tell allocates per sample");
 }

@@ -75,9 +75,15 @@ pub struct CmaEs {
     since_decomposition: usize,
     bounds: Option<(DVector<f64>, DVector<f64>)>,
     rng: Rng,
-    /// Working memory: a standard normal sample and the rank-μ update.
+    /// Working memory, allocated once: a standard normal sample, the rank-μ update, the
+    /// population `ask` returns, its steps `y = (x − m) / σ` in rank order, the ranks and
+    /// the mean before the update (nothing is allocated per sample).
     z: DVector<f64>,
     rank_mu: DMatrix<f64>,
+    population: Vec<DVector<f64>>,
+    steps: Vec<DVector<f64>>,
+    order: Vec<usize>,
+    old_mean: DVector<f64>,
     /// Restarts: the settings, the start, the restarts made, the best cost so far after
     /// each recent generation, and the best restart so far (its mean and best cost).
     settings: CmaSettings,
@@ -175,6 +181,10 @@ impl CmaEs {
             rng,
             z: DVector::zeros(n),
             rank_mu: DMatrix::zeros(n, n),
+            population: vec![DVector::zeros(n); lambda],
+            steps: vec![DVector::zeros(n); lambda],
+            order: (0..lambda).collect(),
+            old_mean: DVector::zeros(n),
             settings: settings.clone(),
             x0: x0_kept,
             restarts: 0,
@@ -252,16 +262,16 @@ impl CmaEs {
 
     /// One sample `m + σ B D z`; outside the box it is resampled up to
     /// [`CmaEs::RESAMPLES`] times, then projected onto the box.
-    fn sample(&mut self) -> DVector<f64> {
+    fn sample_into(&mut self, x: &mut DVector<f64>) {
         let mut tries = 0;
         loop {
             for i in 0..self.n {
                 self.z[i] = self.scales[i] * self.rng.normal();
             }
-            let mut x = self.mean.clone();
+            x.copy_from(&self.mean);
             x.gemv(self.sigma, &self.basis, &self.z, 1.0);
             let Some((lo, hi)) = &self.bounds else {
-                return x;
+                return;
             };
             let inside = x
                 .iter()
@@ -272,7 +282,7 @@ impl CmaEs {
                 for (v, (l, h)) in x.iter_mut().zip(lo.iter().zip(hi.iter())) {
                     *v = v.clamp(*l, *h);
                 }
-                return x;
+                return;
             }
         }
     }
@@ -299,27 +309,37 @@ impl CmaEs {
 }
 
 impl Optimizer for CmaEs {
-    fn ask(&mut self) -> Vec<DVector<f64>> {
-        (0..self.lambda).map(|_| self.sample()).collect()
+    fn ask(&mut self) -> &[DVector<f64>] {
+        let mut population = std::mem::take(&mut self.population);
+        for x in population.iter_mut() {
+            self.sample_into(x);
+        }
+        self.population = population;
+        &self.population
     }
 
-    fn tell(&mut self, points: &[DVector<f64>], costs: &[f64]) {
-        assert_eq!(points.len(), costs.len());
+    fn tell(&mut self, costs: &[f64]) {
+        assert_eq!(self.population.len(), costs.len());
         let n = self.n as f64;
-        let mut order: Vec<usize> = (0..points.len()).collect();
         let key = |c: f64| if c.is_nan() { f64::INFINITY } else { c };
-        order.sort_by(|&a, &b| key(costs[a]).total_cmp(&key(costs[b])));
-
-        let old = self.mean.clone();
-        let ys: Vec<DVector<f64>> = order
-            .iter()
-            .map(|&i| (&points[i] - &old) / self.sigma)
-            .collect();
-        let mut yw = DVector::zeros(self.n);
-        for (w, y) in self.weights.iter().zip(&ys).filter(|(w, _)| **w > 0.0) {
-            yw += y * *w;
+        for (i, o) in self.order.iter_mut().enumerate() {
+            *o = i;
         }
-        self.mean = &old + &yw * self.sigma;
+        // Ties in rank order of index (a stable order, without a stable sort's buffer).
+        self.order
+            .sort_unstable_by(|&a, &b| key(costs[a]).total_cmp(&key(costs[b])).then(a.cmp(&b)));
+        self.old_mean.copy_from(&self.mean);
+        for (y, &i) in self.steps.iter_mut().zip(&self.order) {
+            y.copy_from(&self.population[i]);
+            *y -= &self.old_mean;
+            *y /= self.sigma;
+        }
+        let (old, ys) = (&self.old_mean, &self.steps);
+        let mut yw = DVector::zeros(self.n);
+        for (w, y) in self.weights.iter().zip(ys).filter(|(w, _)| **w > 0.0) {
+            yw.axpy(*w, y, 1.0);
+        }
+        self.mean = old + &yw * self.sigma;
 
         // C^{-1/2} y_w = B D^{-1} B' y_w
         let bt_yw = self.basis.transpose() * &yw;
@@ -336,7 +356,7 @@ impl Optimizer for CmaEs {
 
         // Rank-μ update; negative weights are rescaled by n / |C^{-1/2} y|² (tutorial eq. 46).
         self.rank_mu.fill(0.0);
-        for (&w, y) in self.weights.iter().zip(&ys) {
+        for (&w, y) in self.weights.iter().zip(ys) {
             let w = if w >= 0.0 {
                 w
             } else {
@@ -357,11 +377,11 @@ impl Optimizer for CmaEs {
 
         let mean_ok = self.mean.iter().all(|m| m.is_finite());
         if !mean_ok {
-            self.mean = old;
+            self.mean.copy_from(&self.old_mean);
         }
         // B and D only as often as they pay (Hansen's purecma, pycma's lazy gap): after
         // 0.5 λ / ((c1 + cμ) n) evaluations; C itself is updated every generation.
-        self.since_decomposition += points.len();
+        self.since_decomposition += costs.len();
         let due =
             self.since_decomposition as f64 > 0.5 * self.lambda as f64 / ((self.c1 + self.cmu) * n);
         let decomposed_ok = if due {

@@ -115,10 +115,11 @@ impl ParamSpace {
 /// The points an algorithm returns from `ask` are the points to evaluate, and the
 /// points told are exactly those (bound handling happens before `ask` returns).
 pub trait Optimizer {
-    /// The next population to evaluate.
-    fn ask(&mut self) -> Vec<DVector<f64>>;
+    /// The next population to evaluate, in the optimizer's own memory (reused: nothing
+    /// is allocated per sample).
+    fn ask(&mut self) -> &[DVector<f64>];
     /// The costs of the points returned by the last `ask`, in the same order.
-    fn tell(&mut self, points: &[DVector<f64>], costs: &[f64]);
+    fn tell(&mut self, costs: &[f64]);
     /// The current estimate of the optimum (the search distribution's mean).
     fn mean(&self) -> DVector<f64>;
 }
@@ -172,10 +173,12 @@ pub fn learn<O, F>(
 {
     let mut episode = 0;
     let mut generation = 0;
+    let mut costs = Vec::new();
     while episode < episodes {
         let points = optimizer.ask();
-        let mut costs = Vec::with_capacity(points.len());
-        for p in &points {
+        let full = points.len();
+        costs.clear();
+        for p in points {
             if episode == episodes {
                 break;
             }
@@ -190,8 +193,8 @@ pub fn learn<O, F>(
             }
             costs.push(c);
         }
-        if costs.len() == points.len() {
-            optimizer.tell(&points, &costs);
+        if costs.len() == full {
+            optimizer.tell(&costs);
         }
         generation += 1;
     }
