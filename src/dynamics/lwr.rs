@@ -49,6 +49,11 @@ pub struct LwrSettings {
     pub capacity: usize,
     /// How the nearest points are found.
     pub search: SearchKind,
+    /// The ridge pulls the slopes towards those of one affine fit of the whole buffer
+    /// with this weight (in units of one point's kernel weight) instead of towards zero:
+    /// across a tube of trajectories, where the local data barely vary, the slopes are
+    /// then the global model's (our choice; 0, the default, is the plain ridge).
+    pub global_prior: f64,
 }
 
 impl Default for LwrSettings {
@@ -62,6 +67,7 @@ impl Default for LwrSettings {
             min_support: 26.0,
             capacity: 100_000,
             search: SearchKind::KdTree,
+            global_prior: 0.0,
         }
     }
 }
@@ -80,6 +86,12 @@ impl LwrSettings {
         }
         if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
             return Err(format!("lwr ridge must be >= 0, got {}", self.ridge));
+        }
+        if !(self.global_prior >= 0.0 && self.global_prior.is_finite()) {
+            return Err(format!(
+                "lwr global_prior must be >= 0, got {}",
+                self.global_prior
+            ));
         }
         if !(self.min_support >= 0.0 && self.min_support.is_finite()) {
             return Err(format!(
@@ -217,6 +229,9 @@ pub struct Lwr<const NQ: usize, const NX: usize, const NU: usize, const P: usize
     next: usize,
     inv_h: SVector<f64, NX>,
     search: Box<dyn NeighbourSearch<NX>>,
+    /// The slopes of the affine fit of the whole buffer, on the scaled regressors
+    /// (`global_prior`; refreshed by [`Lwr::reindex`]).
+    prior: SMatrix<f64, P, NQ>,
 }
 
 impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Clone
@@ -227,7 +242,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Clone
         out.samples = self.samples.clone();
         out.points = self.points.clone();
         out.next = self.next;
-        out.search.rebuild(&out.points);
+        out.reindex();
         out
     }
 }
@@ -270,6 +285,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
             next: 0,
             inv_h,
             search,
+            prior: SMatrix::zeros(),
         })
     }
 
@@ -333,9 +349,38 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         }
     }
 
-    /// Rebuilds the neighbour index after [`Lwr::push`].
+    /// Rebuilds the neighbour index (and the global fit `global_prior` needs) after
+    /// [`Lwr::push`].
     pub fn reindex(&mut self) {
         self.search.rebuild(&self.points);
+        if self.settings.global_prior > 0.0 {
+            self.prior = self.global_fit();
+        }
+    }
+
+    /// The affine least-squares fit of every point, `q̈ ≈ β' [x ⊘ h; u / s_u; 1]`, with the
+    /// plain ridge on its slopes (zero slopes without data).
+    fn global_fit(&self) -> SMatrix<f64, P, NQ> {
+        let su = 1.0 / self.settings.control_scale;
+        let mut g = SMatrix::<f64, P, P>::zeros();
+        let mut b = SMatrix::<f64, P, NQ>::zeros();
+        let mut phi = SVector::<f64, P>::zeros();
+        for s in &self.samples {
+            for j in 0..NX {
+                phi[j] = s.x[j] * self.inv_h[j];
+            }
+            for j in 0..NU {
+                phi[NX + j] = s.u[j] * su;
+            }
+            phi[P - 1] = 1.0;
+            g.syger(1.0, &phi, &phi, 1.0);
+            b.ger(1.0, &phi, &s.accel, 1.0);
+        }
+        for j in 0..P - 1 {
+            g[(j, j)] += self.settings.ridge.max(1e-9);
+        }
+        g.fill_upper_triangle_with_lower_triangle();
+        nalgebra::Cholesky::new(g).map_or_else(SMatrix::zeros, |c| c.solve(&b))
     }
 
     /// The fit at `(x, u)`, using `scratch` for the neighbour list.
@@ -407,8 +452,14 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
             g.syger(w, &phi, &phi, 1.0);
             b.ger(w, &phi, &s.accel, 1.0);
         }
+        let prior = self.settings.global_prior;
         for j in 0..P - 1 {
-            g[(j, j)] += self.settings.ridge.max(1e-12 * support);
+            g[(j, j)] += self.settings.ridge.max(1e-12 * support) + prior;
+            if prior > 0.0 {
+                for r in 0..NQ {
+                    b[(j, r)] += prior * self.prior[(j, r)];
+                }
+            }
         }
         g.fill_upper_triangle_with_lower_triangle();
         let Some(chol) = nalgebra::Cholesky::new(g) else {
@@ -668,6 +719,61 @@ mod tests {
             assert!((fit.d_state[(0, 1)] - k[1]).abs() < 1e-9);
             assert!((fit.d_control[(0, 0)] - bu).abs() < 1e-9);
         }
+    }
+
+    /// Near data along which the velocity never varies, the plain ridge leaves the
+    /// velocity's slope at zero; the global prior takes it from data elsewhere (where the
+    /// velocity does vary), and the prediction stays exact on a linear plant.
+    #[test]
+    fn the_global_prior_fills_the_slopes_the_local_data_cannot_tell() {
+        let (k, bu, c) = ([-3.0, 0.5], 0.02, 1.5);
+        let plant =
+            |x: &SVector<f64, 2>, u: &SVector<f64, 1>| k[0] * x[0] + k[1] * x[1] + bu * u[0] + c;
+        let fit = |global_prior: f64| {
+            let mut lwr = Lwr1::new(LwrSettings {
+                global_prior,
+                ..settings(SearchKind::Exhaustive)
+            })
+            .unwrap();
+            let mut rng = crate::rng::stream(2, &[]);
+            for i in 0..400 {
+                // Half the data at rest near q = 0, half moving near q = 5 (20 bandwidths away).
+                let x = if i % 2 == 0 {
+                    SVector::<f64, 2>::new(0.2 * rng.normal(), 0.0)
+                } else {
+                    SVector::<f64, 2>::new(5.0 + 0.2 * rng.normal(), rng.normal())
+                };
+                let u = SVector::<f64, 1>::new(100.0 * rng.normal());
+                lwr.push(Sample {
+                    x,
+                    u,
+                    accel: SVector::<f64, 1>::new(plant(&x, &u)),
+                });
+            }
+            lwr.reindex();
+            let (x, u) = (
+                SVector::<f64, 2>::new(0.1, 0.0),
+                SVector::<f64, 1>::new(20.0),
+            );
+            let f = lwr.fit(&x, &u);
+            (f.accel[0] - plant(&x, &u), f.d_state[(0, 1)])
+        };
+        let (plain_err, plain_slope) = fit(0.0);
+        let (prior_err, prior_slope) = fit(10.0);
+        assert!(
+            plain_slope.abs() < 1e-3,
+            "the plain ridge's slope {plain_slope}"
+        );
+        // (the plain ridge, 1e-3 beside the prior's 10, still pulls by 1e-4 of it)
+        assert!(
+            (prior_slope - k[1]).abs() < 1e-4,
+            "the prior's slope {prior_slope}"
+        );
+        // Both predict the plant to within the ridge's pull (1e-5 here).
+        assert!(
+            plain_err.abs() < 1e-4 && prior_err.abs() < 1e-4,
+            "{plain_err} {prior_err}"
+        );
     }
 
     /// The two searches choose the same points, so the fits agree to the last bit.
