@@ -170,6 +170,15 @@ fn replanning_every_t_steps_is_plan_once_and_replanning_keeps_balance() {
     let every = balance::replanning(&pmp, 0.1, &[], &task, 25, first.clone());
     let r = run(&every, &task);
     assert!(!r.fallen);
+    // Re-planning on a model given to it (here the analytic one itself, as a learned
+    // model would be given) plans on that model: the same roll-out bit for bit.
+    let given = balance::replanning(&pmp, 0.1, &[], &task, 25, first.clone())
+        .on_model(std::sync::Arc::new(task.planning_model()));
+    let g = run(&given, &task);
+    assert_eq!(
+        (g.states, g.commands),
+        (r.states.clone(), r.commands.clone())
+    );
     assert!(every.stats().replans >= 19, "{:?}", every.stats());
     assert!(
         r.cost.total() <= once.cost.total() * 1.01,

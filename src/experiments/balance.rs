@@ -101,11 +101,11 @@ impl BalancePolicy {
                 let p = plan_with(pmp, *kappa, with, task, model.as_ref())?;
                 match replan_every {
                     Some(every) => {
-                        if model.is_some() {
-                            bail!("--replan-every plans on the analytic model; drop --model");
-                        }
                         let c = replanning(pmp, *kappa, with, task, *every, p.clone());
-                        (Box::new(c), Some(p))
+                        match model {
+                            Some(m) => (Box::new(c.on_model(m.0.clone())), Some(p)),
+                            None => (Box::new(c), Some(p)),
+                        }
                     }
                     None => (Box::new(p.controller.clone()), Some(p)),
                 }

@@ -326,6 +326,8 @@ pub struct Replanning<C> {
     /// Warm-start each re-plan from the rest of the last plan (`false`: cold, from the
     /// measured posture held still, as the first plan starts).
     pub warm: bool,
+    /// The model the re-plans plan on (`None`: the task's analytic model).
+    model: Option<std::sync::Arc<dyn Dynamics<8, 4> + Send>>,
 }
 
 /// The plan in force, the step it starts at, and the re-planning statistics.
@@ -389,6 +391,16 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
             }),
             first,
             warm: true,
+            model: None,
+        }
+    }
+
+    /// The same controller re-planning on `model` (a learned one, PMP-M's) instead of the
+    /// task's analytic model.
+    pub fn on_model(self, model: std::sync::Arc<dyn Dynamics<8, 4> + Send>) -> Self {
+        Self {
+            model: Some(model),
+            ..self
         }
     }
 
@@ -429,16 +441,28 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
             inner: self.cost.clone(),
             offset: k,
         };
-        plan_constrained_on(
-            &self.task.planning_model(),
-            &self.task,
-            cost,
-            self.limits,
-            &self.settings,
-            &init,
-            &controls,
-            REPLAN_HARD_ONLY,
-        )
+        match &self.model {
+            Some(m) => plan_constrained_on(
+                &**m,
+                &self.task,
+                cost,
+                self.limits,
+                &self.settings,
+                &init,
+                &controls,
+                REPLAN_HARD_ONLY,
+            ),
+            None => plan_constrained_on(
+                &self.task.planning_model(),
+                &self.task,
+                cost,
+                self.limits,
+                &self.settings,
+                &init,
+                &controls,
+                REPLAN_HARD_ONLY,
+            ),
+        }
     }
 }
 
@@ -519,7 +543,7 @@ pub fn plan_constrained_on<D, C>(
     warm: bool,
 ) -> Result<Plan<8, 4>, PlanError>
 where
-    D: Dynamics<8, 4>,
+    D: Dynamics<8, 4> + ?Sized,
     C: crate::planner::StageCost<8, 4> + Clone,
 {
     // The horizon is the first guess's: the task's, or what is left of it when re-planning.
@@ -578,7 +602,7 @@ fn coarse_first<D, C>(
     hard: &HardStage<'_>,
 ) -> Option<Plan<8, 4>>
 where
-    D: Dynamics<8, 4>,
+    D: Dynamics<8, 4> + ?Sized,
     C: crate::planner::StageCost<8, 4> + Clone,
 {
     let f = settings.coarse;
