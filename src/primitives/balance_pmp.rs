@@ -441,28 +441,24 @@ impl<C: crate::planner::StageCost<8, 4> + Clone + Sync + Send> Replanning<C> {
             inner: self.cost.clone(),
             offset: k,
         };
-        match &self.model {
-            Some(m) => plan_constrained_on(
-                &**m,
-                &self.task,
-                cost,
-                self.limits,
-                &self.settings,
-                &init,
-                &controls,
-                REPLAN_HARD_ONLY,
-            ),
-            None => plan_constrained_on(
-                &self.task.planning_model(),
-                &self.task,
-                cost,
-                self.limits,
-                &self.settings,
-                &init,
-                &controls,
-                REPLAN_HARD_ONLY,
-            ),
-        }
+        let analytic;
+        let model: &dyn Dynamics<8, 4> = match &self.model {
+            Some(m) => &**m,
+            None => {
+                analytic = self.task.planning_model();
+                &analytic
+            }
+        };
+        plan_constrained_on(
+            model,
+            &self.task,
+            cost,
+            self.limits,
+            &self.settings,
+            &init,
+            &controls,
+            REPLAN_HARD_ONLY,
+        )
     }
 }
 
