@@ -143,3 +143,33 @@ fn coupled_lq_problem_controller_is_the_lqr_controller() {
         assert!((a - b).amax() < 1e-8);
     }
 }
+
+#[test]
+fn refining_a_plan_on_its_own_grid_rolls_out_its_own_mean() {
+    // Factor 1: the refined roll-out is the plan's controller on the plan's model,
+    // which follows the planned mean.
+    let task = ViaPointTask::default();
+    let plan = ViaPointPmp::handset_optimal()
+        .plan(&task, 0.0, &AicoSettings::default())
+        .unwrap();
+    let mut xs = plan.mean.clone();
+    let mut us = plan.controls.clone();
+    xs.iter_mut().for_each(|x| *x *= 0.0);
+    planner::refine(
+        &task.plant(),
+        &plan.mean[0],
+        1,
+        &plan.mean,
+        &plan.controls,
+        &plan.controller,
+        |u| u,
+        &mut xs,
+        &mut us,
+    );
+    let off = xs
+        .iter()
+        .zip(&plan.mean)
+        .map(|(a, b)| (a - b).amax())
+        .fold(0.0, f64::max);
+    assert!(off < 1e-9, "{off}");
+}

@@ -99,37 +99,6 @@ mod tests {
     use nalgebra::{Vector1, Vector2};
 
     #[test]
-    fn refining_a_plan_on_its_own_grid_rolls_out_its_own_mean() {
-        // Factor 1: the refined roll-out is the plan's controller on the plan's model,
-        // which follows the planned mean.
-        let task = crate::tasks::ViaPointTask::default();
-        let pmp = crate::primitives::ViaPointPmp::handset_optimal();
-        let plan = pmp
-            .plan(&task, 0.0, &crate::planner::AicoSettings::default())
-            .unwrap();
-        let mut xs = plan.mean.clone();
-        let mut us = plan.controls.clone();
-        xs.iter_mut().for_each(|x| *x *= 0.0);
-        refine(
-            &task.plant(),
-            &plan.mean[0],
-            1,
-            &plan.mean,
-            &plan.controls,
-            &plan.controller,
-            |u| u,
-            &mut xs,
-            &mut us,
-        );
-        let off = xs
-            .iter()
-            .zip(&plan.mean)
-            .map(|(a, b)| (a - b).amax())
-            .fold(0.0, f64::max);
-        assert!(off < 1e-9, "{off}");
-    }
-
-    #[test]
     fn a_coarsened_cost_pays_every_fine_step_it_holds() {
         // Running costs of 7 fine steps (T = 8) on a grid of 3: coarse steps hold fine
         // steps 0-2, 3-5 and 6; the coarse final state pays the fine final cost.
