@@ -28,6 +28,12 @@ use serde::{Deserialize, Serialize};
 /// The most the guard may widen the bandwidths by.
 pub const MAX_WIDENING: f64 = 16.0;
 
+thread_local! {
+    /// The neighbours of a two-scale prior's wide fit: one buffer per thread.
+    static WIDE_NEIGHBOURS: std::cell::RefCell<Vec<(usize, f64)>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// The settings of the regression.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -54,6 +60,12 @@ pub struct LwrSettings {
     /// across a tube of trajectories, where the local data barely vary, the slopes are
     /// then the global model's (our choice; 0, the default, is the plain ridge).
     pub global_prior: f64,
+    /// Where the prior's slopes come from: 0, one affine fit of the whole buffer; above 1,
+    /// a local fit at the query with bandwidths this many times wider over the
+    /// `prior_neighbours` nearest points (a two-scale regression).
+    pub prior_widening: f64,
+    /// The points of that wider fit.
+    pub prior_neighbours: usize,
 }
 
 impl Default for LwrSettings {
@@ -68,6 +80,8 @@ impl Default for LwrSettings {
             capacity: 100_000,
             search: SearchKind::KdTree,
             global_prior: 0.0,
+            prior_widening: 0.0,
+            prior_neighbours: 512,
         }
     }
 }
@@ -86,6 +100,20 @@ impl LwrSettings {
         }
         if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
             return Err(format!("lwr ridge must be >= 0, got {}", self.ridge));
+        }
+        if !(self.prior_widening == 0.0
+            || (self.prior_widening > 1.0 && self.prior_widening.is_finite()))
+        {
+            return Err(format!(
+                "lwr prior_widening must be 0 or above 1, got {}",
+                self.prior_widening
+            ));
+        }
+        if !(1..=1_000_000).contains(&self.prior_neighbours) {
+            return Err(format!(
+                "lwr prior_neighbours must be in 1..=1000000, got {}",
+                self.prior_neighbours
+            ));
         }
         if !(self.global_prior >= 0.0 && self.global_prior.is_finite()) {
             return Err(format!(
@@ -432,15 +460,57 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         if support.is_nan() || support <= 0.0 {
             return LocalFit { widening, ..empty };
         }
+        let prior = self.settings.global_prior;
+        let wide;
+        let slopes = if prior > 0.0 && self.settings.prior_widening > 1.0 {
+            wide = WIDE_NEIGHBOURS.with(|cell| {
+                let mut near = cell.borrow_mut();
+                let k = self.settings.prior_neighbours;
+                self.search.nearest(&self.points, &q, k, &mut near);
+                let wide_scale = 1.0 / self.settings.prior_widening.powi(2);
+                self.weighted_fit(x, u, &near, wide_scale, None)
+            });
+            wide.as_ref().map(|w| (w, prior))
+        } else if prior > 0.0 {
+            Some((&self.prior, prior))
+        } else {
+            None
+        };
+        let Some(beta) = self.weighted_fit(x, u, scratch, scale, slopes) else {
+            return LocalFit { support, ..empty };
+        };
+        let su = 1.0 / self.settings.control_scale;
+        LocalFit {
+            accel: SVector::from_fn(|r, _| beta[(P - 1, r)]),
+            d_state: SMatrix::from_fn(|r, c| beta[(c, r)] * self.inv_h[c]),
+            d_control: SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su),
+            support,
+            widening,
+        }
+    }
+
+    /// Weighted least squares over `near` (`(index, scaled squared distance)`) with kernel
+    /// weights `exp(−½ d² scale)`, the plain ridge on the slopes, pulled towards `prior`'s
+    /// slopes with its weight if given: `β` of `q̈ ≈ β' [(x' − x) ⊘ h; (u' − u) / s_u; 1]`.
+    fn weighted_fit(
+        &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        near: &[(usize, f64)],
+        scale: f64,
+        prior: Option<(&SMatrix<f64, P, NQ>, f64)>,
+    ) -> Option<SMatrix<f64, P, NQ>> {
         let su = 1.0 / self.settings.control_scale;
         let mut g = SMatrix::<f64, P, P>::zeros();
         let mut b = SMatrix::<f64, P, NQ>::zeros();
         let mut phi = SVector::<f64, P>::zeros();
-        for &(i, d2) in scratch.iter() {
+        let mut support = 0.0;
+        for &(i, d2) in near {
             let w = (-0.5 * d2 * scale).exp();
             if w == 0.0 {
                 continue;
             }
+            support += w;
             let s = &self.samples[i];
             for j in 0..NX {
                 phi[j] = (s.x[j] - x[j]) * self.inv_h[j];
@@ -452,27 +522,17 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
             g.syger(w, &phi, &phi, 1.0);
             b.ger(w, &phi, &s.accel, 1.0);
         }
-        let prior = self.settings.global_prior;
+        let (slopes, weight) = prior.map_or((None, 0.0), |(p, w)| (Some(p), w));
         for j in 0..P - 1 {
-            g[(j, j)] += self.settings.ridge.max(1e-12 * support) + prior;
-            if prior > 0.0 {
+            g[(j, j)] += self.settings.ridge.max(1e-12 * support) + weight;
+            if let Some(p) = slopes {
                 for r in 0..NQ {
-                    b[(j, r)] += prior * self.prior[(j, r)];
+                    b[(j, r)] += weight * p[(j, r)];
                 }
             }
         }
         g.fill_upper_triangle_with_lower_triangle();
-        let Some(chol) = nalgebra::Cholesky::new(g) else {
-            return LocalFit { support, ..empty };
-        };
-        let beta = chol.solve(&b);
-        LocalFit {
-            accel: SVector::from_fn(|r, _| beta[(P - 1, r)]),
-            d_state: SMatrix::from_fn(|r, c| beta[(c, r)] * self.inv_h[c]),
-            d_control: SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su),
-            support,
-            widening,
-        }
+        nalgebra::Cholesky::new(g).map(|c| c.solve(&b))
     }
 
     /// The fit at `(x, u)`.
@@ -722,16 +782,19 @@ mod tests {
     }
 
     /// Near data along which the velocity never varies, the plain ridge leaves the
-    /// velocity's slope at zero; the global prior takes it from data elsewhere (where the
-    /// velocity does vary), and the prediction stays exact on a linear plant.
+    /// velocity's slope at zero; the global prior, or a wide local one, takes it from data
+    /// elsewhere (where the velocity does vary), and the prediction stays exact on a
+    /// linear plant.
     #[test]
     fn the_global_prior_fills_the_slopes_the_local_data_cannot_tell() {
         let (k, bu, c) = ([-3.0, 0.5], 0.02, 1.5);
         let plant =
             |x: &SVector<f64, 2>, u: &SVector<f64, 1>| k[0] * x[0] + k[1] * x[1] + bu * u[0] + c;
-        let fit = |global_prior: f64| {
+        let fit = |global_prior: f64, prior_widening: f64| {
             let mut lwr = Lwr1::new(LwrSettings {
                 global_prior,
+                prior_widening,
+                prior_neighbours: 400,
                 ..settings(SearchKind::Exhaustive)
             })
             .unwrap();
@@ -758,8 +821,14 @@ mod tests {
             let f = lwr.fit(&x, &u);
             (f.accel[0] - plant(&x, &u), f.d_state[(0, 1)])
         };
-        let (plain_err, plain_slope) = fit(0.0);
-        let (prior_err, prior_slope) = fit(10.0);
+        let (plain_err, plain_slope) = fit(0.0, 0.0);
+        let (prior_err, prior_slope) = fit(10.0, 0.0);
+        // A two-scale prior whose wide fit (40 bandwidths) reaches the moving data does too.
+        let (wide_err, wide_slope) = fit(10.0, 40.0);
+        assert!(
+            (wide_slope - k[1]).abs() < 1e-4 && wide_err.abs() < 1e-4,
+            "{wide_slope}"
+        );
         assert!(
             plain_slope.abs() < 1e-3,
             "the plain ridge's slope {plain_slope}"
