@@ -98,8 +98,14 @@ impl LwrSettings {
                 return Err(format!("lwr {name} must be positive and finite, got {v}"));
             }
         }
-        if !(self.ridge >= 0.0 && self.ridge.is_finite()) {
-            return Err(format!("lwr ridge must be >= 0, got {}", self.ridge));
+        for (name, v) in [
+            ("ridge", self.ridge),
+            ("global_prior", self.global_prior),
+            ("min_support", self.min_support),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!("lwr {name} must be >= 0, got {v}"));
+            }
         }
         if !(self.prior_widening == 0.0
             || (self.prior_widening > 1.0 && self.prior_widening.is_finite()))
@@ -109,29 +115,13 @@ impl LwrSettings {
                 self.prior_widening
             ));
         }
-        if !(1..=1_000_000).contains(&self.prior_neighbours) {
-            return Err(format!(
-                "lwr prior_neighbours must be in 1..=1000000, got {}",
-                self.prior_neighbours
-            ));
-        }
-        if !(self.global_prior >= 0.0 && self.global_prior.is_finite()) {
-            return Err(format!(
-                "lwr global_prior must be >= 0, got {}",
-                self.global_prior
-            ));
-        }
-        if !(self.min_support >= 0.0 && self.min_support.is_finite()) {
-            return Err(format!(
-                "lwr min_support must be >= 0, got {}",
-                self.min_support
-            ));
-        }
-        if !(1..=1_000_000).contains(&self.neighbours) {
-            return Err(format!(
-                "lwr neighbours must be in 1..=1000000, got {}",
-                self.neighbours
-            ));
+        for (name, k) in [
+            ("neighbours", self.neighbours),
+            ("prior_neighbours", self.prior_neighbours),
+        ] {
+            if !(1..=1_000_000).contains(&k) {
+                return Err(format!("lwr {name} must be in 1..=1000000, got {k}"));
+            }
         }
         if !(1..=10_000_000).contains(&self.capacity) {
             return Err(format!(
