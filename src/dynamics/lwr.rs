@@ -376,29 +376,12 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         }
     }
 
-    /// The affine least-squares fit of every point, `q̈ ≈ β' [x ⊘ h; u / s_u; 1]`, with the
-    /// plain ridge on its slopes (zero slopes without data).
+    /// The affine least-squares fit of every point, `q̈ ≈ β' [x ⊘ h; u / s_u; 1]` (all
+    /// weights 1), with the plain ridge on its slopes (zero slopes without data).
     fn global_fit(&self) -> SMatrix<f64, P, NQ> {
-        let su = 1.0 / self.settings.control_scale;
-        let mut g = SMatrix::<f64, P, P>::zeros();
-        let mut b = SMatrix::<f64, P, NQ>::zeros();
-        let mut phi = SVector::<f64, P>::zeros();
-        for s in &self.samples {
-            for j in 0..NX {
-                phi[j] = s.x[j] * self.inv_h[j];
-            }
-            for j in 0..NU {
-                phi[NX + j] = s.u[j] * su;
-            }
-            phi[P - 1] = 1.0;
-            g.syger(1.0, &phi, &phi, 1.0);
-            b.ger(1.0, &phi, &s.accel, 1.0);
-        }
-        for j in 0..P - 1 {
-            g[(j, j)] += self.settings.ridge.max(1e-9);
-        }
-        g.fill_upper_triangle_with_lower_triangle();
-        nalgebra::Cholesky::new(g).map_or_else(SMatrix::zeros, |c| c.solve(&b))
+        let all: Vec<(usize, f64)> = (0..self.samples.len()).map(|i| (i, 0.0)).collect();
+        self.weighted_fit(&SVector::zeros(), &SVector::zeros(), &all, 0.0, None)
+            .unwrap_or_else(SMatrix::zeros)
     }
 
     /// The fit at `(x, u)`, using `scratch` for the neighbour list.

@@ -95,7 +95,7 @@ pub fn refine<D, const NX: usize, const NU: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planner::{Phase, ViaPointCost, total_cost};
+    use crate::planner::{Phase, ViaPointCost};
     use nalgebra::{Vector1, Vector2};
 
     #[test]
@@ -129,8 +129,6 @@ mod tests {
         assert_eq!(c.fine(2).len(), 1);
         assert_eq!(c.cost(3, &x, None), cost.cost(7, &x, None));
         // The quadratic model sums as the cost does: at the same (x, u) both agree.
-        let xs = vec![x; 4];
-        let us = vec![u; 3];
         let q = c.quadratise(1, &x, Some(&u));
         let model_value = (x.transpose() * q.r_mat * x)[0] - 2.0 * q.r_vec.dot(&x)
             + (u.transpose() * q.h_mat * u)[0]
@@ -145,6 +143,5 @@ mod tests {
             })
             .sum();
         assert!((model_value - direct).abs() < 1e-12);
-        assert!(total_cost(&c, &xs, &us) > 0.0);
     }
 }

@@ -581,13 +581,14 @@ where
     Ok(plan)
 }
 
+/// The fine stage [`coarse_first`] hands its refined guess to.
+type HardStage<'a> = dyn Fn(&[State], &[Torques]) -> Result<Plan<8, 4>, PlanError> + 'a;
+
 /// The soft-limit problem on the grid of [`AicoSettings::coarse`] from the guess taken at
 /// every `f`-th step, its controller rolled out on the fine model (torques clamped to the
 /// limits), and the hard problem from there. `None` when the model has no coarse form,
 /// either stage fails or the hard stage does not converge: the caller then plans on the
 /// fine grid alone, so the option never returns a worse plan than without it.
-type HardStage<'a> = dyn Fn(&[State], &[Torques]) -> Result<Plan<8, 4>, PlanError> + 'a;
-
 fn coarse_first<D, C>(
     model: &D,
     task: &BalanceTask,
@@ -627,8 +628,8 @@ where
         .solve(&*coarse_model, &cost, &ci, &cu)
         .ok()?;
     let l = Torques::from(task.torque_limits);
-    let mut xs = init.to_vec();
-    let mut us = controls.to_vec();
+    let mut xs = vec![State::zeros(); init.len()];
+    let mut us = vec![Torques::zeros(); controls.len()];
     crate::planner::refine(
         model,
         &init[0],
