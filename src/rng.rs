@@ -20,6 +20,9 @@ pub mod purpose {
     pub const EVAL_NOISE: u64 = 3;
     /// The task noise of a PMP-M run's babbling roll-outs.
     pub const BABBLING: u64 = 4;
+    /// Under [`EVAL_NOISE`], the roll-outs that choose a run's learned policy among its
+    /// candidates (apart from the evaluation roll-outs it is then reported on).
+    pub const SELECTION: u64 = 5;
 }
 
 /// SplitMix64 finaliser: a bijective 64-bit mix.

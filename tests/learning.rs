@@ -70,3 +70,42 @@ fn noisy_learning_finds_table_1_and_a_near_optimal_policy() {
     eprintln!("learned {learned}, hand-set {handset}");
     assert!(learned <= 1.03 * handset);
 }
+
+/// A balancing run's learned policy chosen with `[selection]` checkpoints: learning is
+/// unchanged (the same learning curve), the policy is no dearer on the run's selection
+/// roll-outs than the best evaluated point (a candidate), and the figure reported is that
+/// policy over the evaluation roll-outs, which are not the ones that chose it.
+#[test]
+fn a_selected_policy_is_chosen_on_its_own_rollouts_and_reported_on_fresh_ones() {
+    use pmp::experiments::{MethodKind, TaskKind};
+    let plain = TrainSettings {
+        method: MethodKind::Dmp,
+        runs: 1,
+        episodes: 60,
+        rollouts_per_eval: Some(2),
+        threads: Some(1),
+        ..TrainSettings::for_task(TaskKind::Balance)
+    };
+    let selecting = TrainSettings {
+        selection: train::Selection {
+            checkpoints: 3,
+            rollouts: 20,
+        },
+        ..plain.clone()
+    };
+    let (a, b) = (
+        train::run(&plain, false).unwrap(),
+        train::run(&selecting, false).unwrap(),
+    );
+    assert_eq!(a.runs[0].costs, b.runs[0].costs);
+    let learner = pmp::experiments::learner(&selecting).unwrap();
+    let obj = learner.objective.as_ref();
+    let run = &b.runs[0];
+    let chosen = run.assessment.clone().unwrap();
+    let reported = obj.assess(&run.final_mean, train::ASSESS_ROLLOUTS, 1, &[]);
+    assert_eq!(reported.cost_mean, chosen.cost_mean);
+    let path = [purpose::SELECTION, 0];
+    let on = |theta: &[f64], path: &[u64]| obj.assess(theta, 20, 1, path).cost_mean;
+    assert!(on(&run.final_mean, &path) <= on(&run.best_theta, &path));
+    assert_ne!(on(&run.best_theta, &path), on(&run.best_theta, &[]));
+}

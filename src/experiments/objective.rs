@@ -15,7 +15,7 @@ pub trait LearningRun {
     /// The episode of `theta`: its cost; roll-out `i` draws its noise from `noise(i)`.
     fn episode(&mut self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
     /// [`Objective::assess`] with what the run has learned (PMP-M: its model).
-    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment;
+    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64, path: &[u64]) -> Assessment;
     /// What the run learned besides its parameters, as a CSV table (PMP-M: the model's
     /// data), to be saved beside its policy.
     fn learned(&self) -> Option<crate::primitives::Table>;
@@ -37,9 +37,10 @@ pub trait Objective: Sync {
     /// One learning run: [`Objective::evaluate`] with what the primitive keeps between
     /// the run's episodes (see [`Primitive::controller_in_run`]).
     fn learning_run(&self) -> Box<dyn LearningRun + '_>;
-    /// A policy judged apart from learning: `rollouts` roll-outs on the evaluation noise
-    /// streams of `seed` (the streams `pmp evaluate` uses).
-    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment;
+    /// A policy judged apart from learning: `rollouts` roll-outs, roll-out `i` on the
+    /// evaluation noise stream `(seed, EVAL_NOISE, path.., i)` (an empty `path`: the
+    /// streams `pmp evaluate` uses).
+    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64, path: &[u64]) -> Assessment;
 }
 
 /// A policy's cost over many roll-outs, and how often the robot fell.
@@ -125,6 +126,7 @@ where
         controller: Result<Box<dyn Controller<NX, NU>>, PlanError>,
         rollouts: usize,
         seed: u64,
+        path: &[u64],
     ) -> Assessment {
         let Ok(controller) = controller else {
             return Assessment {
@@ -140,7 +142,7 @@ where
             &*controller,
             rollouts,
             seed,
-            &[],
+            path,
         ));
         Assessment {
             cost_mean: r.cost_mean,
@@ -181,12 +183,12 @@ where
         cost
     }
 
-    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment {
+    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64, path: &[u64]) -> Assessment {
         let o = self.objective;
         let controller = o
             .primitive
             .controller_after_run(theta, &o.task, &self.memory);
-        o.assess_controller(controller, rollouts, seed)
+        o.assess_controller(controller, rollouts, seed, path)
     }
 
     fn learned(&self) -> Option<crate::primitives::Table> {
@@ -226,7 +228,12 @@ where
         })
     }
 
-    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64) -> Assessment {
-        self.assess_controller(self.primitive.controller(theta, &self.task), rollouts, seed)
+    fn assess(&self, theta: &[f64], rollouts: usize, seed: u64, path: &[u64]) -> Assessment {
+        self.assess_controller(
+            self.primitive.controller(theta, &self.task),
+            rollouts,
+            seed,
+            path,
+        )
     }
 }

@@ -18,7 +18,7 @@ use super::checkpoint::{RunStore, Shard};
 use super::objective::{Assessment, Objective};
 use super::policy::PolicyFile;
 use super::registry::{self, Learner};
-pub use super::train_settings::{Algorithm, TrainSettings};
+pub use super::train_settings::{Algorithm, Selection, TrainSettings};
 use super::{MethodKind, Provenance, TaskKind};
 use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
@@ -167,6 +167,42 @@ fn choose_learned_policy(r: &mut RunResult, assess: impl Fn(&[f64]) -> Assessmen
     }
 }
 
+/// [`choose_learned_policy`] among more candidates, on roll-outs of their own
+/// ([`super::train_settings::Selection`]): `candidates` (a name and parameters each),
+/// judged by `select`, the cheapest (the first of equals) taken and judged by `report`.
+fn select_learned_policy(
+    r: &mut RunResult,
+    candidates: Vec<(String, Vec<f64>)>,
+    select: impl Fn(&[f64]) -> Assessment,
+    report: impl Fn(&[f64]) -> Assessment,
+) -> Assessment {
+    let mut chosen: Option<(f64, String, Vec<f64>)> = None;
+    for (name, theta) in candidates {
+        let c = select(&theta).cost_mean;
+        if chosen.as_ref().is_none_or(|(best, _, _)| c < *best) {
+            chosen = Some((c, name, theta));
+        }
+    }
+    let (_, source, theta) = chosen.expect("at least the final mean");
+    let a = report(&theta);
+    r.final_mean = theta;
+    Assessment { source, ..a }
+}
+
+/// Records the search mean after given episodes: candidates for the learned policy.
+struct MeanCheckpoints {
+    at: Vec<usize>,
+    means: Vec<(usize, DVector<f64>)>,
+}
+
+impl Observer for MeanCheckpoints {
+    fn observe(&mut self, e: &Evaluation<'_>) {
+        if self.at.binary_search(&e.episode).is_ok() {
+            self.means.push((e.episode, e.mean.clone()));
+        }
+    }
+}
+
 /// One learning run of CMA-ES on `obj`.
 pub fn run_one(
     obj: &dyn Objective,
@@ -188,6 +224,10 @@ pub fn run_one(
     let mut bar = Progress(progress);
     let seed = settings.seed;
     let mut learning = obj.learning_run();
+    let mut checkpoints = MeanCheckpoints {
+        at: settings.selection.checkpoint_episodes(settings.episodes),
+        means: Vec::new(),
+    };
     learn(
         &mut es,
         |_, generation, z| {
@@ -205,14 +245,33 @@ pub fn run_one(
             })
         },
         settings.episodes,
-        &mut [&mut rec, &mut bar],
+        &mut [&mut rec, &mut bar, &mut checkpoints],
     );
     let final_mean = space.from_unit(&es.mean());
     let mut result = finish_run(obj, rec, final_mean, |z| space.from_unit(z));
     if registry::assesses_learned_policies(settings.task) {
-        let a = choose_learned_policy(&mut result, |theta| {
-            learning.assess(theta, ASSESS_ROLLOUTS, settings.seed)
-        });
+        let report = |theta: &[f64]| learning.assess(theta, ASSESS_ROLLOUTS, seed, &[]);
+        let a = if checkpoints.at.is_empty() {
+            choose_learned_policy(&mut result, report)
+        } else {
+            let mut candidates = vec![
+                ("search mean".to_string(), result.final_mean.clone()),
+                (
+                    "best evaluated point".to_string(),
+                    result.best_theta.clone(),
+                ),
+            ];
+            candidates.extend(
+                checkpoints
+                    .means
+                    .iter()
+                    .map(|(e, z)| (format!("search mean after episode {e}"), space.from_unit(z))),
+            );
+            let path = [purpose::SELECTION, run as u64];
+            let select =
+                |theta: &[f64]| learning.assess(theta, settings.selection.rollouts, seed, &path);
+            select_learned_policy(&mut result, candidates, select, report)
+        };
         result.assessment = Some(a);
     }
     result.learned = learning.learned();
@@ -500,7 +559,7 @@ pub fn run_stored(
             .map(|r| match r.assessment.clone() {
                 Some(a) => a,
                 None => choose_learned_policy(r, |theta| {
-                    obj.assess(theta, ASSESS_ROLLOUTS, settings.seed)
+                    obj.assess(theta, ASSESS_ROLLOUTS, settings.seed, &[])
                 }),
             })
             .collect()

@@ -28,6 +28,47 @@ impl std::fmt::Display for Algorithm {
     }
 }
 
+/// How a balancing CMA-ES run chooses its learned policy.
+///
+/// With `checkpoints = 0` (the default) the candidates are the search distribution's
+/// final mean and the best evaluated point, judged on the evaluation roll-outs that the
+/// chosen one is then reported on. With `checkpoints = K > 0` the search means at K
+/// evenly spaced episodes of the run's second half join them (at E/2, E/2 + E/2K, …),
+/// every candidate is judged on `rollouts` roll-outs of the run's own selection streams
+/// (`purpose::SELECTION`, common to its candidates), and the chosen one is reported on
+/// the evaluation roll-outs, which chose nothing.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Selection {
+    /// Search means recorded in the run's second half as extra candidates.
+    pub checkpoints: usize,
+    /// Selection roll-outs per candidate (with `checkpoints > 0`).
+    pub rollouts: usize,
+}
+
+impl Default for Selection {
+    fn default() -> Self {
+        Self {
+            checkpoints: 0,
+            rollouts: 200,
+        }
+    }
+}
+
+impl Selection {
+    /// The episodes (1-based) after which the search mean is a candidate, for a run of
+    /// `episodes`.
+    pub fn checkpoint_episodes(&self, episodes: usize) -> Vec<usize> {
+        let k = self.checkpoints;
+        let mut at: Vec<usize> = (0..k)
+            .map(|i| episodes / 2 + i * episodes / (2 * k))
+            .filter(|&e| e >= 1 && e < episodes)
+            .collect();
+        at.dedup();
+        at
+    }
+}
+
 /// The largest task noise σ a training accepts (beyond it costs overflow).
 pub const MAX_NOISE: f64 = 1e6;
 
@@ -82,6 +123,8 @@ pub struct TrainSettings {
     /// on it (paper section 3.3); `None`: the analytic model. `--model lwr` or a
     /// `[model_learning]` table.
     pub model_learning: Option<ModelLearning>,
+    /// Balance, CMA-ES: how each run's learned policy is chosen (`[selection]`).
+    pub selection: Selection,
     /// CMA-ES settings.
     pub cma: CmaSettings,
     /// PI² settings.
@@ -112,6 +155,7 @@ impl Default for TrainSettings {
             exploration: None,
             planner_sweeps: None,
             model_learning: None,
+            selection: Selection::default(),
             cma: CmaSettings::default(),
             pi2: Pi2Settings::default(),
             out: None,
@@ -289,6 +333,16 @@ impl TrainSettings {
                 limits::MAX_ROLLOUTS_PER_EVAL
             );
         }
+        limits::count("selection checkpoints", self.selection.checkpoints, 0, 100)?;
+        if self.algorithm == Algorithm::Pi2 && self.selection.checkpoints > 0 {
+            bail!("[selection] checkpoints are CMA-ES search means; PI² runs have none");
+        }
+        limits::count(
+            "selection rollouts",
+            self.selection.rollouts,
+            1,
+            limits::MAX_ROLLOUTS_PER_EVAL,
+        )?;
         if let Some(p) = self.cma.population {
             limits::count("the CMA-ES population", p, 2, 100_000)?;
         }
@@ -380,6 +434,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ),
             ("planner_sweeps", s.planner_sweeps.is_some()),
             ("--model lwr", s.model_learning.is_some()),
+            ("[selection]", s.selection != d.selection),
         ],
         TaskKind::Balance => vec![],
     }

@@ -133,6 +133,9 @@ pub struct Evaluation<'a> {
     pub point: &'a DVector<f64>,
     /// Its cost.
     pub cost: f64,
+    /// The optimizer's estimate of the optimum when the point was proposed
+    /// ([`Optimizer::mean`]).
+    pub mean: &'a DVector<f64>,
 }
 
 /// Watches a learning loop.
@@ -175,6 +178,7 @@ pub fn learn<O, F>(
     let mut generation = 0;
     let mut costs = Vec::new();
     while episode < episodes {
+        let mean = optimizer.mean();
         let points = optimizer.ask();
         let full = points.len();
         costs.clear();
@@ -189,6 +193,7 @@ pub fn learn<O, F>(
                     episode,
                     point: p,
                     cost: c,
+                    mean: &mean,
                 });
             }
             costs.push(c);

@@ -100,6 +100,7 @@ pub fn learn_pi2<O: StepObjective + ?Sized>(
                     episode,
                     point: &p,
                     cost: total,
+                    mean: &p,
                 });
             }
         }
