@@ -54,11 +54,11 @@ const TRAININGS: [(&str, &str); 17] = [
     ("balance_train_phases_5", "PMP, N = 5"),
     (
         "balance_train_rollouts_20",
-        "PMP-CMA, 20 roll-outs per evaluation",
+        "PMP-CMA, 20 roll-outs per evaluation, 2000 episodes",
     ),
     (
         "balance_train_negative_push_rollouts_20",
-        "PMP-CMA, F = -25, 20 roll-outs per evaluation",
+        "PMP-CMA, F = -25, 20 roll-outs per evaluation, 2000 episodes",
     ),
 ];
 
@@ -99,6 +99,7 @@ fn training_settings(s: &ReproduceSettings, name: &str) -> Result<TrainSettings>
     if s.quick {
         t.runs = t.runs.min(2);
         t.episodes = t.episodes.min(30);
+        t.selection.rollouts = t.selection.rollouts.min(20);
     }
     t.validate()
         .map_err(|e| e.context(format!("config file {}", file.display())))?;
@@ -734,12 +735,12 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             learned(&trained[3]),
         ],
         [
-            "PMP-CMA, F = 25 N s, 20 roll-outs per evaluation (10 above)".into(),
+            "PMP-CMA, F = 25 N s, 20 runs × 2000, 20 roll-outs per evaluation (10 above), each run's policy chosen on selection roll-outs of its own".into(),
             "451 ± 212 (20 runs), all balance".into(),
             learned(&trained[ROLLOUTS_20[0]]),
         ],
         [
-            "PMP-CMA, F = −25 N s, 20 runs, 20 roll-outs per evaluation".into(),
+            "PMP-CMA, F = −25 N s, 20 runs × 2000, the same".into(),
             paper("balance/fig13/pmp-cma"),
             learned(&trained[ROLLOUTS_20[1]]),
         ],
