@@ -109,3 +109,24 @@ fn a_selected_policy_is_chosen_on_its_own_rollouts_and_reported_on_fresh_ones() 
     assert!(on(&run.final_mean, &path) <= on(&run.best_theta, &path));
     assert_ne!(on(&run.best_theta, &path), on(&run.best_theta, &[]));
 }
+
+/// The selection's checkpoints lie evenly in a run's second half, before its last
+/// episode (whose mean is the final candidate anyway), and never repeat.
+#[test]
+fn selection_checkpoints_split_the_second_half() {
+    let s = |checkpoints| train::Selection {
+        checkpoints,
+        rollouts: 1,
+    };
+    assert_eq!(
+        s(10).checkpoint_episodes(2000),
+        (0..10).map(|i| 1000 + 100 * i).collect::<Vec<_>>()
+    );
+    assert_eq!(s(0).checkpoint_episodes(2000), Vec::<usize>::new());
+    assert_eq!(
+        s(10).checkpoint_episodes(30),
+        vec![15, 16, 18, 19, 21, 22, 24, 25, 27, 28]
+    );
+    assert_eq!(s(10).checkpoint_episodes(4), vec![2, 3]);
+    assert_eq!(s(3).checkpoint_episodes(1), Vec::<usize>::new());
+}
