@@ -154,22 +154,20 @@ fn finish_run(
 /// evaluation): the final mean fell in most roll-outs in 6 runs and the best point in 2 of
 /// those (and 5-43 % in the other 4), so neither alone is the run's result.
 fn choose_learned_policy(r: &mut RunResult, assess: impl Fn(&[f64]) -> Assessment) -> Assessment {
-    let mean = assess(&r.final_mean);
-    let best = assess(&r.best_theta);
-    if best.cost_mean < mean.cost_mean {
-        r.final_mean = r.best_theta.clone();
-        Assessment {
-            source: "best evaluated point".into(),
-            ..best
-        }
-    } else {
-        mean
-    }
+    select_learned_policy(r, final_candidates(r), &assess, &assess)
 }
 
-/// [`choose_learned_policy`] among more candidates, on roll-outs of their own
-/// ([`super::train_settings::Selection`]): `candidates` (a name and parameters each),
-/// judged by `select`, the cheapest (the first of equals) taken and judged by `report`.
+/// A run's final search mean and its best evaluated point, named.
+fn final_candidates(r: &RunResult) -> Vec<(String, Vec<f64>)> {
+    vec![
+        ("search mean".to_string(), r.final_mean.clone()),
+        ("best evaluated point".to_string(), r.best_theta.clone()),
+    ]
+}
+
+/// The learned policy among `candidates` (a name and parameters each): each judged by
+/// `select`, the cheapest (the first of equals) taken and judged by `report` (with
+/// [`super::train_settings::Selection`] checkpoints, on other roll-outs than `select`'s).
 fn select_learned_policy(
     r: &mut RunResult,
     candidates: Vec<(String, Vec<f64>)>,
@@ -254,13 +252,7 @@ pub fn run_one(
         let a = if checkpoints.at.is_empty() {
             choose_learned_policy(&mut result, report)
         } else {
-            let mut candidates = vec![
-                ("search mean".to_string(), result.final_mean.clone()),
-                (
-                    "best evaluated point".to_string(),
-                    result.best_theta.clone(),
-                ),
-            ];
+            let mut candidates = final_candidates(&result);
             candidates.extend(
                 checkpoints
                     .means
