@@ -11,7 +11,8 @@
 //! at σ = 20 and 20 roll-outs per evaluation, CMA-ES stalls at d ≈ 0.26 with policies
 //! about 6 % above the optimum.
 //!
-//! A run's learned policy is the final mean of its search distribution; the best
+//! A run's learned policy is the final mean of its search distribution (balance: the
+//! cheapest of its candidates over roll-outs of their own, [`Selection`]); the best
 //! evaluated point is reported too, but with noise its cost is an optimistic estimate.
 
 use super::checkpoint::{RunStore, Shard};
@@ -42,7 +43,8 @@ pub struct RunResult {
     /// The best cost.
     pub best_cost: f64,
     /// The run's learned policy (natural units): the search distribution's final mean
-    /// (balance: or the best evaluated point, whichever does better over fresh roll-outs).
+    /// (balance: the candidate [`Selection`] chooses: that mean, the best evaluated point or
+    /// a search mean of the run's second half).
     pub final_mean: Vec<f64>,
     /// Episodes until the best cost came within 1 % of the optimum.
     pub episodes_to_1pct: Option<usize>,
