@@ -28,6 +28,29 @@ fn noise_free_learning_reaches_the_optimum() {
 }
 
 #[test]
+fn a_surrogate_with_restarts_brings_every_noise_free_run_to_the_optimum_sooner() {
+    // experiments/fig4a_pmp_no_noise_surrogate.toml at its own seed (1): every run within
+    // 0.3 % of the optimum, at a median of at most 447 episodes to within 1 % (the plain
+    // search: 13 of 15, 580).
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig4a_pmp_no_noise_surrogate.toml");
+    let s = TrainSettings::from_config(&path, None).unwrap();
+    assert!(s.cma.surrogate && s.seed == 1);
+    let r = train::run(&s, false).unwrap();
+    let opt = r.optimum.unwrap();
+    let within = r.runs.iter().filter(|x| x.best_cost <= 1.003 * opt).count();
+    let episodes: Vec<f64> = r
+        .runs
+        .iter()
+        .map(|x| x.episodes_to_1pct.map_or(f64::INFINITY, |e| e as f64))
+        .collect();
+    let m = median(&episodes).unwrap();
+    eprintln!("{within} of 15 within 0.3 %; episodes to 1 % {episodes:?}, median {m}");
+    assert_eq!(within, 15);
+    assert!(m <= 447.0, "median {m} episodes to within 1 %");
+}
+
+#[test]
 fn noisy_learning_finds_table_1_and_a_near_optimal_policy() {
     let s = TrainSettings {
         noise: Some(20.0),

@@ -14,7 +14,9 @@
 //! closed loop is linear, so it is computed, not sampled); CMA-ES runs from a fixed seed.
 
 use super::MethodKind;
-use crate::planner::{self, AicoSettings, LinearFeedback, Phase, PlanError, ViaPointCost};
+use crate::planner::{
+    self, AicoSettings, LinearFeedback, Phase, PhaseBoundary, PlanError, ViaPointCost,
+};
 use crate::primitives::{ViaPointDmp, ViaPointPmp};
 use crate::rng;
 use crate::search::{CmaEs, CmaSettings, CurveRecorder, Optimizer, learn};
@@ -127,6 +129,7 @@ pub fn extrinsic_stage_cost(task: &ViaPointTask) -> ViaPointCost<2, 1> {
             },
         ],
         kappa: 0.0,
+        boundary: PhaseBoundary::Rounded,
     }
 }
 

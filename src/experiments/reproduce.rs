@@ -448,9 +448,10 @@ fn max_err(r: &[SettingResult]) -> f64 {
 }
 
 /// The configs of the via-point study, by kind.
-const VIA_POINT_TRAININGS: [&str; 7] = [
+const VIA_POINT_TRAININGS: [&str; 8] = [
     "fig4a_pmp_no_noise",
     "fig4a_pmp_no_noise_restarts",
+    "fig4a_pmp_no_noise_surrogate",
     "fig4a_dmp_cma_no_noise",
     "fig4a_dmp_pi2_no_noise",
     "fig4b_pmp_noise",
@@ -502,6 +503,7 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     // Figure 4: learning.
     let (p4a, p4as) = s.train("fig4a_pmp_no_noise")?;
     let (r4a, r4as) = s.train("fig4a_pmp_no_noise_restarts")?;
+    let (q4a, q4as) = s.train("fig4a_pmp_no_noise_surrogate")?;
     let (d4a, d4as) = s.train("fig4a_dmp_cma_no_noise")?;
     let (i4a, i4as) = s.train("fig4a_dmp_pi2_no_noise")?;
     let (p4b, p4bs) = s.train("fig4b_pmp_noise")?;
@@ -635,6 +637,18 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
                 r4a.runs.len(),
                 r4a.optimum.unwrap_or(f64::NAN),
                 r4as.episodes_to_1pct_median.unwrap_or(f64::NAN)
+            ),
+        ],
+        [
+            "Fig. 4A: PMP-CMA, no noise, with a surrogate and restarts (beyond the paper)".into(),
+            paper("via-point/fig4a/pmp-cma"),
+            format!(
+                "{} ({} of {} runs within 0.3 % of {:.2}; episodes to 1 %, median {})",
+                fin(&q4as),
+                within(&q4a),
+                q4a.runs.len(),
+                q4a.optimum.unwrap_or(f64::NAN),
+                q4as.episodes_to_1pct_median.unwrap_or(f64::NAN)
             ),
         ],
         [

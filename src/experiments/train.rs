@@ -24,7 +24,10 @@ use super::{MethodKind, Provenance, TaskKind};
 use crate::output::{OutDir, mean_std, median, num, plot};
 use crate::primitives::ViaPointPmp;
 use crate::rng::{self, purpose};
-use crate::search::{CmaEs, CurveRecorder, Evaluation, Observer, Optimizer, learn, learn_pi2};
+use crate::search::{
+    CmaEs, CurveRecorder, Evaluation, Observer, Optimizer, Surrogate, SurrogateSettings, learn,
+    learn_pi2,
+};
 use anyhow::{Result, bail};
 use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
@@ -213,13 +216,21 @@ pub fn run_one(
     let space = obj.space().clone();
     let n = space.search_dim();
     let bounds = (DVector::zeros(n), DVector::from_element(n, 1.0));
-    let mut es = CmaEs::new(
+    let es = CmaEs::new(
         space.to_unit(&obj.initial()),
         obj.exploration(),
         Some(bounds),
         &settings.cma,
         rng::stream(settings.seed, &[purpose::SEARCH, run as u64]),
     );
+    let (mut plain, mut lq);
+    let es: &mut dyn Optimizer = if settings.cma.surrogate {
+        lq = Surrogate::new(es, &SurrogateSettings::default());
+        &mut lq
+    } else {
+        plain = es;
+        &mut plain
+    };
     let mut rec = CurveRecorder::default();
     let mut bar = Progress(progress);
     let seed = settings.seed;
@@ -229,7 +240,7 @@ pub fn run_one(
         means: Vec::new(),
     };
     learn(
-        &mut es,
+        es,
         |_, generation, z| {
             let theta = space.from_unit(z);
             learning.episode(&theta, &|i| {

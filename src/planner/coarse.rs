@@ -110,6 +110,7 @@ mod tests {
                 control: Vector1::new(0.25),
             }],
             kappa: 0.4,
+            boundary: Default::default(),
         };
         let c = Coarsened {
             inner: cost.clone(),

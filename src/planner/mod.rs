@@ -17,7 +17,7 @@ pub use crate::dynamics::LinearFeedback;
 pub use aico::{AicoSettings, plan, plan_around};
 pub use coarse::{Coarsened, refine};
 pub use limits::{ControlLimited, StateLimited};
-pub use phase_cost::{Phase, ViaPointCost};
+pub use phase_cost::{Phase, PhaseBoundary, ViaPointCost};
 pub use sum::{CostSum, Shifted};
 pub use support::Supported;
 

@@ -14,7 +14,8 @@ use crate::dynamics::lwr::{LearnedRobot, LwrSettings, RobotLwr};
 use crate::dynamics::{Controller, Dynamics};
 use crate::planner::aico::Aico;
 use crate::planner::{
-    self, AicoSettings, ControlLimited, Phase, Plan, PlanError, StateLimited, ViaPointCost,
+    self, AicoSettings, ControlLimited, Phase, PhaseBoundary, Plan, PlanError, StateLimited,
+    ViaPointCost,
 };
 use crate::search::ParamSpace;
 use crate::tasks::balance::{BalanceTask, JOINTS, State, Torques};
@@ -226,7 +227,13 @@ impl BalancePmp {
                 control: vec4(r + 8),
             });
         }
-        ViaPointCost { phases, kappa }
+        // Rounded, not blended as on the via-point task: every balancing result so far
+        // was made with it (README, via-point findings: "The PMP's cost jumped in `d`").
+        ViaPointCost {
+            phases,
+            kappa,
+            boundary: PhaseBoundary::Rounded,
+        }
     }
 
     /// Parameters to controller: AICO with torque limits on the task's planning model.
@@ -1136,5 +1143,6 @@ pub fn extrinsic_stage_cost(task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4
             control: Torques::from_element(task.h_control),
         }],
         kappa,
+        boundary: PhaseBoundary::Rounded,
     }
 }

@@ -1,7 +1,7 @@
 //! The PMP of the via-point task: N = 2 phases, 8 parameters (paper section 4.1, Table A3).
 
 use crate::planner::{self, AicoSettings, Plan, PlanError};
-use crate::planner::{Phase, ViaPointCost};
+use crate::planner::{Phase, PhaseBoundary, ViaPointCost};
 use crate::search::ParamSpace;
 use crate::tasks::ViaPointTask;
 use nalgebra::{Vector1, Vector2};
@@ -75,7 +75,11 @@ impl ViaPointPmp {
         (self.theta[0] / task.dt).clamp(2.0, (task.horizon - 1) as f64)
     }
 
-    /// The intrinsic cost for `task`, with within-phase state weight `kappa`.
+    /// The intrinsic cost for `task`, with within-phase state weight `kappa`. The step
+    /// that a fractional `d^[1]` falls in is shared between the two phases
+    /// ([`PhaseBoundary::Blended`]), so that the cost is continuous in every parameter
+    /// (the specs are silent on fractional times; rounding makes the cost jump by about
+    /// 0.4 % near the optimum each time `d^[1]` crosses half a step).
     pub fn cost(&self, task: &ViaPointTask, kappa: f64) -> ViaPointCost<2, 1> {
         let p = |x: f64| 10f64.powf(x);
         let t = &self.theta;
@@ -95,6 +99,7 @@ impl ViaPointPmp {
                 },
             ],
             kappa,
+            boundary: PhaseBoundary::Blended,
         }
     }
 

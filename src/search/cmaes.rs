@@ -35,6 +35,10 @@ pub struct CmaSettings {
     /// `10 + ⌈30 n / λ⌉` generations (pycma's `tolstagnation` window; a noise-free run
     /// settled or creeping in a local optimum).
     pub stagnation: f64,
+    /// Evaluate each generation only where a linear-quadratic model of the cost cannot
+    /// yet rank it ([`crate::search::Surrogate`], lq-CMA-ES, Hansen 2019; for noise-free
+    /// costs). Default off.
+    pub surrogate: bool,
 }
 
 impl Default for CmaSettings {
@@ -45,6 +49,7 @@ impl Default for CmaSettings {
             population_growth: 1.0,
             tol_x: 1e-8,
             stagnation: 1e-3,
+            surrogate: false,
         }
     }
 }

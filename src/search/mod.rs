@@ -4,9 +4,11 @@
 
 pub mod cmaes;
 pub mod pi2;
+pub mod surrogate;
 
 pub use cmaes::{CmaEs, CmaSettings};
 pub use pi2::{Pi2Settings, StepObjective, learn_pi2};
+pub use surrogate::{Surrogate, SurrogateSettings};
 
 use nalgebra::DVector;
 
