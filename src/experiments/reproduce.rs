@@ -515,7 +515,12 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
             1,
             &[curve_panel(
                 "Figure 4A: no noise",
-                &[("PMP-CMA", &p4a), ("DMP-CMA", &d4a), ("DMP-PI²", &i4a)],
+                &[
+                    ("PMP-CMA", &p4a),
+                    ("DMP-CMA", &d4a),
+                    ("DMP-PI²", &i4a),
+                    ("PMP, CMA-ES with surrogate and restarts", &q4a),
+                ],
                 p4a.optimum,
             )],
         )
