@@ -109,6 +109,7 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
                         p.aico.max_sweeps = n;
                     }
                     p.model_learning = s.model_learning.clone();
+                    p.warm_start = s.warm_start;
                     Learner {
                         objective: Box::new(Episodic::new(task, p, rollouts, exploration)),
                         steps: None,

@@ -119,6 +119,11 @@ pub struct TrainSettings {
     /// that hits it is used as it stands. The training's own assessment plans with it;
     /// `pmp evaluate` and `generalize` plan with the default.
     pub planner_sweeps: Option<usize>,
+    /// Balance PMP: start each plan of a learning run from the nearest of its 16 latest
+    /// plans within 0.12 in the unit box of the parameters, falling back to a cold plan
+    /// when that does not converge in 15 sweeps
+    /// ([`crate::primitives::BalancePmpPrimitive::warm_start`]); off by default.
+    pub warm_start: bool,
     /// Balance PMP: PMP-M, each run learns its own model of the robot by LWR and plans
     /// on it (paper section 3.3); `None`: the analytic model. `--model lwr` or a
     /// `[model_learning]` table.
@@ -154,6 +159,7 @@ impl Default for TrainSettings {
             kappa: 0.0,
             exploration: None,
             planner_sweeps: None,
+            warm_start: false,
             model_learning: None,
             selection: Selection::default(),
             cma: CmaSettings::default(),
@@ -281,6 +287,11 @@ impl TrainSettings {
                     "--replan-every plans on the analytic model; it does not go with --model lwr"
                 );
             }
+        }
+        if self.warm_start && self.model_learning.is_some() {
+            bail!(
+                "warm_start warm-starts plans on the analytic model; it does not go with --model lwr"
+            );
         }
         if let Some(n) = self.planner_sweeps
             && !(1..=10_000).contains(&n)
@@ -433,6 +444,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
             ),
             ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
             ("[selection]", s.selection != d.selection),
         ],
@@ -455,6 +467,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--phases", s.phases != 2),
             ("--replan-every", s.replan_every.is_some()),
             ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
         ],
     }

@@ -20,7 +20,7 @@ use crate::planner::{
 use crate::search::ParamSpace;
 use crate::tasks::balance::{BalanceTask, JOINTS, State, Torques};
 use crate::tasks::{Rollout, Task};
-use nalgebra::{SVector, Vector4};
+use nalgebra::{DVector, SVector, Vector4};
 use serde::{Deserialize, Serialize};
 
 /// The planner's first linearisation trajectory.
@@ -654,14 +654,42 @@ where
 }
 
 /// The sweeps a warm start may take before the plan starts cold instead: a warm start
-/// that has not converged is dropped (far from the last plan it ends in a costlier local
-/// optimum). Off by default; README, "Speed", has the measurements.
+/// that has not converged is dropped (far from the plan it starts from, it ends in a
+/// costlier local optimum). Off by default; README, "Speed", has the measurements.
 pub const WARM_SWEEPS: usize = 15;
 
-/// The last plan of a learning run: the warm start of the next episode's.
-struct WarmStart {
-    mean: Vec<State>,
-    controls: Vec<Torques>,
+/// How many of a learning run's recent plans are kept as warm starts.
+pub const WARM_LIBRARY: usize = 16;
+
+/// A plan starts warm only from a kept plan whose parameters lie within this Euclidean
+/// distance in the unit box of the free parameters (0.02 of every range moved, 33
+/// parameters: 0.115); farther, it starts cold at once.
+pub const WARM_DISTANCE: f64 = 0.12;
+
+/// A learning run's recent plans, by their parameters in the unit box: the warm starts
+/// of its next episodes (the nearest one within [`WARM_DISTANCE`]).
+#[derive(Default)]
+struct WarmStarts {
+    plans: std::collections::VecDeque<(DVector<f64>, Vec<State>, Vec<Torques>)>,
+}
+
+impl WarmStarts {
+    fn nearest(&self, z: &DVector<f64>) -> Option<(&[State], &[Torques])> {
+        self.plans
+            .iter()
+            .map(|(y, m, c)| ((y - z).norm(), m, c))
+            .filter(|(d, _, _)| *d <= WARM_DISTANCE)
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .map(|(_, m, c)| (m.as_slice(), c.as_slice()))
+    }
+
+    fn keep(&mut self, z: DVector<f64>, plan: &Plan<8, 4>) {
+        if self.plans.len() == WARM_LIBRARY {
+            self.plans.pop_back();
+        }
+        self.plans
+            .push_front((z, plan.mean.clone(), plan.controls.clone()));
+    }
 }
 
 /// The balancing PMP as a primitive: AICO with the torque limits on the task's planning model, within-phase state weight `kappa`, and,
@@ -679,7 +707,8 @@ pub struct BalancePmpPrimitive {
     pub phases: usize,
     /// Fix the via-points' velocities at 0.
     pub fixed_via_velocities: bool,
-    /// In a learning run, start each plan from the run's previous plan (off by default:
+    /// In a learning run, start each plan from the nearest of the run's recent plans
+    /// ([`WARM_DISTANCE`], [`WARM_LIBRARY`]; off by default:
     /// see [`WARM_SWEEPS`]).
     pub warm_start: bool,
     /// Re-plan from the measured state every this many steps ([`Replanning`]; `None`:
@@ -808,13 +837,14 @@ impl BalancePmpPrimitive {
         }
     }
 
-    /// The plan behind a controller (no covariances), from `warm` if given; a warm start
-    /// that fails falls back to the cold one.
+    /// The plan behind a controller (no covariances), from `warm` (a mean and its
+    /// controls) if given; a warm start that does not converge falls back to the cold
+    /// one.
     fn controller_plan(
         &self,
         theta: &[f64],
         task: &BalanceTask,
-        warm: Option<&WarmStart>,
+        warm: Option<(&[State], &[Torques])>,
     ) -> Result<Plan<8, 4>, PlanError> {
         if let Some(model) = &self.model {
             return self.plan_on_learned(theta, task, model);
@@ -826,23 +856,18 @@ impl BalancePmpPrimitive {
             covariance: false,
             ..self.aico.clone()
         };
-        if let Some(w) = warm {
+        if let Some((mean, controls)) = warm {
             let cost = pmp.cost(task, self.kappa);
             let quick = AicoSettings {
                 max_sweeps: WARM_SWEEPS,
                 ..settings.clone()
             };
-            let warm_plan = plan_constrained(
-                task,
-                cost,
-                self.torque_limits,
-                &quick,
-                &w.mean,
-                &w.controls,
-                true,
-            );
-            if warm_plan.as_ref().is_ok_and(|p| p.converged) {
-                return warm_plan;
+            let warm_plan =
+                plan_constrained(task, cost, self.torque_limits, &quick, mean, controls, true);
+            if let Ok(p) = warm_plan
+                && p.converged
+            {
+                return Ok(p);
             }
         }
         pmp.plan(task, self.kappa, self.torque_limits, &settings)
@@ -970,12 +995,16 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         if !self.warm_start {
             return self.controller(theta, task);
         }
-        let warm = memory.as_ref().and_then(|m| m.downcast_ref::<WarmStart>());
-        let plan = self.controller_plan(theta, task, warm)?;
-        *memory = Some(Box::new(WarmStart {
-            mean: plan.mean.clone(),
-            controls: plan.controls.clone(),
-        }));
+        if memory.is_none() {
+            *memory = Some(Box::new(WarmStarts::default()));
+        }
+        let starts = memory
+            .as_mut()
+            .and_then(|m| m.downcast_mut::<WarmStarts>())
+            .expect("a warm-started run's memory");
+        let z = self.space(task).to_unit(theta);
+        let plan = self.controller_plan(theta, task, starts.nearest(&z))?;
+        starts.keep(z, &plan);
         Ok(self.replanned(theta, task, plan))
     }
 
@@ -1144,5 +1173,48 @@ pub fn extrinsic_stage_cost(task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4
         }],
         kappa,
         boundary: PhaseBoundary::Rounded,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan_marked(v: f64) -> Plan<8, 4> {
+        let task = BalanceTask::default();
+        let mut p = BalancePmp::upright_example(&task)
+            .plan(
+                &task,
+                0.1,
+                TorqueLimits::Hard,
+                &BalancePmpPrimitive::planner_settings(),
+            )
+            .unwrap();
+        p.controls[0][0] = v;
+        p
+    }
+
+    #[test]
+    fn a_warm_start_is_the_nearest_kept_plan_within_the_distance_and_the_library_keeps_the_newest()
+    {
+        let mut starts = WarmStarts::default();
+        let at = |x: f64| DVector::from_element(4, x);
+        let (a, b) = (plan_marked(1.0), plan_marked(2.0));
+        starts.keep(at(0.0), &a);
+        starts.keep(at(0.05), &b);
+        // 0.02 from b (distance 0.04), 0.07 from a (0.14, beyond the gate).
+        let (_, c) = starts.nearest(&at(0.07)).unwrap();
+        assert_eq!(c[0][0], 2.0);
+        let (_, c) = starts.nearest(&at(-0.01)).unwrap();
+        assert_eq!(c[0][0], 1.0);
+        assert!(starts.nearest(&at(0.2)).is_none());
+        for i in 0..WARM_LIBRARY {
+            starts.keep(at(1.0 + i as f64), &b);
+        }
+        assert_eq!(starts.plans.len(), WARM_LIBRARY);
+        assert!(
+            starts.nearest(&at(0.0)).is_none(),
+            "the oldest plans are gone"
+        );
     }
 }
