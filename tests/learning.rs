@@ -27,16 +27,10 @@ fn noise_free_learning_reaches_the_optimum() {
     assert!(finals.iter().all(|&c| c < 1.05 * opt && c >= opt - 1e-6));
 }
 
-#[test]
-fn a_surrogate_with_restarts_brings_every_noise_free_run_to_the_optimum_sooner() {
-    // experiments/fig4a_pmp_no_noise_surrogate.toml at its own seed (1): every run within
-    // 0.3 % of the optimum, at a median of at most 447 episodes to within 1 % (the plain
-    // search: 13 of 15, 580).
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("experiments/fig4a_pmp_no_noise_surrogate.toml");
-    let s = TrainSettings::from_config(&path, None).unwrap();
-    assert!(s.cma.surrogate && s.seed == 1);
-    let r = train::run(&s, false).unwrap();
+/// Over the runs of `s`: how many end within 0.3 % of the optimum, and the median of the
+/// episodes to within 1 % (a run that never gets there counts as never).
+fn within_and_median(s: &TrainSettings) -> (usize, f64) {
+    let r = train::run(s, false).unwrap();
     let opt = r.optimum.unwrap();
     let within = r.runs.iter().filter(|x| x.best_cost <= 1.003 * opt).count();
     let episodes: Vec<f64> = r
@@ -44,10 +38,48 @@ fn a_surrogate_with_restarts_brings_every_noise_free_run_to_the_optimum_sooner()
         .iter()
         .map(|x| x.episodes_to_1pct.map_or(f64::INFINITY, |e| e as f64))
         .collect();
-    let m = median(&episodes).unwrap();
-    eprintln!("{within} of 15 within 0.3 %; episodes to 1 % {episodes:?}, median {m}");
+    (within, median(&episodes).unwrap())
+}
+
+#[test]
+fn a_surrogate_with_restarts_brings_noise_free_runs_to_the_optimum_sooner() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("experiments/fig4a_pmp_no_noise_surrogate.toml");
+    let lq = TrainSettings::from_config(&path, None).unwrap();
+    assert!(lq.cma.surrogate && lq.seed == 1);
+    let plain = TrainSettings {
+        noise: Some(0.0),
+        runs: 15,
+        episodes: 2000,
+        ..TrainSettings::default()
+    };
+    // The config's own figure (seed 1): every run within 0.3 %, at a median of at most
+    // 447 episodes to within 1 % (issue 9's goal).
+    let (within, m) = within_and_median(&lq);
+    eprintln!("seed 1: {within} of 15 within 0.3 %, median {m} episodes to 1 %");
     assert_eq!(within, 15);
-    assert!(m <= 447.0, "median {m} episodes to within 1 %");
+    assert!(m <= 447.0, "median {m}");
+    // Over seeds 1-10 (a median of 15 runs varies by about 100 episodes from seed to
+    // seed): nearly every run at the optimum, and the medians a tenth below plain CMA-ES's.
+    let (mut all_within, mut lq_sum, mut plain_sum) = (0, 0.0, 0.0);
+    for seed in 1..=10 {
+        let (w, m) = within_and_median(&TrainSettings { seed, ..lq.clone() });
+        let (_, p) = within_and_median(&TrainSettings {
+            seed,
+            ..plain.clone()
+        });
+        eprintln!("seed {seed}: {w} of 15 within 0.3 %, median {m} (plain {p})");
+        all_within += w;
+        lq_sum += m;
+        plain_sum += p;
+    }
+    assert!(all_within >= 140, "{all_within} of 150 within 0.3 %");
+    assert!(
+        lq_sum <= 0.9 * plain_sum,
+        "mean medians {} against {}",
+        lq_sum / 10.0,
+        plain_sum / 10.0
+    );
 }
 
 #[test]

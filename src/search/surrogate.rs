@@ -194,10 +194,25 @@ impl<O: Optimizer> Surrogate<O> {
             }
             y[r] = w * self.archive[i].1;
         }
-        // Least squares by the pseudo-inverse (the fit may be underdetermined).
-        let svd = a.svd(true, true);
-        let eps = 1e-12 * svd.singular_values.max();
-        self.coef = svd.solve(&y, eps).unwrap_or_else(|_| DVector::zeros(m));
+        // Least squares of the column-scaled features (each column of unit norm) with a
+        // ridge of 1e-10, which also settles an underdetermined fit: the normal
+        // equations, solved by Cholesky.
+        let scale = DVector::from_fn(m, |c, _| {
+            let norm = a.column(c).norm();
+            if norm > 0.0 { 1.0 / norm } else { 1.0 }
+        });
+        for (c, k) in scale.iter().enumerate() {
+            a.column_mut(c).scale_mut(*k);
+        }
+        let mut gram = a.tr_mul(&a);
+        for c in 0..m {
+            gram[(c, c)] += 1e-10;
+        }
+        let rhs = a.tr_mul(&y);
+        self.coef = match gram.cholesky() {
+            Some(ch) => ch.solve(&rhs).component_mul(&scale),
+            None => DVector::zeros(m),
+        };
     }
 
     /// Kendall's τ between the model and the true costs of the `k` most recent points.
