@@ -214,6 +214,23 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
         &["train", "--config", bad_config.to_str().unwrap()],
         "episods",
     );
+    // Settings of one search or one task given to another are refused, not ignored.
+    let cma_for_pi2 = dir.join("cma_pi2.toml");
+    std::fs::write(
+        &cma_for_pi2,
+        "method = \"dmp\"\nalgorithm = \"pi2\"\n[cma]\nsurrogate = true\n",
+    )
+    .unwrap();
+    refuses(
+        &["train", "--config", cma_for_pi2.to_str().unwrap()],
+        "[cma]",
+    );
+    let warm_via_point = dir.join("warm.toml");
+    std::fs::write(&warm_via_point, "task = \"via-point\"\nwarm_start = true\n").unwrap();
+    refuses(
+        &["train", "--config", warm_via_point.to_str().unwrap()],
+        "warm_start",
+    );
     refuses(
         &["evaluate", "--policy", "/no/such/policy.json"],
         "/no/such/policy.json",

@@ -345,6 +345,9 @@ impl TrainSettings {
             );
         }
         limits::count("selection checkpoints", self.selection.checkpoints, 0, 100)?;
+        if self.algorithm == Algorithm::Pi2 && self.cma != crate::search::CmaSettings::default() {
+            bail!("a PI² training does not use CMA-ES's [cma] settings (PI²'s are [pi2])");
+        }
         if self.algorithm == Algorithm::Pi2 && self.selection.checkpoints > 0 {
             bail!("[selection] checkpoints are CMA-ES search means; PI² runs have none");
         }
