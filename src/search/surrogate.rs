@@ -14,7 +14,8 @@
 //! archive grows (each once the best 3/4 of the archive hold 1.1 times its coefficients);
 //! it is fitted by least squares to the best 3/4 of the archive, weighted linearly from
 //! 20 (best) to 1, and the archive keeps the `2 (n (n + 3) / 2 + 1)` most recent points
-//! (Hansen's settings). A change of the inner population size (a restart) empties it.
+//! (Hansen's settings). A change of the inner population size (an IPOP restart) empties
+//! it; after a restart with the same population the rounds it then needs refresh it.
 //!
 //! Meant for noise-free costs: with noise the rounds of one generation see different
 //! noise (each `ask` is a generation of the executor).
