@@ -1,14 +1,15 @@
 //! Speed of the engine's hot paths (`make bench`): the median of repeated timings.
 //!
 //! - one via-point PMP episode: plan (AICO) plus one noisy roll-out;
-//! - one CMA-ES generation's own overhead (ask + tell, no objective), n = 8 and n = 48.
+//! - one CMA-ES generation's own overhead (ask + tell, no objective), n = 8 and n = 48;
+//! - a whole lq-CMA-ES run (the surrogate's overhead) on an ellipsoid, n = 8 and 12.
 
 use nalgebra::DVector;
 use pmp::planner::AicoSettings;
 use pmp::primitives::ViaPointPmp;
 use pmp::primitives::balance_pmp::TorqueLimits;
 use pmp::rng;
-use pmp::search::{CmaEs, CmaSettings, Optimizer};
+use pmp::search::{CmaEs, CmaSettings, Optimizer, Surrogate, SurrogateSettings};
 use pmp::tasks::{Task, ViaPointTask};
 use std::hint::black_box;
 use std::time::Instant;
@@ -268,5 +269,38 @@ fn main() {
                 es.tell(&costs);
             },
         );
+    }
+    // The surrogate's own overhead: a whole lq-CMA-ES run on an ellipsoid (the objective
+    // costs nothing), with the evaluations it took.
+    for n in [8usize, 12] {
+        let ellipsoid = |x: &DVector<f64>| -> f64 {
+            (0..n)
+                .map(|i| 1e3f64.powf(i as f64 / (n - 1) as f64) * (x[i] - 0.3).powi(2))
+                .sum()
+        };
+        let mut evaluations = 0;
+        median_time(
+            &format!("lq-CMA-ES (surrogate), {n}-D ellipsoid to 1e-8, whole run"),
+            5,
+            || {
+                let es = CmaEs::new(
+                    DVector::from_element(n, 0.8),
+                    0.2,
+                    None,
+                    &CmaSettings::default(),
+                    rng::stream(1, &[]),
+                );
+                let mut s = Surrogate::new(es, &SurrogateSettings::default());
+                let mut best = f64::INFINITY;
+                evaluations = 0;
+                while best > 1e-8 && evaluations < 20_000 {
+                    let costs: Vec<f64> = s.ask().iter().map(ellipsoid).collect();
+                    evaluations += costs.len();
+                    best = costs.iter().copied().fold(best, f64::min);
+                    s.tell(&costs);
+                }
+            },
+        );
+        println!("  ({evaluations} evaluations)");
     }
 }
