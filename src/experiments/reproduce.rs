@@ -605,6 +605,17 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     };
     let (d1, d1s) = stats(&p4b, 0);
     let (g1, g1s) = stats(&p4b, 1);
+    // A no-noise PMP training beyond the paper: its cost, runs at the optimum and speed.
+    let with_speed = |r: &TrainResult, rs: &TrainSummary| {
+        format!(
+            "{} ({} of {} runs within 0.3 % of {:.2}; episodes to 1 %, median {})",
+            fin(rs),
+            within(r),
+            r.runs.len(),
+            r.optimum.unwrap_or(f64::NAN),
+            rs.episodes_to_1pct_median.unwrap_or(f64::NAN)
+        )
+    };
     let rows: Vec<[String; 3]> = vec![
         [
             "Fig. 3: optimal PMP, 1000 roll-outs".into(),
@@ -635,26 +646,12 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
         [
             "Fig. 4A: PMP-CMA, no noise, with IPOP restarts (beyond the paper)".into(),
             paper("via-point/fig4a/pmp-cma"),
-            format!(
-                "{} ({} of {} runs within 0.3 % of {:.2}; episodes to 1 %, median {})",
-                fin(&r4as),
-                within(&r4a),
-                r4a.runs.len(),
-                r4a.optimum.unwrap_or(f64::NAN),
-                r4as.episodes_to_1pct_median.unwrap_or(f64::NAN)
-            ),
+            with_speed(&r4a, &r4as),
         ],
         [
             "Fig. 4A: PMP-CMA, no noise, with a surrogate and restarts (beyond the paper)".into(),
             paper("via-point/fig4a/pmp-cma"),
-            format!(
-                "{} ({} of {} runs within 0.3 % of {:.2}; episodes to 1 %, median {})",
-                fin(&q4as),
-                within(&q4a),
-                q4a.runs.len(),
-                q4a.optimum.unwrap_or(f64::NAN),
-                q4as.episodes_to_1pct_median.unwrap_or(f64::NAN)
-            ),
+            with_speed(&q4a, &q4as),
         ],
         [
             "Fig. 4A: DMP-CMA, no noise".into(),
