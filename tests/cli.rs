@@ -186,6 +186,13 @@ fn refuses(args: &[&str], needle: &str) {
     assert!(left.is_empty(), "{args:?} left {left:?}");
 }
 
+/// [`refuses`] for a training config of the given text, written into `dir` as `name`.
+fn refuses_config(dir: &std::path::Path, name: &str, text: &str, needle: &str) {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    refuses(&["train", "--config", path.to_str().unwrap()], needle);
+}
+
 #[test]
 fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     let dir = scratch("inputs");
@@ -215,20 +222,16 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
         "episods",
     );
     // Settings of one search or one task given to another are refused, not ignored.
-    let cma_for_pi2 = dir.join("cma_pi2.toml");
-    std::fs::write(
-        &cma_for_pi2,
+    refuses_config(
+        &dir,
+        "cma_pi2.toml",
         "method = \"dmp\"\nalgorithm = \"pi2\"\n[cma]\nsurrogate = true\n",
-    )
-    .unwrap();
-    refuses(
-        &["train", "--config", cma_for_pi2.to_str().unwrap()],
         "[cma]",
     );
-    let warm_via_point = dir.join("warm.toml");
-    std::fs::write(&warm_via_point, "task = \"via-point\"\nwarm_start = true\n").unwrap();
-    refuses(
-        &["train", "--config", warm_via_point.to_str().unwrap()],
+    refuses_config(
+        &dir,
+        "warm.toml",
+        "task = \"via-point\"\nwarm_start = true\n",
         "warm_start",
     );
     refuses(
@@ -274,25 +277,14 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     refuses(&["evaluate", "--policy", "/dev/zero"], "/dev/zero");
     refuses(&["train", "--config", "/dev/zero"], "/dev/zero");
     refuses(&["simulate", "--controls", "/dev/zero"], "/dev/zero");
-    let stiff = dir.join("stiff.toml");
-    std::fs::write(
-        &stiff,
+    refuses_config(
+        &dir,
+        "stiff.toml",
         "task = \"balance\"\njoint_limit_stiffness = -1e300\n",
-    )
-    .unwrap();
-    refuses(
-        &["train", "--config", stiff.to_str().unwrap()],
         "joint_limit_stiffness must be",
     );
-    let noisy = dir.join("noisy.toml");
-    std::fs::write(&noisy, "noise = -5.0\n").unwrap();
-    refuses(
-        &["train", "--config", noisy.to_str().unwrap()],
-        "`noise` in",
-    );
-    let empty_out = dir.join("empty_out.toml");
-    std::fs::write(&empty_out, "out = \"\"\n").unwrap();
-    refuses(&["train", "--config", empty_out.to_str().unwrap()], "`out`");
+    refuses_config(&dir, "noisy.toml", "noise = -5.0\n", "`noise` in");
+    refuses_config(&dir, "empty_out.toml", "out = \"\"\n", "`out`");
     // The balance task's own settings on the via-point task, a DMP asked to re-plan.
     refuses(&["evaluate", "--replan-every", "5"], "--replan-every");
     refuses(

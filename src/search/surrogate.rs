@@ -88,8 +88,6 @@ pub struct Surrogate<O: Optimizer> {
     round: Vec<usize>,
     asked: Vec<DVector<f64>>,
     in_generation: bool,
-    /// Evaluations the model saved: points told with model values.
-    pub saved: usize,
 }
 
 impl<O: Optimizer> Surrogate<O> {
@@ -108,7 +106,6 @@ impl<O: Optimizer> Surrogate<O> {
             round: Vec::new(),
             asked: Vec::new(),
             in_generation: false,
-            saved: 0,
         }
     }
 
@@ -277,7 +274,6 @@ impl<O: Optimizer> Surrogate<O> {
                 .flatten()
                 .copied()
                 .fold(f64::INFINITY, f64::min);
-            self.saved += self.costs.iter().filter(|c| c.is_none()).count();
             pred.iter()
                 .zip(&self.costs)
                 .map(|(p, c)| match c {
