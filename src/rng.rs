@@ -23,6 +23,8 @@ pub mod purpose {
     /// Under [`EVAL_NOISE`], the roll-outs that choose a run's learned policy among its
     /// candidates (apart from the evaluation roll-outs it is then reported on).
     pub const SELECTION: u64 = 5;
+    /// The task noise of a PMP-M run's demonstration roll-outs.
+    pub const DEMONSTRATION: u64 = 6;
 }
 
 /// SplitMix64 finaliser: a bijective 64-bit mix.

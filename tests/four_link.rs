@@ -103,3 +103,38 @@ fn jacobians_match_numerical_differences() {
     eprintln!("discrete Jacobians: relative {ra:.1e} (A), {rb:.1e} (B)");
     assert!(ra < 1e-6 && rb < 1e-6);
 }
+
+/// A mixed model takes its next state from one model and its Jacobians from the other:
+/// planned with, it is exactly the model of `f` with the other's linearisation.
+#[test]
+fn a_mixed_model_steps_with_one_model_and_linearises_with_the_other() {
+    let robot = FourLink::default();
+    let fine = Rk4 {
+        plant: robot.clone(),
+        dt: 0.01,
+        substeps: 4,
+        jacobian: StepJacobian::Exact,
+    };
+    let coarse = Rk4 {
+        substeps: 1,
+        jacobian: StepJacobian::Frozen,
+        ..fine.clone()
+    };
+    let mixed = pmp::dynamics::Mixed {
+        step: &fine,
+        jacobians: &coarse,
+    };
+    let x = SVector::<f64, 8>::from([0.3, -0.2, 0.1, 0.05, 1.0, -2.0, 0.5, 0.2]);
+    let u = SVector::<f64, 4>::from([20.0, -40.0, 10.0, 5.0]);
+    let (lin, f, j) = (
+        mixed.linearise(&x, &u),
+        fine.linearise(&x, &u),
+        coarse.linearise(&x, &u),
+    );
+    assert_eq!(mixed.step(&x, &u), fine.step(&x, &u));
+    assert_eq!(lin.next, fine.step(&x, &u));
+    assert!((lin.next - f.next).amax() < 1e-12);
+    assert_eq!((lin.a_mat, lin.b_mat), (j.a_mat, j.b_mat));
+    assert_ne!(lin.a_mat, f.a_mat);
+    assert_eq!(mixed.dt(), 0.01);
+}

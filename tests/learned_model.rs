@@ -126,3 +126,32 @@ fn pmp_m_trains_reproducibly_and_saves_each_runs_model() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--model lwr"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Demonstrations start the buffer with whole recoveries: the teacher's roll-outs keep
+/// balance, so each adds T − 1 points before the first episode.
+#[test]
+fn demonstrations_start_the_buffer_with_whole_recoveries() {
+    let dir = std::env::temp_dir().join(format!("pmp-m-demo-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("demo.toml");
+    std::fs::write(
+        &config,
+        "task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\nrollouts_per_eval = 1\n\
+         [model_learning]\nbabbling_rollouts = 0\ndemonstrations = 3\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let o = pmp_bin(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let model = std::fs::read_to_string(out.join("models/run_00_model.csv")).unwrap();
+    let rows = model.lines().count() - 1;
+    // Three demonstrations of 499 steps, then one episode of one roll-out (which may fall).
+    assert!(rows > 3 * 499 && rows <= 4 * 499, "{rows}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

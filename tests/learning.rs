@@ -62,6 +62,7 @@ fn a_surrogate_with_restarts_brings_noise_free_runs_to_the_optimum_sooner() {
     // Over seeds 1-10 (a median of 15 runs varies by about 100 episodes from seed to
     // seed): nearly every run at the optimum, and the medians a tenth below plain CMA-ES's.
     let (mut all_within, mut lq_sum, mut plain_sum) = (0, 0.0, 0.0);
+    let mut goal_met = Vec::new();
     for seed in 1..=10 {
         let (w, m) = within_and_median(&TrainSettings { seed, ..lq.clone() });
         let (_, p) = within_and_median(&TrainSettings {
@@ -69,10 +70,15 @@ fn a_surrogate_with_restarts_brings_noise_free_runs_to_the_optimum_sooner() {
             ..plain.clone()
         });
         eprintln!("seed {seed}: {w} of 15 within 0.3 %, median {m} (plain {p})");
+        if w == 15 && m <= 447.0 {
+            goal_met.push(seed);
+        }
         all_within += w;
         lq_sum += m;
         plain_sum += p;
     }
+    // Issue 9's goal on two different seeds (measured: seeds 1, 4 and 10 of the ten).
+    assert!(goal_met.len() >= 2, "goal met on seeds {goal_met:?}");
     assert!(all_within >= 140, "{all_within} of 150 within 0.3 %");
     assert!(
         lq_sum <= 0.9 * plain_sum,

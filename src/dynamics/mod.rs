@@ -212,6 +212,38 @@ where
     }
 }
 
+/// A model that steps with one model and linearises with another: `f` from `step`, `A`
+/// and `B` from `jacobians` (a diagnostic of a learned model: which of its predictions or
+/// its Jacobians make a plan on it fail, README "PMP-M").
+#[derive(Clone, Copy, Debug)]
+pub struct Mixed<'a, S: ?Sized, J: ?Sized> {
+    /// The model of `f(x, u)`.
+    pub step: &'a S,
+    /// The model of `∂f/∂x` and `∂f/∂u`.
+    pub jacobians: &'a J,
+}
+
+impl<S, J, const NX: usize, const NU: usize> Dynamics<NX, NU> for Mixed<'_, S, J>
+where
+    S: Dynamics<NX, NU> + ?Sized,
+    J: Dynamics<NX, NU> + ?Sized,
+{
+    fn dt(&self) -> f64 {
+        self.step.dt()
+    }
+
+    fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        self.step.step(x, u)
+    }
+
+    fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU> {
+        Linearisation {
+            next: self.step.step(x, u),
+            ..self.jacobians.linearise(x, u)
+        }
+    }
+}
+
 /// Classic fourth-order Runge-Kutta with `substeps` sub-steps per control step, the
 /// control held over the step (zero-order hold).
 #[derive(Clone, Debug)]

@@ -68,6 +68,13 @@ pub struct AccuracyRow {
     pub neighbours: usize,
     /// RMS error of q̈ over the test transitions, relative to the RMS of the true q̈.
     pub accel_rel_rmse: f64,
+    /// [`AccuracyRow::accel_rel_rmse`] over the first second after the push only (the
+    /// recovery; the rest of a roll-out is spent near rest, where the data are dense).
+    #[serde(default)]
+    pub accel_rel_rmse_recovery: f64,
+    /// [`AccuracyRow::d_state_rel_err`] over the first second after the push only.
+    #[serde(default)]
+    pub d_state_rel_err_recovery: f64,
     /// Median over test transitions of `‖∂q̈/∂x − true‖_F / ‖true‖_F`.
     pub d_state_rel_err: f64,
     /// The same for `∂q̈/∂u`.
@@ -89,16 +96,19 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
     let dt = task.dt;
     let (mut err2, mut truth2, mut widened, mut n) = (0.0, 0.0, 0, 0usize);
     let (mut ds, mut du) = (Vec::new(), Vec::new());
+    let recovery = (1.0 / dt).round() as usize;
+    let (mut err2_r, mut truth2_r, mut ds_r) = (0.0, 0.0, Vec::new());
     let mut scratch = Vec::new();
     let mut elapsed = 0.0;
     for r in test {
-        for (x, u) in r.states.iter().zip(&r.controls) {
+        for (k, (x, u)) in r.states.iter().zip(&r.controls).enumerate() {
             let started = std::time::Instant::now();
             let fit = model.lwr.fit_with(x, u, &mut scratch);
             elapsed += started.elapsed().as_secs_f64();
             let lin = plant.linearise(x, u);
             let a_true = (lin.next.fixed_rows::<4>(4) - x.fixed_rows::<4>(4)) / dt;
-            err2 += (fit.accel - a_true).norm_squared();
+            let e2 = (fit.accel - a_true).norm_squared();
+            err2 += e2;
             truth2 += a_true.norm_squared();
             let mut ax = lin.a_mat.fixed_rows::<4>(4).into_owned();
             for j in 0..4 {
@@ -106,7 +116,13 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
             }
             let ax = ax / dt;
             let au = lin.b_mat.fixed_rows::<4>(4) / dt;
-            ds.push((fit.d_state - ax).norm() / ax.norm());
+            let d_state_err = (fit.d_state - ax).norm() / ax.norm();
+            ds.push(d_state_err);
+            if k < recovery {
+                err2_r += e2;
+                truth2_r += a_true.norm_squared();
+                ds_r.push(d_state_err);
+            }
             du.push((fit.d_control - au).norm() / au.norm());
             widened += usize::from(fit.widening > 1.0);
             n += 1;
@@ -122,6 +138,8 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
         search: s.search,
         neighbours: s.neighbours,
         accel_rel_rmse: (err2 / truth2).sqrt(),
+        accel_rel_rmse_recovery: (err2_r / truth2_r).sqrt(),
+        d_state_rel_err_recovery: median(&mut ds_r),
         d_state_rel_err: median(&mut ds),
         d_control_rel_err: median(&mut du),
         widened_fraction: widened as f64 / n.max(1) as f64,
@@ -149,47 +167,128 @@ pub struct PlanComparison {
     /// On a learned model: the lowest log data density `L` along the planned mean.
     #[serde(default)]
     pub lowest_log_support: Option<f64>,
+    /// Why the planner failed on this model, if it did (then nothing was rolled out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub failed: Option<String>,
 }
 
-/// The upright PMP planned on `model` (or the analytic one with `None`), with `support =
-/// (λ, L_0)` paying for leaving the model's data ([`crate::planner::Supported`]), and
-/// judged over `rollouts` evaluation roll-outs of seed `seed` on the true robot.
+/// The model a plan of the model check is made on.
+#[derive(Clone, Copy)]
+pub enum PlanModel<'a> {
+    /// The analytic robot.
+    Analytic,
+    /// The learned model.
+    Learned(&'a LearnedRobot),
+    /// The analytic robot's steps with the learned model's Jacobians (a diagnostic).
+    LearnedJacobians(&'a LearnedRobot),
+    /// The learned model's steps with the analytic robot's Jacobians (a diagnostic).
+    LearnedSteps(&'a LearnedRobot),
+}
+
+/// Where a plan of the model check starts.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum PlanStart {
+    /// The held start, as every plan of the task does.
+    Held,
+    /// The analytic model's plan (its mean and controls).
+    AnalyticPlan,
+}
+
+/// The upright PMP planned on `model` from `start`, on a learned one with `support = (λ,
+/// L_0)` paying for leaving the model's data ([`crate::planner::Supported`]), and judged
+/// over `rollouts` evaluation roll-outs of seed `seed` on the true robot.
 pub fn compare_plan(
     task: &BalanceTask,
-    model: Option<&LearnedRobot>,
+    model: PlanModel,
+    start: PlanStart,
     support: Option<(f64, f64)>,
     rollouts: usize,
     seed: u64,
 ) -> Result<PlanComparison> {
+    use crate::dynamics::{Dynamics, Mixed};
+    use crate::primitives::balance_pmp::plan_constrained_on;
     let pmp = BalancePmp::upright_example(task);
     let prim = BalancePmpPrimitive::new(0.1);
+    let analytic = task.planning_model();
+    let n = |m: &LearnedRobot| m.lwr.len();
+    let (learned, label) = match model {
+        PlanModel::Analytic => (None, "analytic".to_string()),
+        PlanModel::Learned(m) => (Some(m), format!("LWR, {} points", n(m))),
+        PlanModel::LearnedJacobians(m) => (
+            Some(m),
+            format!("analytic steps, Jacobians of LWR with {} points", n(m)),
+        ),
+        PlanModel::LearnedSteps(m) => (
+            Some(m),
+            format!("steps of LWR with {} points, analytic Jacobians", n(m)),
+        ),
+    };
+    let (init, controls) = match start {
+        PlanStart::Held => crate::primitives::held_start(task),
+        PlanStart::AnalyticPlan => {
+            let a = pmp.plan(task, 0.1, TorqueLimits::Hard, &prim.aico)?;
+            (a.mean, a.controls)
+        }
+    };
+    let (steps_of, jacobians_of): (&dyn Dynamics<8, 4>, &dyn Dynamics<8, 4>) = match model {
+        PlanModel::Analytic => (&analytic, &analytic),
+        PlanModel::Learned(m) => (m, m),
+        PlanModel::LearnedJacobians(m) => (&analytic, m),
+        PlanModel::LearnedSteps(m) => (m, &analytic),
+    };
+    let on = Mixed {
+        step: steps_of,
+        jacobians: jacobians_of,
+    };
+    let (limits, aico) = (TorqueLimits::Hard, &prim.aico);
     let plan = match (model, support) {
-        (Some(m), Some((weight, log_min))) => {
-            let (init, controls) = crate::primitives::held_start(task);
+        (PlanModel::Analytic, _) if start == PlanStart::Held => pmp.plan(task, 0.1, limits, aico),
+        (PlanModel::Learned(m), Some((weight, log_min))) => {
             let cost = crate::planner::Supported {
                 inner: pmp.cost(task, 0.1),
                 support: m,
                 weight,
                 log_min,
             };
-            crate::primitives::balance_pmp::plan_constrained_on(
-                m,
-                task,
-                cost,
-                TorqueLimits::Hard,
-                &prim.aico,
-                &init,
-                &controls,
-                false,
-            )
+            plan_constrained_on(&on, task, cost, limits, aico, &init, &controls, false)
         }
-        (Some(m), None) => pmp.plan_on(m, task, 0.1, TorqueLimits::Hard, &prim.aico),
-        (None, _) => pmp.plan(task, 0.1, TorqueLimits::Hard, &prim.aico),
-    }?;
+        _ => {
+            let cost = pmp.cost(task, 0.1);
+            plan_constrained_on(&on, task, cost, limits, aico, &init, &controls, false)
+        }
+    };
+    let label = match start {
+        PlanStart::Held => label,
+        PlanStart::AnalyticPlan => format!("{label}, started from the analytic plan"),
+    };
+    let label = match support {
+        Some((w, l)) if learned.is_some() => {
+            format!("{label}, paying {w} (L0 - L)^2 below L0 = {l} to stay in its data")
+        }
+        _ => label,
+    };
+    // The analytic plan must succeed; on a learned model a failure is a finding.
+    let plan = match (plan, learned) {
+        (Ok(plan), _) => plan,
+        (Err(e), None) => return Err(e.into()),
+        (Err(e), Some(_)) => {
+            return Ok(PlanComparison {
+                model: label,
+                plan_cost: f64::NAN,
+                sweeps: 0,
+                converged: false,
+                cost_mean: f64::NAN,
+                falls: 0,
+                rollouts: 0,
+                lowest_log_support: None,
+                failed: Some(e.to_string()),
+            });
+        }
+    };
     let runs = super::rollouts::rollouts(task, &plan.controller, rollouts, seed, &[]);
     let summary = super::rollouts::CostSummary::of(&runs);
     // The plan's lowest data density along its mean (how far it left the data).
-    let lowest = model.map(|m| {
+    let lowest = learned.map(|m| {
         use crate::dynamics::DataSupport;
         plan.mean
             .iter()
@@ -197,14 +296,7 @@ pub fn compare_plan(
             .fold(f64::INFINITY, f64::min)
     });
     Ok(PlanComparison {
-        model: match (model, support) {
-            (None, _) => "analytic".into(),
-            (Some(m), None) => format!("LWR, {} points", m.lwr.len()),
-            (Some(m), Some((w, l))) => format!(
-                "LWR, {} points, paying {w} (L0 - L)^2 below L0 = {l} to stay in its data",
-                m.lwr.len()
-            ),
-        },
+        model: label,
         plan_cost: plan.cost,
         sweeps: plan.sweeps,
         converged: plan.converged,
@@ -212,6 +304,7 @@ pub fn compare_plan(
         falls: summary.fallen,
         rollouts,
         lowest_log_support: lowest,
+        failed: None,
     })
 }
 
@@ -308,18 +401,33 @@ pub fn check(task: &BalanceTask, s: &ModelCheckSettings) -> Result<ModelCheck> {
     }
     let densest = *s.points.iter().max().expect("non-empty");
     let model = model_from(&train, TorqueSignal::Measured, densest, &s.lwr, task.dt)?;
-    let mut plans = vec![
-        compare_plan(task, None, None, s.plan_rollouts, s.seed)?,
-        compare_plan(task, Some(&model), None, s.plan_rollouts, s.seed)?,
-    ];
-    if let Some(support) = s.support {
+    // On the analytic model, on the learned one, and, to tell which half of the learned
+    // model makes its plans fail, on its Jacobians with the analytic steps and on its
+    // steps with the analytic Jacobians, from the held start and from the analytic plan.
+    let (held, warm) = (PlanStart::Held, PlanStart::AnalyticPlan);
+    let mut plans = Vec::new();
+    for (on, start) in [
+        (PlanModel::Analytic, held),
+        (PlanModel::Learned(&model), held),
+        (PlanModel::Learned(&model), warm),
+        (PlanModel::LearnedJacobians(&model), held),
+        (PlanModel::LearnedJacobians(&model), warm),
+        (PlanModel::LearnedSteps(&model), held),
+        (PlanModel::LearnedSteps(&model), warm),
+    ] {
         plans.push(compare_plan(
             task,
-            Some(&model),
-            Some(support),
+            on,
+            start,
+            None,
             s.plan_rollouts,
             s.seed,
         )?);
+    }
+    if let Some(support) = s.support {
+        let on = PlanModel::Learned(&model);
+        let rows = s.plan_rollouts;
+        plans.push(compare_plan(task, on, held, Some(support), rows, s.seed)?);
     }
     Ok(ModelCheck {
         accuracy: rows,
@@ -344,6 +452,8 @@ pub fn write_check(
             "search",
             "neighbours",
             "accel_rel_rmse",
+            "accel_rel_rmse_first_second",
+            "d_state_rel_err_first_second",
             "d_state_rel_err",
             "d_control_rel_err",
             "widened_fraction",
@@ -356,6 +466,8 @@ pub fn write_check(
                 format!("{:?}", r.row.search),
                 r.row.neighbours.to_string(),
                 num(r.row.accel_rel_rmse),
+                num(r.row.accel_rel_rmse_recovery),
+                num(r.row.d_state_rel_err_recovery),
                 num(r.row.d_state_rel_err),
                 num(r.row.d_control_rel_err),
                 num(r.row.widened_fraction),
@@ -374,6 +486,7 @@ pub fn write_check(
             "falls",
             "rollouts",
             "lowest_log_support",
+            "failed",
         ],
         check.plans.iter().map(|p| {
             vec![
@@ -385,6 +498,7 @@ pub fn write_check(
                 p.falls.to_string(),
                 p.rollouts.to_string(),
                 p.lowest_log_support.map_or(String::new(), num),
+                p.failed.clone().unwrap_or_default(),
             ]
         }),
     )?;

@@ -672,25 +672,28 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
                 .filter(|r| r.row.search == crate::dynamics::lwr::SearchKind::KdTree)
                 .map(|r| {
                     format!(
-                        "{} torques, {} points: {:.3}, {:.3}, {:.4}",
+                        "{} torques, {} points: {:.3}, {:.3}, {:.4} (first second after the push: {:.3}, {:.3})",
                         r.torques,
                         r.row.points,
                         r.row.accel_rel_rmse,
                         r.row.d_state_rel_err,
-                        r.row.d_control_rel_err
+                        r.row.d_control_rel_err,
+                        r.row.accel_rel_rmse_recovery,
+                        r.row.d_state_rel_err_recovery,
                     )
                 })
                 .collect::<Vec<_>>()
                 .join("; "),
         ],
         [
-            "the upright PMP planned on the analytic and on the densest learned model (and on it paying to stay in its data)".into(),
+            "the upright PMP planned on the analytic and on the densest learned model, on the analytic steps with the model's Jacobians and the model's steps with analytic Jacobians, and on the model paying to stay in its data".into(),
             "(not in the paper)".into(),
             model
                 .plans
                 .iter()
-                .map(|p| {
-                    format!(
+                .map(|p| match &p.failed {
+                    Some(why) => format!("{}: the plan failed ({why})", p.model),
+                    None => format!(
                         "{}: plan cost {:.4}, {} of {} roll-outs fell, cost {:.1}{}",
                         p.model,
                         p.plan_cost,
@@ -699,7 +702,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
                         p.cost_mean,
                         p.lowest_log_support
                             .map_or(String::new(), |l| format!(", lowest log data density {l:.1}"))
-                    )
+                    ),
                 })
                 .collect::<Vec<_>>()
                 .join("; "),

@@ -300,10 +300,11 @@ impl TrainSettings {
         }
         if let Some(m) = &self.model_learning {
             m.lwr.validate().map_err(anyhow::Error::msg)?;
-            if m.babbling_rollouts > 10_000 {
+            if m.babbling_rollouts > 10_000 || m.demonstrations > 10_000 {
                 bail!(
-                    "model_learning babbling_rollouts must be at most 10000, not {}",
-                    m.babbling_rollouts
+                    "model_learning babbling_rollouts and demonstrations must be at most 10000, not {} and {}",
+                    m.babbling_rollouts,
+                    m.demonstrations
                 );
             }
         }

@@ -732,6 +732,12 @@ pub struct ModelLearning {
     /// Roll-outs of a joint-space PD controller before the first episode, whose data start
     /// the buffer (0: the first plan is made on the empty model).
     pub babbling_rollouts: usize,
+    /// Roll-outs of a recovery that balances (the hand-set upright PMP planned on the
+    /// analytic model, standing in for a teacher's demonstrations) added to the buffer
+    /// before the first episode; 0, the default, shows none. Beyond the paper, which does
+    /// not say how its buffer starts: a diagnostic of whether the loop learns once its
+    /// data hold one recovery (README, "PMP-M").
+    pub demonstrations: usize,
 }
 
 impl Default for ModelLearning {
@@ -740,6 +746,7 @@ impl Default for ModelLearning {
             lwr: LwrSettings::default(),
             torques: TorqueSignal::Measured,
             babbling_rollouts: 10,
+            demonstrations: 0,
         }
     }
 }
@@ -785,7 +792,7 @@ impl ModelLearning {
         let lwr = RobotLwr::new(self.lwr.clone()).map_err(PlanError::BadProblem)?;
         let mut model = LearnedRobot::new(lwr, task.dt);
         let pd = babbling_controller(task);
-        let data: Vec<_> = (0..self.babbling_rollouts)
+        let mut data: Vec<_> = (0..self.babbling_rollouts)
             .map(|i| {
                 task.rollout(
                     &pd,
@@ -793,6 +800,18 @@ impl ModelLearning {
                 )
             })
             .collect();
+        if self.demonstrations > 0 {
+            let teacher = BalancePmp::upright_example(task).plan(
+                task,
+                0.1,
+                TorqueLimits::Hard,
+                &BalancePmpPrimitive::planner_settings(),
+            )?;
+            data.extend((0..self.demonstrations).map(|i| {
+                let path = [crate::rng::purpose::DEMONSTRATION, i as u64];
+                task.rollout(&teacher.controller, &mut crate::rng::stream(0, &path))
+            }));
+        }
         self.learn(&mut model, &data);
         Ok(model)
     }
