@@ -75,6 +75,11 @@ pub struct AccuracyRow {
     /// [`AccuracyRow::d_state_rel_err`] over the first second after the push only.
     #[serde(default)]
     pub d_state_rel_err_recovery: f64,
+    /// How far a fit's data lie, in the kernel's bandwidths: the medians over the test
+    /// transitions of the nearest and the farthest of its neighbours, over whole roll-outs
+    /// and over their first second.
+    #[serde(default)]
+    pub neighbour_distance: [f64; 4],
     /// Median over test transitions of `‖∂q̈/∂x − true‖_F / ‖true‖_F`.
     pub d_state_rel_err: f64,
     /// The same for `∂q̈/∂u`.
@@ -98,6 +103,7 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
     let (mut ds, mut du) = (Vec::new(), Vec::new());
     let recovery = (1.0 / dt).round() as usize;
     let (mut err2_r, mut truth2_r, mut ds_r) = (0.0, 0.0, Vec::new());
+    let mut reach: [Vec<f64>; 4] = Default::default();
     let mut scratch = Vec::new();
     let mut elapsed = 0.0;
     for r in test {
@@ -105,6 +111,15 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
             let started = std::time::Instant::now();
             let fit = model.lwr.fit_with(x, u, &mut scratch);
             elapsed += started.elapsed().as_secs_f64();
+            let d2 = scratch.iter().map(|p| p.1);
+            let near = d2.clone().fold(f64::INFINITY, f64::min).sqrt();
+            let far = d2.fold(0.0, f64::max).sqrt();
+            reach[0].push(near);
+            reach[1].push(far);
+            if k < recovery {
+                reach[2].push(near);
+                reach[3].push(far);
+            }
             let lin = plant.linearise(x, u);
             let a_true = (lin.next.fixed_rows::<4>(4) - x.fixed_rows::<4>(4)) / dt;
             let e2 = (fit.accel - a_true).norm_squared();
@@ -140,6 +155,7 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
         accel_rel_rmse: (err2 / truth2).sqrt(),
         accel_rel_rmse_recovery: (err2_r / truth2_r).sqrt(),
         d_state_rel_err_recovery: median(&mut ds_r),
+        neighbour_distance: reach.map(|mut v| median(&mut v)),
         d_state_rel_err: median(&mut ds),
         d_control_rel_err: median(&mut du),
         widened_fraction: widened as f64 / n.max(1) as f64,
@@ -454,6 +470,10 @@ pub fn write_check(
             "accel_rel_rmse",
             "accel_rel_rmse_first_second",
             "d_state_rel_err_first_second",
+            "nearest_distance",
+            "farthest_neighbour_distance",
+            "nearest_distance_first_second",
+            "farthest_neighbour_distance_first_second",
             "d_state_rel_err",
             "d_control_rel_err",
             "widened_fraction",
@@ -468,6 +488,10 @@ pub fn write_check(
                 num(r.row.accel_rel_rmse),
                 num(r.row.accel_rel_rmse_recovery),
                 num(r.row.d_state_rel_err_recovery),
+                num(r.row.neighbour_distance[0]),
+                num(r.row.neighbour_distance[1]),
+                num(r.row.neighbour_distance[2]),
+                num(r.row.neighbour_distance[3]),
                 num(r.row.d_state_rel_err),
                 num(r.row.d_control_rel_err),
                 num(r.row.widened_fraction),
