@@ -377,7 +377,7 @@ struct TrainArgs {
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     runs: Option<usize>,
     /// Episodes (evaluated parameter vectors) per run [default: via-point 2000, balance
-    /// 1000; a balance PMP episode takes about 0.1 s, so 10 x 1000 about 8 min on 2 cores].
+    /// 1000; a balance PMP episode takes about 60 ms, so 10 x 1000 about 5 min on 2 cores].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     episodes: Option<usize>,
     /// Roll-outs averaged per evaluation [default: via-point 20 with noise, 1 without; balance 10].

@@ -105,9 +105,9 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
                         replan_every: s.replan_every,
                         ..BalancePmpPrimitive::new(s.kappa)
                     };
-                    if let Some(n) = s.planner_sweeps {
-                        p.aico.max_sweeps = n;
-                    }
+                    p.aico.max_sweeps = s
+                        .planner_sweeps
+                        .unwrap_or(BalancePmpPrimitive::TRAINING_SWEEPS);
                     p.model_learning = s.model_learning.clone();
                     p.warm_start = s.warm_start;
                     Learner {

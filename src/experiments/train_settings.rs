@@ -115,7 +115,7 @@ pub struct TrainSettings {
     /// paper's (0.1 for PMPs, 0.05 for DMPs).
     pub exploration: Option<f64>,
     /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits);
-    /// `None`: 20 ([`crate::primitives::BalancePmpPrimitive::planner_settings`]). A plan
+    /// `None`: 10 ([`crate::primitives::BalancePmpPrimitive::TRAINING_SWEEPS`]). A plan
     /// that hits it is used as it stands. The training's own assessment plans with it;
     /// `pmp evaluate` and `generalize` plan with the default.
     pub planner_sweeps: Option<usize>,

@@ -829,6 +829,11 @@ impl BalancePmpPrimitive {
     /// The stiffness of the soft torque-limit pull ([`TorqueLimits::Soft`]).
     pub const STIFFNESS: f64 = 10.0;
 
+    /// The cap on sweeps per stage of the plans inside a learning run that does not set
+    /// `planner_sweeps`: half of [`Self::planner_settings`]' (README, "Speed": as good
+    /// learned policies in 60 % of the time). Plans outside learning keep 20.
+    pub const TRAINING_SWEEPS: usize = 10;
+
     /// The planner settings for the balancing robot: roll-out linearisation with the
     /// Riccati pass, converged when a full step is expected to lower the cost by less than
     /// 1e-4 of it, at most 20 sweeps per stage (README, "Speed").
