@@ -116,10 +116,6 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
             let far = d2.fold(0.0, f64::max).sqrt();
             reach[0].push(near);
             reach[1].push(far);
-            if k < recovery {
-                reach[2].push(near);
-                reach[3].push(far);
-            }
             let lin = plant.linearise(x, u);
             let a_true = (lin.next.fixed_rows::<4>(4) - x.fixed_rows::<4>(4)) / dt;
             let e2 = (fit.accel - a_true).norm_squared();
@@ -137,6 +133,8 @@ pub fn accuracy(model: &LearnedRobot, task: &BalanceTask, test: &[BalanceRollout
                 err2_r += e2;
                 truth2_r += a_true.norm_squared();
                 ds_r.push(d_state_err);
+                reach[2].push(near);
+                reach[3].push(far);
             }
             du.push((fit.d_control - au).norm() / au.norm());
             widened += usize::from(fit.widening > 1.0);
