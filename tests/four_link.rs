@@ -108,13 +108,8 @@ fn jacobians_match_numerical_differences() {
 /// planned with, it is exactly the model of `f` with the other's linearisation.
 #[test]
 fn a_mixed_model_steps_with_one_model_and_linearises_with_the_other() {
-    let robot = FourLink::default();
-    let fine = Rk4 {
-        plant: robot.clone(),
-        dt: 0.01,
-        substeps: 4,
-        jacobian: StepJacobian::Exact,
-    };
+    // The simulator, and the planner's model with frozen step Jacobians.
+    let fine = pmp::tasks::BalanceTask::default().plant();
     let coarse = Rk4 {
         substeps: 1,
         jacobian: StepJacobian::Frozen,
