@@ -155,3 +155,81 @@ fn demonstrations_start_the_buffer_with_whole_recoveries() {
     assert!(rows > 3 * 499 && rows <= 4 * 499, "{rows}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// PMP-M's trust region (README, "PMP-M"): on a model of ten demonstrations and ten
+/// falling babbling roll-outs, the teacher's PMP planned from the best demonstration and
+/// paying to keep its torques keeps balance on the true robot in every noisy roll-out, at
+/// the cost of the analytic model's plan (about 20); planned as the paper's loop plans,
+/// from the held start without the term, it falls.
+#[test]
+fn a_plan_that_keeps_an_executed_rollouts_torques_balances_on_the_learned_model() {
+    use pmp::experiments::rollouts::{CostSummary, rollouts};
+    use pmp::planner::Imitating;
+    use pmp::primitives::balance_pmp::{
+        BalancePmpPrimitive, TorqueLimits, babbling_controller, plan_constrained_on,
+    };
+    use pmp::primitives::{BalancePmp, held_start};
+    use pmp::tasks::Task;
+    let task = BalanceTask::default();
+    let teacher = BalancePmp::upright_example(&task);
+    let prim = BalancePmpPrimitive::new(0.1);
+    let demo_plan = prim.plan(&teacher.theta, &task).unwrap();
+    let pd = babbling_controller(&task);
+    let mut data: Vec<_> = (0..10)
+        .map(|i| task.rollout(&pd, &mut pmp::rng::stream(3, &[0, i])))
+        .collect();
+    assert!(data.iter().all(|r| r.fallen), "the babbling falls");
+    data.extend(
+        (0..10).map(|i| task.rollout(&demo_plan.controller, &mut pmp::rng::stream(3, &[1, i]))),
+    );
+    let lwr = LwrSettings {
+        neighbours: 64,
+        ridge: 1e-6,
+        ..Default::default()
+    };
+    let model = model_from(&data, TorqueSignal::Measured, 100_000, &lwr, task.dt).unwrap();
+    let best = data
+        .iter()
+        .min_by(|a, b| a.cost.total().total_cmp(&b.cost.total()))
+        .unwrap();
+    assert!(!best.fallen);
+    let settings = pmp::planner::AicoSettings {
+        max_sweeps: 10,
+        ..prim.aico.clone()
+    };
+    let cost = Imitating {
+        inner: teacher.cost(&task, 0.1),
+        reference: &best.commands,
+        weight: 0.01,
+    };
+    let (states, commands) = (&best.states, &best.commands);
+    let plan = plan_constrained_on(
+        &model,
+        &task,
+        cost,
+        TorqueLimits::Hard,
+        &settings,
+        states,
+        commands,
+        false,
+    )
+    .unwrap();
+    let kept = CostSummary::of(&rollouts(&task, &plan.controller, 10, 5, &[]));
+    assert_eq!(kept.fallen, 0, "{kept:?}");
+    assert!(kept.cost_mean < 30.0, "{kept:?}");
+    let (init, controls) = held_start(&task);
+    let plain = plan_constrained_on(
+        &model,
+        &task,
+        teacher.cost(&task, 0.1),
+        TorqueLimits::Hard,
+        &settings,
+        &init,
+        &controls,
+        false,
+    );
+    if let Ok(plain) = plain {
+        let fell = CostSummary::of(&rollouts(&task, &plain.controller, 10, 5, &[]));
+        assert_eq!(fell.fallen, 10, "{fell:?}");
+    }
+}

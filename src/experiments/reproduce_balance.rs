@@ -30,7 +30,7 @@ fn pv(p: f64) -> String {
 }
 
 /// The trainings of the study, by config name, with their labels in the figures.
-const TRAININGS: [(&str, &str); 17] = [
+const TRAININGS: [(&str, &str); 18] = [
     ("balance_train", "PMP-CMA"),
     ("balance_train_negative_push", "PMP-CMA"),
     (
@@ -60,7 +60,14 @@ const TRAININGS: [(&str, &str); 17] = [
         "balance_train_negative_push_rollouts_20",
         "PMP-CMA, F = -25, 20 roll-outs per evaluation, 2000 episodes",
     ),
+    (
+        "balance_train_pmp_m_imitation",
+        "PMP-M-CMA, demonstrations and a trust region",
+    ),
 ];
+
+/// The index in [`TRAININGS`] of PMP-M with demonstrations and a trust region.
+const PMP_M_TRUST: usize = 17;
 
 /// The indices in [`TRAININGS`] of Figure 9's and Figure 13's PMP training with 20
 /// roll-outs per evaluation.
@@ -524,7 +531,7 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
     OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
     let panel = [learning_panel(
         "Figure 12: PMP, PMP-M, DMP; F = 25 N s (mean ± std over runs)",
-        pick(&[0, 8, 9, 4]),
+        pick(&[0, 8, 9, PMP_M_TRUST, 4]),
     )];
     OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
     let panel = [learning_panel(
@@ -652,6 +659,21 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "PMP-M from an empty buffer (no babbling)".into(),
             "(the paper does not say how learning starts)".into(),
             learned(&trained[9]),
+        ],
+        [
+            "PMP-M with 10 demonstrations, each plan from the run's best roll-out paying to keep its torques, ridge 1e-6".into(),
+            "(beyond the paper)".into(),
+            learned(&trained[PMP_M_TRUST]),
+        ],
+        [
+            "PMP-M with demonstrations and a trust region against PMP (analytic model), F = 25".into(),
+            "the same final cost".into(),
+            compared(&trained[PMP_M_TRUST], &trained[0]),
+        ],
+        [
+            "PMP-M with demonstrations and a trust region against DMP-CMA, F = 25".into(),
+            paper("balance/fig12/pmp-m-vs-dmp"),
+            compared(&trained[PMP_M_TRUST], &trained[4]),
         ],
         [
             "PMP-M against PMP (analytic model), F = 25".into(),

@@ -307,6 +307,18 @@ impl TrainSettings {
                     m.demonstrations
                 );
             }
+            if m.teacher_start && self.phases != 2 {
+                bail!(
+                    "model_learning teacher_start needs 2 phases (the teacher's), not {}",
+                    self.phases
+                );
+            }
+            if !(m.imitation >= 0.0 && m.imitation <= 1e6) {
+                bail!(
+                    "model_learning imitation must be in [0, 1e6], not {}",
+                    show(m.imitation)
+                );
+            }
         }
         if !(0.0..=1e6).contains(&self.kappa) {
             bail!(

@@ -1,10 +1,52 @@
-//! A cost on leaving a learned model's data (issue 10): where the data density `L(x)`
-//! ([`DataSupport`]) falls below `L_0`, the stage pays `λ (L_0 − L(x))²`, linearised in
-//! `L` (Gauss-Newton), so that a plan on the model stays where the model has seen data.
+//! Costs on leaving a learned model's data (issue 10). [`Supported`]: where the data
+//! density `L(x)` ([`DataSupport`]) falls below `L_0`, the stage pays `λ (L_0 − L(x))²`,
+//! linearised in `L` (Gauss-Newton), so that a plan on the model stays where the model has
+//! seen data. [`Imitating`]: each control pays `λ_u ‖u_k − ū_k‖²` for leaving a reference
+//! sequence of torques, one the robot executed, so that the plan's torques stay where the
+//! model has seen their effect: a trust region around an executed roll-out.
 
 use super::{StageCost, StageQuad};
 use crate::dynamics::DataSupport;
-use nalgebra::SVector;
+use nalgebra::{SMatrix, SVector};
+
+/// `inner` plus `λ_u ‖u_k − ū_k‖²` on every step with a control.
+#[derive(Clone, Debug)]
+pub struct Imitating<'a, C, const NU: usize> {
+    /// The cost without it.
+    pub inner: C,
+    /// `ū_k`, one per step with a control.
+    pub reference: &'a [SVector<f64, NU>],
+    /// `λ_u` (per squared control unit and step).
+    pub weight: f64,
+}
+
+impl<C, const NX: usize, const NU: usize> StageCost<NX, NU> for Imitating<'_, C, NU>
+where
+    C: StageCost<NX, NU>,
+{
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
+        let c = self.inner.cost(k, x, u);
+        match (u, self.reference.get(k)) {
+            (Some(u), Some(r)) => c + self.weight * (u - r).norm_squared(),
+            _ => c,
+        }
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU> {
+        let mut q = self.inner.quadratise(k, x, u);
+        if let (Some(_), Some(r)) = (u, self.reference.get(k)) {
+            // λ_u ‖u − ū‖² = uᵀ(λ_u I)u − 2 λ_u ūᵀu + c.
+            q.h_mat += self.weight * SMatrix::<f64, NU, NU>::identity();
+            q.h_vec += self.weight * r;
+        }
+        q
+    }
+}
 
 /// `inner` plus the cost of leaving `support`'s data.
 #[derive(Clone, Debug)]
@@ -112,5 +154,31 @@ mod tests {
         assert!(q.r_mat.symmetric_eigenvalues().min() >= -1e-12);
         let step = x - 1e-3 * model_grad;
         assert!(c.cost(0, &step, None) < c.cost(0, &x, None));
+    }
+
+    /// The imitation term is quadratic, so its model is exact: `uᵀHu − 2hᵀu` differs from
+    /// the cost by a constant at every `u`; the last step (no control) and steps past
+    /// the reference pay nothing.
+    #[test]
+    fn imitating_a_reference_is_an_exact_quadratic_in_the_control() {
+        let reference = [nalgebra::Vector1::new(2.0), nalgebra::Vector1::new(-1.0)];
+        let c = Imitating {
+            inner: Zero,
+            reference: &reference,
+            weight: 0.5,
+        };
+        let x = Vector2::new(0.1, 0.2);
+        for (k, r) in reference.iter().enumerate() {
+            let q = c.quadratise(k, &x, Some(&nalgebra::Vector1::new(0.0)));
+            let model = |u: f64| q.h_mat[(0, 0)] * u * u - 2.0 * q.h_vec[0] * u;
+            let offset = c.cost(k, &x, Some(&nalgebra::Vector1::new(0.0))) - model(0.0);
+            for u in [-3.0, 0.7, 5.0] {
+                let exact = 0.5 * (u - r[0]).powi(2);
+                assert!((c.cost(k, &x, Some(&nalgebra::Vector1::new(u))) - exact).abs() < 1e-12);
+                assert!((model(u) + offset - exact).abs() < 1e-12, "{k} {u}");
+            }
+        }
+        assert_eq!(c.cost(1, &x, None), 0.0);
+        assert_eq!(c.cost(2, &x, Some(&nalgebra::Vector1::new(4.0))), 0.0);
     }
 }

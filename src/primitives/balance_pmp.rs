@@ -738,6 +738,17 @@ pub struct ModelLearning {
     /// not say how its buffer starts: a diagnostic of whether the loop learns once its
     /// data hold one recovery (README, "PMP-M").
     pub demonstrations: usize,
+    /// `λ_u` of [`planner::Imitating`]: each planned torque pays `λ_u ‖u_k − ū_k‖²` for
+    /// leaving the torques of the plan's first guess ([`ModelLearning::plan_from`]; 0, the
+    /// default and the paper's PMP-M: none). Beyond the paper (README, "PMP-M").
+    pub imitation: f64,
+    /// Where each plan's first linearisation lies: the held start, as on the analytic
+    /// model (the default), or the run's best roll-out so far.
+    pub plan_from: PlanFrom,
+    /// Start the search at the teacher's parameters (the hand-set upright PMP whose
+    /// roll-outs are the demonstrations) instead of the paper's initial ones; off by
+    /// default. Two phases only.
+    pub teacher_start: bool,
 }
 
 impl Default for ModelLearning {
@@ -747,8 +758,23 @@ impl Default for ModelLearning {
             torques: TorqueSignal::Measured,
             babbling_rollouts: 10,
             demonstrations: 0,
+            imitation: 0.0,
+            plan_from: PlanFrom::Held,
+            teacher_start: false,
         }
     }
+}
+
+/// The first linearisation of a PMP-M plan.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlanFrom {
+    /// [`held_start`].
+    Held,
+    /// The executed roll-out of lowest extrinsic cost among the run's babbling,
+    /// demonstrations and episodes so far (its states and commanded torques; a fallen one
+    /// continued as [`held_from`] its last state): where the model has data.
+    BestRollout,
 }
 
 /// Which torque a PMP-M run's data record (README, "PMP-M", has the measurements).
@@ -783,12 +809,44 @@ pub fn babbling_controller(task: &BalanceTask) -> impl Fn(usize, &State) -> Torq
 /// What a PMP-M run carries between its episodes.
 struct ModelRun {
     model: LearnedRobot,
+    /// The run's roll-out of lowest extrinsic cost so far: cost, states, commands.
+    best: Option<(f64, Vec<State>, Vec<Torques>)>,
+}
+
+impl ModelRun {
+    /// Keeps the cheapest of `rollouts` if it beats the best so far.
+    fn keep_best(&mut self, rollouts: &[Rollout<8, 4>]) {
+        for r in rollouts {
+            let c = r.cost.total();
+            if c.is_finite() && self.best.as_ref().is_none_or(|b| c < b.0) {
+                self.best = Some((c, r.states.clone(), r.commands.clone()));
+            }
+        }
+    }
+
+    /// The first linearisation `plan_from` asks for, over the task's horizon.
+    fn first_guess(&self, task: &BalanceTask, from: PlanFrom) -> (Vec<State>, Vec<Torques>) {
+        match (&self.best, from) {
+            (Some((_, states, commands)), PlanFrom::BestRollout) => {
+                let last = *states.last().expect("a roll-out has its start");
+                let (rest, hold) = held_from(task, &last, task.horizon + 1 - states.len());
+                let mut xs = states.clone();
+                xs.extend_from_slice(&rest[1..]);
+                let mut us: Vec<Torques> =
+                    commands.iter().take(states.len() - 1).copied().collect();
+                us.extend_from_slice(&hold);
+                us.resize(task.horizon - 1, hold.last().copied().unwrap_or_default());
+                (xs, us)
+            }
+            _ => held_start(task),
+        }
+    }
 }
 
 impl ModelLearning {
     /// The model of a new run: empty, or seeded with the babbling roll-outs (their noise
     /// from the fixed stream `(0, BABBLING, i)`: the same for every run and seed).
-    fn start(&self, task: &BalanceTask) -> Result<LearnedRobot, PlanError> {
+    fn start(&self, task: &BalanceTask) -> Result<ModelRun, PlanError> {
         let lwr = RobotLwr::new(self.lwr.clone()).map_err(PlanError::BadProblem)?;
         let mut model = LearnedRobot::new(lwr, task.dt);
         let pd = babbling_controller(task);
@@ -813,7 +871,9 @@ impl ModelLearning {
             }));
         }
         self.learn(&mut model, &data);
-        Ok(model)
+        let mut run = ModelRun { model, best: None };
+        run.keep_best(&data);
+        Ok(run)
     }
 
     fn learn(&self, model: &mut LearnedRobot, rollouts: &[Rollout<8, 4>]) {
@@ -914,6 +974,43 @@ impl BalancePmpPrimitive {
         .plan_on(model, task, self.kappa, self.torque_limits, &settings)
     }
 
+    /// The plan of `theta` on a PMP-M run's model, from the first guess and with the
+    /// imitation term its settings ask for (no covariances).
+    fn plan_in_run(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        run: &ModelRun,
+        learning: &ModelLearning,
+    ) -> Result<Plan<8, 4>, PlanError> {
+        if learning.imitation == 0.0 && learning.plan_from == PlanFrom::Held {
+            return self.plan_on_learned(theta, task, &run.model);
+        }
+        let settings = AicoSettings {
+            covariance: false,
+            ..self.aico.clone()
+        };
+        let (init, controls) = run.first_guess(task, learning.plan_from);
+        let cost = planner::Imitating {
+            inner: BalancePmp {
+                theta: theta.to_vec(),
+            }
+            .cost(task, self.kappa),
+            reference: &controls,
+            weight: learning.imitation,
+        };
+        plan_constrained_on(
+            &run.model,
+            task,
+            cost,
+            self.torque_limits,
+            &settings,
+            &init,
+            &controls,
+            false,
+        )
+    }
+
     /// The plan of parameters `theta` on `task`.
     pub fn plan(&self, theta: &[f64], task: &BalanceTask) -> Result<Plan<8, 4>, PlanError> {
         if let Some(model) = &self.model {
@@ -978,7 +1075,14 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
 
     fn initial(&self, task: &BalanceTask) -> Vec<f64> {
         let space = self.space(task);
-        let mut theta = BalancePmp::initial_n(task, self.phases).theta;
+        let teacher = self
+            .model_learning
+            .as_ref()
+            .is_some_and(|m| m.teacher_start);
+        let mut theta = match teacher {
+            true => BalancePmp::upright_example(task).theta,
+            false => BalancePmp::initial_n(task, self.phases).theta,
+        };
         for (i, v) in theta.iter_mut().enumerate() {
             if space.lower[i] == space.upper[i] {
                 *v = space.lower[i];
@@ -1004,16 +1108,14 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
     ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
         if let Some(learning) = &self.model_learning {
             if memory.is_none() {
-                *memory = Some(Box::new(ModelRun {
-                    model: learning.start(task)?,
-                }));
+                *memory = Some(Box::new(learning.start(task)?));
             }
             let run = memory
                 .as_ref()
                 .and_then(|m| m.downcast_ref::<ModelRun>())
                 .expect("a PMP-M run's memory");
             return Ok(Box::new(
-                self.plan_on_learned(theta, task, &run.model)?.controller,
+                self.plan_in_run(theta, task, run, learning)?.controller,
             ));
         }
         if !self.warm_start {
@@ -1049,6 +1151,7 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
             return;
         };
         learning.learn(&mut run.model, rollouts);
+        run.keep_best(rollouts);
     }
 
     fn controller_after_run(
@@ -1057,11 +1160,14 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         task: &BalanceTask,
         memory: &RunMemory,
     ) -> Result<Box<dyn Controller<8, 4>>, PlanError> {
-        match memory.as_ref().and_then(|m| m.downcast_ref::<ModelRun>()) {
-            Some(run) => Ok(Box::new(
-                self.plan_on_learned(theta, task, &run.model)?.controller,
+        match (
+            memory.as_ref().and_then(|m| m.downcast_ref::<ModelRun>()),
+            &self.model_learning,
+        ) {
+            (Some(run), Some(learning)) => Ok(Box::new(
+                self.plan_in_run(theta, task, run, learning)?.controller,
             )),
-            None => self.controller(theta, task),
+            _ => self.controller(theta, task),
         }
     }
 
