@@ -395,6 +395,7 @@ pub fn plan(
 ) -> Result<Plan<8, 4>> {
     let prim = BalancePmpPrimitive {
         model: model.map(|m| m.0.clone()),
+        trust: model.and_then(|m| m.1.clone()),
         ..BalancePmpPrimitive::new(kappa)
     };
     Ok(prim.plan(&pmp.theta, task)?)
@@ -402,7 +403,11 @@ pub fn plan(
 
 /// A learned model shared by the plans of one command (equal when it is the same one).
 #[derive(Clone, Debug)]
-pub struct SharedModel(pub std::sync::Arc<crate::dynamics::lwr::LearnedRobot>);
+pub struct SharedModel(
+    pub std::sync::Arc<crate::dynamics::lwr::LearnedRobot>,
+    /// The trust region of the run that learned it, if it had one.
+    pub Option<std::sync::Arc<crate::primitives::balance_pmp::TrustRegion>>,
+);
 
 impl PartialEq for SharedModel {
     fn eq(&self, other: &Self) -> bool {
@@ -416,9 +421,10 @@ impl SharedModel {
         s.model
             .as_ref()
             .map(|p| {
-                Ok(Self(std::sync::Arc::new(super::model::load_model(
-                    p, task.dt,
-                )?)))
+                Ok(Self(
+                    std::sync::Arc::new(super::model::load_model(p, task.dt)?),
+                    super::model::load_trust_region(p, task)?.map(std::sync::Arc::new),
+                ))
             })
             .transpose()
     }

@@ -576,26 +576,96 @@ pub fn write_check(
     Ok(())
 }
 
+/// The `summary.json` of the training that saved the model file `path` (two folders up),
+/// if there is one.
+fn training_of(path: &std::path::Path) -> Result<Option<(std::path::PathBuf, serde_json::Value)>> {
+    use anyhow::Context;
+    let Some(p) = path
+        .parent()
+        .and_then(|p| p.parent())
+        .map(|p| p.join("summary.json"))
+        .filter(|p| p.exists())
+    else {
+        return Ok(None);
+    };
+    let text = super::read_text(&p, 1 << 28, "summary")?;
+    let v = serde_json::from_str(&text).with_context(|| format!("malformed {}", p.display()))?;
+    Ok(Some((p, v)))
+}
+
+/// The trust region of the run that saved the model file `path` (`run_XX_model.csv`): its
+/// reference `run_XX_reference.csv` beside it and `λ_u` from the training's summary;
+/// `None` for a run without one.
+pub fn load_trust_region(
+    path: &std::path::Path,
+    task: &BalanceTask,
+) -> Result<Option<crate::primitives::balance_pmp::TrustRegion>> {
+    use anyhow::Context;
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return Ok(None);
+    };
+    let Some(stem) = name.strip_suffix("_model.csv") else {
+        return Ok(None);
+    };
+    let reference = path.with_file_name(format!("{stem}_reference.csv"));
+    if !reference.exists() {
+        return Ok(None);
+    }
+    let weight = match training_of(path)? {
+        Some((p, v)) => match v.pointer("/settings/model_learning/imitation") {
+            Some(w) => w
+                .as_f64()
+                .filter(|w| w.is_finite() && *w >= 0.0)
+                .ok_or_else(|| anyhow!("bad model_learning imitation in {}", p.display()))?,
+            None => 0.0,
+        },
+        None => 0.0,
+    };
+    let bad = || {
+        anyhow!(
+            "{} is not a reference file: expected {} rows of 12 finite numbers (state, torque)",
+            reference.display(),
+            task.horizon
+        )
+    };
+    let mut reader = csv::Reader::from_path(&reference)
+        .with_context(|| format!("cannot read {}", reference.display()))?;
+    let (mut states, mut controls) = (Vec::new(), Vec::new());
+    for rec in reader.records() {
+        let rec = rec.map_err(|_| bad())?;
+        let v: Vec<f64> = rec
+            .iter()
+            .map(|s| s.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| bad())?;
+        if v.len() != 12 || !v.iter().all(|x| x.is_finite()) || states.len() >= task.horizon {
+            return Err(bad());
+        }
+        states.push(nalgebra::SVector::<f64, 8>::from_column_slice(&v[0..8]));
+        controls.push(nalgebra::SVector::<f64, 4>::from_column_slice(&v[8..12]));
+    }
+    if states.len() != task.horizon {
+        return Err(bad());
+    }
+    controls.pop();
+    Ok(Some(crate::primitives::balance_pmp::TrustRegion {
+        states,
+        controls,
+        weight,
+    }))
+}
+
 /// Reads a model a PMP-M training saved (`models/run_XX_model.csv`: the state, torque and
 /// acceleration of every point, oldest first), with the regression settings of that
 /// training (its `summary.json` two folders up) or, without one, the defaults.
 pub fn load_model(path: &std::path::Path, dt: f64) -> Result<LearnedRobot> {
     use anyhow::Context;
-    let summary = path
-        .parent()
-        .and_then(|p| p.parent())
-        .map(|p| p.join("summary.json"));
-    let settings = match summary.filter(|p| p.exists()) {
-        Some(p) => {
-            let text = super::read_text(&p, 1 << 28, "summary")?;
-            let v: serde_json::Value = serde_json::from_str(&text)
-                .with_context(|| format!("malformed {}", p.display()))?;
-            match v.pointer("/settings/model_learning/lwr") {
-                Some(l) => serde_json::from_value(l.clone())
-                    .with_context(|| format!("bad model_learning settings in {}", p.display()))?,
-                None => LwrSettings::default(),
-            }
-        }
+    let settings = match training_of(path)? {
+        Some((p, v)) => match v.pointer("/settings/model_learning/lwr") {
+            Some(l) => serde_json::from_value(l.clone())
+                .with_context(|| format!("bad model_learning settings in {}", p.display()))?,
+            None => LwrSettings::default(),
+        },
         None => LwrSettings::default(),
     };
     let meta =

@@ -16,9 +16,9 @@ pub trait LearningRun {
     fn episode(&mut self, theta: &[f64], noise: &dyn Fn(usize) -> Rng) -> f64;
     /// [`Objective::assess`] with what the run has learned (PMP-M: its model).
     fn assess(&self, theta: &[f64], rollouts: usize, seed: u64, path: &[u64]) -> Assessment;
-    /// What the run learned besides its parameters, as a CSV table (PMP-M: the model's
-    /// data), to be saved beside its policy.
-    fn learned(&self) -> Option<crate::primitives::Table>;
+    /// What the run learned besides its parameters, as CSV tables (PMP-M: the model's
+    /// data and its trust region's reference), to be saved beside its policy.
+    fn learned(&self) -> Vec<crate::primitives::Table>;
 }
 
 /// What episode-based policy search optimises.
@@ -191,7 +191,7 @@ where
         o.assess_controller(controller, rollouts, seed, path)
     }
 
-    fn learned(&self) -> Option<crate::primitives::Table> {
+    fn learned(&self) -> Vec<crate::primitives::Table> {
         self.objective.primitive.learned_in_run(&self.memory)
     }
 }

@@ -54,8 +54,10 @@ pub struct RunResult {
     /// Balance (CMA-ES): the learned policy judged with what the run learned (see
     /// [`TrainResult::assessed`]).
     pub assessment: Option<Assessment>,
-    /// What the run learned besides its parameters (PMP-M: its model's data).
-    pub learned: Option<crate::primitives::Table>,
+    /// What the run learned besides its parameters (PMP-M: its model's data, and the
+    /// reference of its trust region if it has one).
+    #[serde(default)]
+    pub learned: Vec<crate::primitives::Table>,
 }
 
 /// All runs of one `train`.
@@ -150,7 +152,7 @@ fn finish_run(
         final_mean,
         episodes_to_1pct: episodes_to_1pct.map(|p| p + 1),
         assessment: None,
-        learned: None,
+        learned: Vec::new(),
     }
 }
 
@@ -836,7 +838,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
     }
     // What the runs learned besides their policies (PMP-M: each run's model, its data).
     for (r, run) in result.runs.iter().enumerate() {
-        if let Some(t) = &run.learned {
+        for t in &run.learned {
             let header: Vec<&str> = t.header.iter().map(String::as_str).collect();
             dir.write_csv(
                 &format!("models/run_{r:02}_{}", t.name),

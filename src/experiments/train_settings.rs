@@ -307,10 +307,9 @@ impl TrainSettings {
                     m.demonstrations
                 );
             }
-            if m.teacher_start && self.phases != 2 {
+            if m.imitation > 0.0 && !m.has_trust_region() {
                 bail!(
-                    "model_learning teacher_start needs 2 phases (the teacher's), not {}",
-                    self.phases
+                    "model_learning imitation needs plan_from = \"best-rollout\" (its reference)"
                 );
             }
             if !(m.imitation >= 0.0 && m.imitation <= 1e6) {

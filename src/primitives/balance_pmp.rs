@@ -719,6 +719,9 @@ pub struct BalancePmpPrimitive {
     pub model_learning: Option<ModelLearning>,
     /// A learned model to plan with outside a learning run (`None`: the analytic one).
     pub model: Option<std::sync::Arc<LearnedRobot>>,
+    /// The trust region of the run that learned `model`, if it had one: plans of a task
+    /// that starts where its reference starts use it.
+    pub trust: Option<std::sync::Arc<TrustRegion>>,
 }
 
 /// How a PMP-M run learns its model.
@@ -745,10 +748,6 @@ pub struct ModelLearning {
     /// Where each plan's first linearisation lies: the held start, as on the analytic
     /// model (the default), or the run's best roll-out so far.
     pub plan_from: PlanFrom,
-    /// Start the search at the teacher's parameters (the hand-set upright PMP whose
-    /// roll-outs are the demonstrations) instead of the paper's initial ones; off by
-    /// default. Two phases only.
-    pub teacher_start: bool,
 }
 
 impl Default for ModelLearning {
@@ -760,7 +759,6 @@ impl Default for ModelLearning {
             demonstrations: 0,
             imitation: 0.0,
             plan_from: PlanFrom::Held,
-            teacher_start: false,
         }
     }
 }
@@ -809,38 +807,84 @@ pub fn babbling_controller(task: &BalanceTask) -> impl Fn(usize, &State) -> Torq
 /// What a PMP-M run carries between its episodes.
 struct ModelRun {
     model: LearnedRobot,
-    /// The run's roll-out of lowest extrinsic cost so far: cost, states, commands.
+    /// The run's roll-out of lowest extrinsic cost so far: its cost, and its states and
+    /// commanded torques continued over the horizon ([`PlanFrom::BestRollout`]).
     best: Option<(f64, Vec<State>, Vec<Torques>)>,
 }
 
 impl ModelRun {
     /// Keeps the cheapest of `rollouts` if it beats the best so far.
-    fn keep_best(&mut self, rollouts: &[Rollout<8, 4>]) {
+    fn keep_best(&mut self, task: &BalanceTask, rollouts: &[Rollout<8, 4>]) {
         for r in rollouts {
             let c = r.cost.total();
             if c.is_finite() && self.best.as_ref().is_none_or(|b| c < b.0) {
-                self.best = Some((c, r.states.clone(), r.commands.clone()));
+                let (states, controls) = continued(task, &r.states, &r.commands);
+                self.best = Some((c, states, controls));
             }
         }
     }
 
-    /// The first linearisation `plan_from` asks for, over the task's horizon.
+    /// The first linearisation `from` asks for.
     fn first_guess(&self, task: &BalanceTask, from: PlanFrom) -> (Vec<State>, Vec<Torques>) {
         match (&self.best, from) {
-            (Some((_, states, commands)), PlanFrom::BestRollout) => {
-                let last = *states.last().expect("a roll-out has its start");
-                let (rest, hold) = held_from(task, &last, task.horizon + 1 - states.len());
-                let mut xs = states.clone();
-                xs.extend_from_slice(&rest[1..]);
-                let mut us: Vec<Torques> =
-                    commands.iter().take(states.len() - 1).copied().collect();
-                us.extend_from_slice(&hold);
-                us.resize(task.horizon - 1, hold.last().copied().unwrap_or_default());
-                (xs, us)
+            (Some((_, states, controls)), PlanFrom::BestRollout) => {
+                (states.clone(), controls.clone())
             }
             _ => held_start(task),
         }
     }
+}
+
+/// An executed roll-out over the whole horizon: a fallen one continued as [`held_from`]
+/// its last state.
+fn continued(
+    task: &BalanceTask,
+    states: &[State],
+    commands: &[Torques],
+) -> (Vec<State>, Vec<Torques>) {
+    let last = *states.last().expect("a roll-out has its start");
+    let (rest, hold) = held_from(task, &last, task.horizon + 1 - states.len());
+    let mut xs = states.to_vec();
+    xs.extend_from_slice(&rest[1..]);
+    let mut us: Vec<Torques> = commands.iter().take(states.len() - 1).copied().collect();
+    us.extend_from_slice(&hold);
+    (xs, us)
+}
+
+/// A trust region's reference as a table: per step the state and the commanded torque
+/// (the last step, which has none, repeats the one before).
+pub fn reference_table(states: &[State], controls: &[Torques]) -> Table {
+    let mut header: Vec<String> = Vec::new();
+    for suffix in ["", "_vel", "_torque"] {
+        for j in JOINTS {
+            header.push(format!("{j}{suffix}"));
+        }
+    }
+    let rows = states
+        .iter()
+        .enumerate()
+        .map(|(t, x)| {
+            let u = controls[t.min(controls.len() - 1)];
+            x.iter().chain(u.iter()).copied().collect()
+        })
+        .collect();
+    Table {
+        name: "reference.csv".into(),
+        header,
+        rows,
+    }
+}
+
+/// PMP-M's trust region outside its run (`--model FILE` of a training that had one): the
+/// first guess and reference of every plan, and `λ_u`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrustRegion {
+    /// The reference states `x_1 .. x_T`.
+    pub states: Vec<State>,
+    /// The reference torques `u_1 .. u_{T-1}`.
+    pub controls: Vec<Torques>,
+    /// `λ_u` ([`ModelLearning::imitation`]).
+    pub weight: f64,
 }
 
 impl ModelLearning {
@@ -872,8 +916,13 @@ impl ModelLearning {
         }
         self.learn(&mut model, &data);
         let mut run = ModelRun { model, best: None };
-        run.keep_best(&data);
+        run.keep_best(task, &data);
         Ok(run)
+    }
+
+    /// Whether plans start from the run's best roll-out, inside a trust region around it.
+    pub fn has_trust_region(&self) -> bool {
+        self.plan_from == PlanFrom::BestRollout
     }
 
     fn learn(&self, model: &mut LearnedRobot, rollouts: &[Rollout<8, 4>]) {
@@ -918,6 +967,7 @@ impl BalancePmpPrimitive {
             replan_every: None,
             model_learning: None,
             model: None,
+            trust: None,
         }
     }
 
@@ -1013,6 +1063,29 @@ impl BalancePmpPrimitive {
 
     /// The plan of parameters `theta` on `task`.
     pub fn plan(&self, theta: &[f64], task: &BalanceTask) -> Result<Plan<8, 4>, PlanError> {
+        if let (Some(model), Some(trust)) = (&self.model, &self.trust)
+            && (trust.states[0] - task.start_state()).amax() < 1e-9
+            && trust.states.len() == task.horizon
+        {
+            let cost = planner::Imitating {
+                inner: BalancePmp {
+                    theta: theta.to_vec(),
+                }
+                .cost(task, self.kappa),
+                reference: &trust.controls,
+                weight: trust.weight,
+            };
+            return plan_constrained_on(
+                &**model,
+                task,
+                cost,
+                self.torque_limits,
+                &self.aico,
+                &trust.states,
+                &trust.controls,
+                false,
+            );
+        }
         if let Some(model) = &self.model {
             return BalancePmp {
                 theta: theta.to_vec(),
@@ -1075,14 +1148,7 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
 
     fn initial(&self, task: &BalanceTask) -> Vec<f64> {
         let space = self.space(task);
-        let teacher = self
-            .model_learning
-            .as_ref()
-            .is_some_and(|m| m.teacher_start);
-        let mut theta = match teacher {
-            true => BalancePmp::upright_example(task).theta,
-            false => BalancePmp::initial_n(task, self.phases).theta,
-        };
+        let mut theta = BalancePmp::initial_n(task, self.phases).theta;
         for (i, v) in theta.iter_mut().enumerate() {
             if space.lower[i] == space.upper[i] {
                 *v = space.lower[i];
@@ -1140,7 +1206,7 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
 
     fn observe_in_run(
         &self,
-        _task: &BalanceTask,
+        task: &BalanceTask,
         rollouts: &[Rollout<8, 4>],
         memory: &mut RunMemory,
     ) {
@@ -1151,7 +1217,7 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
             return;
         };
         learning.learn(&mut run.model, rollouts);
-        run.keep_best(rollouts);
+        run.keep_best(task, rollouts);
     }
 
     fn controller_after_run(
@@ -1171,9 +1237,18 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         }
     }
 
-    fn learned_in_run(&self, memory: &RunMemory) -> Option<Table> {
-        let run = memory.as_ref()?.downcast_ref::<ModelRun>()?;
-        Some(model_table(&run.model))
+    fn learned_in_run(&self, memory: &RunMemory) -> Vec<Table> {
+        let (Some(run), Some(learning)) = (
+            memory.as_ref().and_then(|m| m.downcast_ref::<ModelRun>()),
+            &self.model_learning,
+        ) else {
+            return Vec::new();
+        };
+        let mut tables = vec![model_table(&run.model)];
+        if let (true, Some((_, states, controls))) = (learning.has_trust_region(), &run.best) {
+            tables.push(reference_table(states, controls));
+        }
+        tables
     }
 }
 

@@ -72,10 +72,10 @@ pub trait Primitive<T: Task<NX, NU>, const NX: usize, const NU: usize>: Sync {
         let _ = memory;
         self.controller(theta, task)
     }
-    /// What the run learned besides its parameters, as a table to save beside its policy.
-    fn learned_in_run(&self, memory: &RunMemory) -> Option<Table> {
+    /// What the run learned besides its parameters, as tables to save beside its policy.
+    fn learned_in_run(&self, memory: &RunMemory) -> Vec<Table> {
         let _ = memory;
-        None
+        Vec::new()
     }
 }
 
