@@ -233,3 +233,97 @@ fn a_plan_that_keeps_an_executed_rollouts_torques_balances_on_the_learned_model(
         assert_eq!(fell.fallen, 10, "{fell:?}");
     }
 }
+
+/// A run with a trust region saves its reference beside its model: T rows that start at the
+/// pushed start state (the best roll-out continued), the same for one thread and two, and
+/// `--model FILE` plans with it; a truncated reference and an imitation weight without a
+/// reference are refused with an error naming them.
+#[test]
+fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
+    let dir = std::env::temp_dir().join(format!("pmp-m-trust-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("trust.toml");
+    let table = "[model_learning]\nbabbling_rollouts = 2\ndemonstrations = 1\nimitation = 0.01\n";
+    std::fs::write(
+        &config,
+        format!(
+            "task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\nrollouts_per_eval = 1\n\
+             {table}plan_from = \"best-rollout\"\n"
+        ),
+    )
+    .unwrap();
+    let mut references = vec![];
+    for threads in ["1", "2"] {
+        let out = dir.join(threads);
+        let o = pmp_bin(&[
+            "train",
+            "--config",
+            config.to_str().unwrap(),
+            "--threads",
+            threads,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        references.push(std::fs::read_to_string(out.join("models/run_00_reference.csv")).unwrap());
+    }
+    assert_eq!(references[0], references[1]);
+    let lines: Vec<&str> = references[0].lines().collect();
+    assert_eq!(lines.len(), 1 + 500);
+    assert!(
+        lines[0].starts_with("arm,hip,knee,ankle,arm_vel") && lines[0].ends_with("ankle_torque")
+    );
+    let task = BalanceTask::default();
+    let first: Vec<f64> = lines[1].split(',').map(|v| v.parse().unwrap()).collect();
+    for (j, v) in first.iter().take(8).enumerate() {
+        assert!((v - task.start_state()[j]).abs() < 1e-12, "{j}: {v}");
+    }
+    let model = dir.join("1/models/run_00_model.csv");
+    let trust = pmp::experiments::model::load_trust_region(&model, &task)
+        .unwrap()
+        .expect("a reference");
+    assert_eq!((trust.states.len(), trust.controls.len()), (500, 499));
+    assert_eq!(trust.weight, 0.01);
+    let policy = dir.join("1/policies/run_00.json");
+    let evaluate = |out: &str| {
+        pmp_bin(&[
+            "evaluate",
+            "--task",
+            "balance",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+            "--rollouts",
+            "1",
+            "--out",
+            dir.join(out).to_str().unwrap(),
+        ])
+    };
+    let o = evaluate("eval");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let reference = dir.join("1/models/run_00_reference.csv");
+    std::fs::write(&reference, lines[..100].join("\n")).unwrap();
+    let o = evaluate("eval-truncated");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("run_00_reference.csv") && err.contains("500 rows"),
+        "{err}"
+    );
+    std::fs::write(
+        &config,
+        format!("task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\n{table}"),
+    )
+    .unwrap();
+    let o = pmp_bin(&[
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        dir.join("x").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("best-rollout"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -895,8 +895,13 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
     let x: Vec<f64> = (1..=episodes).map(|e| e as f64).collect();
     let mut bands = vec![plot::Band {
         label: format!(
-            "{}, {} runs (mean ± std of best so far)",
+            "{}{}, {} runs (mean ± std of best so far)",
             s.label().to_uppercase(),
+            if s.model_learning.is_some() {
+                " on its learned model (PMP-M)"
+            } else {
+                ""
+            },
             result.runs.len()
         ),
         x: x.clone(),
@@ -904,6 +909,22 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
         spread: Some(per_episode.iter().map(|p| p.1).collect()),
         reference: false,
     }];
+    // The median beside the mean: on the balancing task one run that never balances
+    // (a fall costs up to 5e6) moves the mean by orders of magnitude.
+    if result.runs.len() > 2 {
+        bands.push(plot::Band {
+            label: "median of best so far".into(),
+            x: x.clone(),
+            y: (0..episodes)
+                .map(|e| {
+                    let col: Vec<f64> = bests.iter().map(|b| b[e]).collect();
+                    crate::output::median(&col).unwrap_or(f64::NAN)
+                })
+                .collect(),
+            spread: None,
+            reference: false,
+        });
+    }
     if let Some(opt) = result.optimum {
         bands.push(plot::Band::optimum(
             opt,
