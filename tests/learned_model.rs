@@ -108,8 +108,9 @@ fn pmp_m_trains_reproducibly_and_saves_each_runs_model() {
         curves.push(std::fs::read_to_string(out.join("learning_curve.csv")).unwrap());
         let model = std::fs::read_to_string(out.join("models/run_01_model.csv")).unwrap();
         let rows = model.lines().count() - 1;
-        // 10 babbling roll-outs, then 2 episodes of 2 roll-outs, each of at most T - 1 steps.
-        assert!(rows > 13 && rows <= 14 * 499, "{rows}");
+        // 10 babbling roll-outs and 10 demonstrations (which keep balance: T - 1 steps
+        // each), then 2 episodes of 2 roll-outs, each of at most T - 1 steps.
+        assert!(rows > 10 * 499 + 10 && rows <= 24 * 499, "{rows}");
         assert!(model.starts_with("arm,hip,knee,ankle,arm_vel"));
     }
     assert_eq!(curves[0], curves[1]);
@@ -313,7 +314,9 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
     );
     std::fs::write(
         &config,
-        format!("task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\n{table}"),
+        format!(
+            "task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\n{table}plan_from = \"held\"\n"
+        ),
     )
     .unwrap();
     let o = pmp_bin(&[

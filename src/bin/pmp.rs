@@ -366,8 +366,9 @@ struct TrainArgs {
     #[arg(long, value_name = "K")]
     replan_every: Option<usize>,
     /// Balance PMP: the model the planner plans with; `lwr` is PMP-M, each run learning
-    /// its own by locally weighted regression (a config's `[model_learning]` sets its
-    /// details) [default: analytic].
+    /// its own by locally weighted regression, with 10 demonstrations and plans inside a
+    /// trust region around its best roll-out (a config's `[model_learning]` sets its
+    /// details; README, "PMP-M") [default: analytic].
     #[arg(long, value_enum, value_name = "MODEL")]
     model: Option<ModelChoice>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].

@@ -724,7 +724,11 @@ pub struct BalancePmpPrimitive {
     pub trust: Option<std::sync::Arc<TrustRegion>>,
 }
 
-/// How a PMP-M run learns its model.
+/// How a PMP-M run learns its model and plans on it. The default is the loop measured to
+/// learn to balance (README, "PMP-M"): 10 demonstrations, plans inside a trust region
+/// around the run's best roll-out, 64 neighbours and a ridge of 1e-6; the paper's loop is
+/// `demonstrations = 0`, `imitation = 0`, `plan_from = "held"`
+/// (`experiments/balance_train_pmp_m.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelLearning {
@@ -737,28 +741,31 @@ pub struct ModelLearning {
     pub babbling_rollouts: usize,
     /// Roll-outs of a recovery that balances (the hand-set upright PMP planned on the
     /// analytic model, standing in for a teacher's demonstrations) added to the buffer
-    /// before the first episode; 0, the default, shows none. Beyond the paper, which does
-    /// not say how its buffer starts: a diagnostic of whether the loop learns once its
-    /// data hold one recovery (README, "PMP-M").
+    /// before the first episode (default 10; 0 shows none). Beyond the paper, which does
+    /// not say how its buffer starts.
     pub demonstrations: usize,
     /// `λ_u` of [`planner::Imitating`]: each planned torque pays `λ_u ‖u_k − ū_k‖²` for
-    /// leaving the torques of the plan's first guess ([`ModelLearning::plan_from`]; 0, the
-    /// default and the paper's PMP-M: none). Beyond the paper (README, "PMP-M").
+    /// leaving the torques of the plan's first guess ([`ModelLearning::plan_from`];
+    /// default 0.01; 0, as in the paper, none). Beyond the paper.
     pub imitation: f64,
-    /// Where each plan's first linearisation lies: the held start, as on the analytic
-    /// model (the default), or the run's best roll-out so far.
+    /// Where each plan's first linearisation lies: the run's best roll-out so far (the
+    /// default), or the held start, as on the analytic model and in the paper's loop.
     pub plan_from: PlanFrom,
 }
 
 impl Default for ModelLearning {
     fn default() -> Self {
         Self {
-            lwr: LwrSettings::default(),
+            lwr: LwrSettings {
+                neighbours: 64,
+                ridge: 1e-6,
+                ..LwrSettings::default()
+            },
             torques: TorqueSignal::Measured,
             babbling_rollouts: 10,
-            demonstrations: 0,
-            imitation: 0.0,
-            plan_from: PlanFrom::Held,
+            demonstrations: 10,
+            imitation: 0.01,
+            plan_from: PlanFrom::BestRollout,
         }
     }
 }
