@@ -1,0 +1,73 @@
+//! Figure 12 at an equal budget of episodes, from three training folders (README, "PMP-M"):
+//! the median over runs of the best cost so far of the PMP on the analytic model, PMP-M
+//! and DMP-CMA.
+//!
+//! `cargo run --release --example figure12_at_budget -- PMP_DIR PMP_M_DIR DMP_DIR OUT.png`
+
+use pmp::output::plot::{Axes, Band, lines};
+/// Each run's best cost so far, per episode, from a training's `learning_curve.csv`.
+fn best_so_far(dir: &str) -> Vec<Vec<f64>> {
+    let mut r = csv::Reader::from_path(format!("{dir}/learning_curve.csv")).unwrap();
+    let mut runs: Vec<Vec<f64>> = vec![];
+    for rec in r.records() {
+        let rec = rec.unwrap();
+        let run: usize = rec[0].parse().unwrap();
+        let c: f64 = rec[2].parse().unwrap();
+        if runs.len() <= run {
+            runs.push(vec![]);
+        }
+        let b = runs[run].last().copied().unwrap_or(f64::INFINITY).min(c);
+        runs[run].push(b);
+    }
+    runs
+}
+fn main() {
+    let a: Vec<String> = std::env::args().collect();
+    if a.len() != 5 {
+        eprintln!("usage: figure12_at_budget PMP_DIR PMP_M_DIR DMP_DIR OUT.png");
+        std::process::exit(2);
+    }
+    let mut bands = vec![];
+    for (dir, label) in [
+        (&a[1], "PMP (analytic model)"),
+        (&a[2], "PMP-M (learned model, trust region)"),
+        (&a[3], "DMP-CMA"),
+    ] {
+        let runs = best_so_far(dir);
+        let n = runs[0].len();
+        let x: Vec<f64> = (1..=n).map(|e| e as f64).collect();
+        let col = |e: usize| {
+            let mut c: Vec<f64> = runs.iter().map(|r| r[e]).collect();
+            c.sort_by(f64::total_cmp);
+            c
+        };
+        let med: Vec<f64> = (0..n)
+            .map(|e| {
+                let c = col(e);
+                0.5 * (c[(c.len() - 1) / 2] + c[c.len() / 2])
+            })
+            .collect();
+        bands.push(Band {
+            label: format!("{label}: median of best so far, {} runs", runs.len()),
+            x,
+            y: med,
+            spread: None,
+            reference: false,
+        });
+    }
+    lines(
+        std::path::Path::new(&a[4]),
+        &Axes {
+            title: "Figure 12 at 100 episodes: F = 25 N s, σ = 10 N m".into(),
+            x_label: "episode".into(),
+            y_label: "cost (log scale)".into(),
+            log_y: true,
+            log_x: false,
+            y_range: None,
+        },
+        &bands,
+        &[],
+        &[],
+    )
+    .unwrap();
+}
