@@ -247,6 +247,38 @@ fn main() {
             "balance plan on the LWR model (1e5 points)",
             t.elapsed().as_secs_f64(),
             plan.map_or(0, |p| p.sweeps)
+        ); // The default PMP-M plan: the densest model, from a roll-out of the task's own push
+        // and inside the trust region around its torques, the training's cap of 10 sweeps
+        // a stage.
+        let best = btask.rollout(&bplan.controller, &mut rng::stream(1, &[2]));
+        let cost = pmp::planner::Imitating {
+            inner: bpmp.cost(&btask, 0.1),
+            reference: &best.commands,
+            weight: 0.01,
+        };
+        let capped = pmp::planner::AicoSettings {
+            max_sweeps: 10,
+            covariance: false,
+            ..bset.clone()
+        };
+        let (init, controls) = (&best.states, &best.commands);
+        let t = Instant::now();
+        let plan = pmp::primitives::balance_pmp::plan_constrained_on(
+            &m,
+            &btask,
+            cost,
+            TorqueLimits::Hard,
+            &capped,
+            init,
+            controls,
+            false,
+        );
+        println!(
+            "{:<48} {:>10.2} s  ({} sweeps, cost {:.2})",
+            "the same inside the trust region (PMP-M default)",
+            t.elapsed().as_secs_f64(),
+            plan.as_ref().map_or(0, |p| p.sweeps),
+            plan.map_or(f64::NAN, |p| p.cost)
         );
     }
     for n in [8usize, 33, 48] {
