@@ -1031,8 +1031,8 @@ impl BalancePmpPrimitive {
         .plan_on(model, task, self.kappa, self.torque_limits, &settings)
     }
 
-    /// The plan of `theta` on a PMP-M run's model, from the first guess and with the
-    /// imitation term its settings ask for (no covariances).
+    /// The plan of `theta` on a PMP-M run's model: inside the trust region around the
+    /// run's best roll-out if its settings ask for one (no covariances).
     fn plan_in_run(
         &self,
         theta: &[f64],
@@ -1040,30 +1040,48 @@ impl BalancePmpPrimitive {
         run: &ModelRun,
         learning: &ModelLearning,
     ) -> Result<Plan<8, 4>, PlanError> {
-        if learning.imitation == 0.0 && learning.plan_from == PlanFrom::Held {
+        if !learning.has_trust_region() {
             return self.plan_on_learned(theta, task, &run.model);
         }
         let settings = AicoSettings {
             covariance: false,
             ..self.aico.clone()
         };
-        let (init, controls) = run.first_guess(task, learning.plan_from);
+        let (states, controls) = run.first_guess(task, learning.plan_from);
+        let trust = TrustRegion {
+            states,
+            controls,
+            weight: learning.imitation,
+        };
+        self.plan_in_trust_region(theta, task, &run.model, &trust, &settings)
+    }
+
+    /// The plan of `theta` on `model` from `trust`'s reference, paying `λ_u ‖u_k − ū_k‖²`
+    /// for leaving its torques ([`planner::Imitating`]).
+    fn plan_in_trust_region(
+        &self,
+        theta: &[f64],
+        task: &BalanceTask,
+        model: &LearnedRobot,
+        trust: &TrustRegion,
+        settings: &AicoSettings,
+    ) -> Result<Plan<8, 4>, PlanError> {
         let cost = planner::Imitating {
             inner: BalancePmp {
                 theta: theta.to_vec(),
             }
             .cost(task, self.kappa),
-            reference: &controls,
-            weight: learning.imitation,
+            reference: &trust.controls,
+            weight: trust.weight,
         };
         plan_constrained_on(
-            &run.model,
+            model,
             task,
             cost,
             self.torque_limits,
-            &settings,
-            &init,
-            &controls,
+            settings,
+            &trust.states,
+            &trust.controls,
             false,
         )
     }
@@ -1074,24 +1092,7 @@ impl BalancePmpPrimitive {
             && (trust.states[0] - task.start_state()).amax() < 1e-9
             && trust.states.len() == task.horizon
         {
-            let cost = planner::Imitating {
-                inner: BalancePmp {
-                    theta: theta.to_vec(),
-                }
-                .cost(task, self.kappa),
-                reference: &trust.controls,
-                weight: trust.weight,
-            };
-            return plan_constrained_on(
-                &**model,
-                task,
-                cost,
-                self.torque_limits,
-                &self.aico,
-                &trust.states,
-                &trust.controls,
-                false,
-            );
+            return self.plan_in_trust_region(theta, task, model, trust, &self.aico);
         }
         if let Some(model) = &self.model {
             return BalancePmp {
