@@ -247,9 +247,12 @@ fn main() {
             "balance plan on the LWR model (1e5 points)",
             t.elapsed().as_secs_f64(),
             plan.map_or(0, |p| p.sweeps)
-        ); // The default PMP-M plan: the densest model, from a roll-out of the task's own push
-        // and inside the trust region around its torques, the training's cap of 10 sweeps
-        // a stage.
+        );
+        // The default PMP-M plan: the densest model with PMP-M's default regression (ridge
+        // 1e-6), from a roll-out of the task's own push and inside the trust region around
+        // its torques, the training's cap of 10 sweeps a stage.
+        let lwr = pmp::primitives::balance_pmp::ModelLearning::default().lwr;
+        let m = model_from(&data, TorqueSignal::Measured, 100_000, &lwr, btask.dt).unwrap();
         let best = btask.rollout(&bplan.controller, &mut rng::stream(1, &[2]));
         let cost = pmp::planner::Imitating {
             inner: bpmp.cost(&btask, 0.1),
@@ -275,7 +278,7 @@ fn main() {
         );
         println!(
             "{:<48} {:>10.2} s  ({} sweeps, cost {:.2})",
-            "the same inside the trust region (PMP-M default)",
+            "the same, ridge 1e-6, inside the trust region",
             t.elapsed().as_secs_f64(),
             plan.as_ref().map_or(0, |p| p.sweeps),
             plan.map_or(f64::NAN, |p| p.cost)
