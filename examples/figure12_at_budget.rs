@@ -36,15 +36,10 @@ fn main() {
         let runs = best_so_far(dir);
         let n = runs[0].len();
         let x: Vec<f64> = (1..=n).map(|e| e as f64).collect();
-        let col = |e: usize| {
-            let mut c: Vec<f64> = runs.iter().map(|r| r[e]).collect();
-            c.sort_by(f64::total_cmp);
-            c
-        };
         let med: Vec<f64> = (0..n)
             .map(|e| {
-                let c = col(e);
-                0.5 * (c[(c.len() - 1) / 2] + c[c.len() / 2])
+                let col: Vec<f64> = runs.iter().map(|r| r[e]).collect();
+                pmp::output::median(&col).unwrap_or(f64::NAN)
             })
             .collect();
         bands.push(Band {

@@ -802,21 +802,25 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
         }),
     )?;
     let bests: Vec<Vec<f64>> = result.runs.iter().map(|r| best_so_far(&r.costs)).collect();
-    let per_episode: Vec<(f64, f64, f64, f64)> = (0..episodes)
+    let per_episode: Vec<(f64, f64, f64, f64, f64)> = (0..episodes)
         .map(|e| {
             let col: Vec<f64> = bests.iter().map(|b| b[e]).collect();
             let (m, sd) = mean_std(&col);
             let lo = col.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = col.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-            (m, sd, lo, hi)
+            let median = crate::output::median(&col).unwrap_or(f64::NAN);
+            (m, sd, lo, hi, median)
         })
         .collect();
     dir.write_csv(
         "learning_curve_summary.csv",
         &["episode", "best_mean", "best_std", "best_min", "best_max"],
-        per_episode.iter().enumerate().map(|(e, (m, sd, lo, hi))| {
-            [(e + 1).to_string(), num(*m), num(*sd), num(*lo), num(*hi)]
-        }),
+        per_episode
+            .iter()
+            .enumerate()
+            .map(|(e, (m, sd, lo, hi, _))| {
+                [(e + 1).to_string(), num(*m), num(*sd), num(*lo), num(*hi)]
+            }),
     )?;
 
     // Policies.
@@ -915,12 +919,7 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
         bands.push(plot::Band {
             label: "median of best so far".into(),
             x: x.clone(),
-            y: (0..episodes)
-                .map(|e| {
-                    let col: Vec<f64> = bests.iter().map(|b| b[e]).collect();
-                    crate::output::median(&col).unwrap_or(f64::NAN)
-                })
-                .collect(),
+            y: per_episode.iter().map(|p| p.4).collect(),
             spread: None,
             reference: false,
         });
