@@ -493,3 +493,78 @@ fn coarse_to_fine_plans_reach_the_fine_plans_cost_inside_the_limits() {
     let (af, ac) = (a2(&fine), a2(&coarse));
     assert!(ac.converged && ac.cost <= af.cost && task.torque_ratio(&ac.controls) <= 1.0);
 }
+
+/// A cost that hides its lower bound, so that the line search rolls every trial out to
+/// the end.
+#[derive(Clone)]
+struct Unbounded<C>(C);
+
+impl<C: pmp::planner::StageCost<8, 4>> pmp::planner::StageCost<8, 4> for Unbounded<C> {
+    fn cost(
+        &self,
+        k: usize,
+        x: &pmp::tasks::balance::State,
+        u: Option<&nalgebra::Vector4<f64>>,
+    ) -> f64 {
+        self.0.cost(k, x, u)
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &pmp::tasks::balance::State,
+        u: Option<&nalgebra::Vector4<f64>>,
+    ) -> pmp::planner::StageQuad<8, 4> {
+        self.0.quadratise(k, x, u)
+    }
+}
+
+#[test]
+fn a_line_search_that_stops_hopeless_trials_accepts_the_same_steps() {
+    // Problem a2 from the held start (many rejected trials) and plan b: stopping a trial
+    // roll-out once its cost so far cannot be beaten changes no bit of the plan.
+    use pmp::planner::StageCost;
+    let task = BalanceTask::default();
+    let (init, controls) = pmp::primitives::held_start(&task);
+    let capped = AicoSettings {
+        max_sweeps: 40,
+        covariance: false,
+        ..settings()
+    };
+    let a2 = pmp::primitives::balance_pmp::extrinsic_stage_cost(&task, 1.0);
+    let b = BalancePmp::upright_example(&task).cost(&task, 0.1);
+    assert_eq!(StageCost::<8, 4>::lower_bound(&a2), 0.0);
+    assert_eq!(StageCost::<8, 4>::lower_bound(&b), 0.0);
+    for cost in [a2, b] {
+        let plan = |c| {
+            pmp::primitives::balance_pmp::plan_constrained(
+                &task,
+                c,
+                TorqueLimits::Hard,
+                &capped,
+                &init,
+                &controls,
+                false,
+            )
+            .unwrap()
+        };
+        let fast = plan(cost.clone());
+        let full = {
+            let c = Unbounded(cost);
+            pmp::primitives::balance_pmp::plan_constrained(
+                &task,
+                c,
+                TorqueLimits::Hard,
+                &capped,
+                &init,
+                &controls,
+                false,
+            )
+            .unwrap()
+        };
+        assert_eq!(fast.sweeps, full.sweeps);
+        assert_eq!(fast.cost.to_bits(), full.cost.to_bits());
+        assert_eq!(fast.controls, full.controls);
+        assert_eq!(fast.controller, full.controller);
+    }
+}

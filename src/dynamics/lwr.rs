@@ -25,6 +25,9 @@ use super::{Dynamics, Linearisation};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
+/// An [`Anchored`] search keeps this many times a fit's neighbours.
+pub const ANCHOR_CANDIDATES: usize = 2;
+
 /// The most the guard may widen the bandwidths by.
 pub const MAX_WIDENING: f64 = 16.0;
 
@@ -150,6 +153,19 @@ pub trait NeighbourSearch<const K: usize>: Send + Sync {
     /// Writes to `out` the up to `k` points of `points` nearest to `q` as `(index,
     /// squared distance)`, sorted by index (ties in distance go to the lower index).
     fn nearest(&self, points: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>);
+    /// [`NeighbourSearch::nearest`] for a query at `slot` (a planner's time step), where a
+    /// search may reuse what it found at the same slot before; the same answer.
+    fn nearest_at(
+        &self,
+        slot: usize,
+        points: &[[f64; K]],
+        q: &[f64; K],
+        k: usize,
+        out: &mut Vec<(usize, f64)>,
+    ) {
+        let _ = slot;
+        self.nearest(points, q, k, out);
+    }
 }
 
 fn squared_distance<const K: usize>(a: &[f64; K], b: &[f64; K]) -> f64 {
@@ -193,12 +209,21 @@ impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
 
     fn nearest(&self, points: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>) {
         out.clear();
-        let (Some(tree), Some(n)) = (&self.tree, std::num::NonZero::new(k)) else {
+        let (Some(tree), Some(n)) = (&self.tree, std::num::NonZero::new(k + 1)) else {
             return;
         };
+        if k >= points.len() {
+            out.extend((0..points.len()).map(|i| (i, squared_distance(&points[i], q))));
+            return;
+        }
+        // The tree's k + 1 nearest, by our own distances: when the k-th is clearly nearer
+        // than the (k + 1)-th they are the k nearest; otherwise (points at equal distance,
+        // such as the many roll-outs' common start) every point as near as the k-th is
+        // collected, and the lower indexes win, as in [`Exhaustive`].
         out.extend(
             tree.query(q)
                 .nearest_n::<kiddo::SquaredEuclidean<f64>>(n)
+                .unsorted()
                 .execute()
                 .into_iter()
                 .map(|nb| {
@@ -206,7 +231,146 @@ impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
                     (i, squared_distance(&points[i], q))
                 }),
         );
-        out.sort_unstable_by_key(|p| p.0);
+        let by_distance =
+            |a: &(usize, f64), b: &(usize, f64)| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0));
+        out.select_nth_unstable_by(k - 1, by_distance);
+        let kth = out[k - 1].1;
+        let next = out[k..].iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        if next - kth <= 1e-9 * kth.max(f64::MIN_POSITIVE) {
+            let radius = kth * (1.0 + 1e-6) + f64::MIN_POSITIVE;
+            out.clear();
+            out.extend(
+                tree.query(q)
+                    .within::<kiddo::SquaredEuclidean<f64>>(radius)
+                    .unsorted()
+                    .execute()
+                    .into_iter()
+                    .map(|nb| {
+                        let i = nb.item as usize;
+                        (i, squared_distance(&points[i], q))
+                    }),
+            );
+        }
+        keep_nearest(out, k);
+    }
+}
+
+/// A search that answers a query from the candidates of an earlier full search made at
+/// the same slot (a planner's time step) when the triangle inequality proves the answer
+/// the same: with `R` the distance of the farthest of the `candidates` nearest points of
+/// the earlier query `q₀`, every other point is at least `R − ‖q − q₀‖` from `q`, so if the
+/// `k`-th nearest candidate is closer than that, the candidates hold the `k` nearest
+/// points. Between a planner's sweeps the state at one time step moves little. Among
+/// points at equal distance the lower index wins, as in [`Exhaustive`]. The anchors are
+/// kept per thread, so any number of threads finds the same neighbours.
+pub struct Anchored<S> {
+    inner: S,
+    candidates: usize,
+    /// Tells this index's anchors from any other's (new at every rebuild).
+    id: u64,
+}
+
+/// A full search kept for its slot: the index it was made on, its query, its candidates
+/// and the squared distance of the farthest.
+#[derive(Default)]
+struct Anchor {
+    id: u64,
+    query: Vec<f64>,
+    candidates: Vec<usize>,
+    radius2: f64,
+}
+
+thread_local! {
+    static ANCHORS: std::cell::RefCell<Vec<Anchor>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Slots beyond this many are searched in full (a horizon longer than any task's).
+const MAX_SLOTS: usize = 100_000;
+
+static NEXT_INDEX_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+
+impl<S> Anchored<S> {
+    /// `inner`, keeping the `candidates` nearest points of each full search.
+    pub fn new(inner: S, candidates: usize) -> Self {
+        Self {
+            inner,
+            candidates,
+            id: NEXT_INDEX_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+        }
+    }
+}
+
+/// Keeps in `out` its `k` smallest `(index, squared distance)` pairs by distance, then
+/// index, sorted by index.
+fn keep_nearest(out: &mut Vec<(usize, f64)>, k: usize) {
+    if out.len() > k {
+        out.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        out.truncate(k);
+    }
+    out.sort_unstable_by_key(|p| p.0);
+}
+
+impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
+    fn rebuild(&mut self, points: &[[f64; K]]) {
+        self.inner.rebuild(points);
+        self.id = NEXT_INDEX_ID.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+
+    fn nearest(&self, points: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>) {
+        self.inner.nearest(points, q, k, out);
+    }
+
+    fn nearest_at(
+        &self,
+        slot: usize,
+        points: &[[f64; K]],
+        q: &[f64; K],
+        k: usize,
+        out: &mut Vec<(usize, f64)>,
+    ) {
+        if k == 0 || k >= self.candidates || points.len() <= self.candidates || slot >= MAX_SLOTS {
+            self.inner.nearest(points, q, k, out);
+            return;
+        }
+        ANCHORS.with_borrow_mut(|anchors| {
+            if anchors.len() <= slot {
+                anchors.resize_with(slot + 1, Anchor::default);
+            }
+            let a = &mut anchors[slot];
+            if a.id == self.id {
+                let shift = a
+                    .query
+                    .iter()
+                    .zip(q)
+                    .map(|(x, y)| (x - y) * (x - y))
+                    .sum::<f64>()
+                    .sqrt();
+                let reach = a.radius2.sqrt() - shift;
+                if reach > 0.0 {
+                    out.clear();
+                    out.extend(
+                        a.candidates
+                            .iter()
+                            .map(|&i| (i, squared_distance(&points[i], q))),
+                    );
+                    out.select_nth_unstable_by(k - 1, |a, b| {
+                        a.1.total_cmp(&b.1).then(a.0.cmp(&b.0))
+                    });
+                    if out[k - 1].1 < reach * reach {
+                        keep_nearest(out, k);
+                        return;
+                    }
+                }
+            }
+            self.inner.nearest(points, q, self.candidates, out);
+            a.id = self.id;
+            a.query.clear();
+            a.query.extend_from_slice(q);
+            a.candidates.clear();
+            a.candidates.extend(out.iter().map(|p| p.0));
+            a.radius2 = out.iter().map(|p| p.1).fold(0.0, f64::max);
+            keep_nearest(out, k);
+        });
     }
 }
 
@@ -294,7 +458,10 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         });
         let search: Box<dyn NeighbourSearch<NX>> = match settings.search {
             SearchKind::Exhaustive => Box::new(Exhaustive),
-            SearchKind::KdTree => Box::new(KdTree::<NX>::default()),
+            SearchKind::KdTree => Box::new(Anchored::new(
+                KdTree::<NX>::default(),
+                ANCHOR_CANDIDATES * settings.neighbours,
+            )),
         };
         Ok(Self {
             settings,
@@ -380,13 +547,25 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
     /// weights 1), with the plain ridge on its slopes (zero slopes without data).
     fn global_fit(&self) -> SMatrix<f64, P, NQ> {
         let all: Vec<(usize, f64)> = (0..self.samples.len()).map(|i| (i, 0.0)).collect();
-        self.weighted_fit(&SVector::zeros(), &SVector::zeros(), &all, 0.0, None)
+        self.weighted_fit(&SVector::zeros(), &all, 0.0, None)
             .unwrap_or_else(SMatrix::zeros)
     }
 
     /// The fit at `(x, u)`, using `scratch` for the neighbour list.
     pub fn fit_with(
         &self,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+        scratch: &mut Vec<(usize, f64)>,
+    ) -> LocalFit<NQ, NX, NU> {
+        self.fit_at(None, x, u, scratch)
+    }
+
+    /// [`Lwr::fit_with`] for a query at `slot` (a planner's time step; see
+    /// [`NeighbourSearch::nearest_at`]): the same fit.
+    pub fn fit_at(
+        &self,
+        slot: Option<usize>,
         x: &SVector<f64, NX>,
         u: &SVector<f64, NU>,
         scratch: &mut Vec<(usize, f64)>,
@@ -403,7 +582,10 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         }
         let q = self.scaled(x);
         let k = self.settings.neighbours;
-        self.search.nearest(&self.points, &q, k, scratch);
+        match slot {
+            Some(slot) => self.search.nearest_at(slot, &self.points, &q, k, scratch),
+            None => self.search.nearest(&self.points, &q, k, scratch),
+        }
         let support_at =
             |scale: f64| -> f64 { scratch.iter().map(|p| (-0.5 * p.1 * scale).exp()).sum() };
         // The guard: where the data carry less than `min_support` of kernel weight the
@@ -441,7 +623,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
                 let k = self.settings.prior_neighbours;
                 self.search.nearest(&self.points, &q, k, &mut near);
                 let wide_scale = 1.0 / self.settings.prior_widening.powi(2);
-                self.weighted_fit(x, u, &near, wide_scale, None)
+                self.weighted_fit(x, &near, wide_scale, None)
             });
             wide.as_ref().map(|w| (w, prior))
         } else if prior > 0.0 {
@@ -449,14 +631,16 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         } else {
             None
         };
-        let Some(beta) = self.weighted_fit(x, u, scratch, scale, slopes) else {
+        let Some(beta) = self.weighted_fit(x, scratch, scale, slopes) else {
             return LocalFit { support, ..empty };
         };
         let su = 1.0 / self.settings.control_scale;
+        let d_control = SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su);
+        let at_zero = SVector::<f64, NQ>::from_fn(|r, _| beta[(P - 1, r)]);
         LocalFit {
-            accel: SVector::from_fn(|r, _| beta[(P - 1, r)]),
+            accel: at_zero + d_control * u,
             d_state: SMatrix::from_fn(|r, c| beta[(c, r)] * self.inv_h[c]),
-            d_control: SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su),
+            d_control,
             support,
             widening,
         }
@@ -464,11 +648,13 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
 
     /// Weighted least squares over `near` (`(index, scaled squared distance)`) with kernel
     /// weights `exp(−½ d² scale)`, the plain ridge on the slopes, pulled towards `prior`'s
-    /// slopes with its weight if given: `β` of `q̈ ≈ β' [(x' − x) ⊘ h; (u' − u) / s_u; 1]`.
+    /// slopes with its weight if given: `β` of `q̈ ≈ β' [(x' − x) ⊘ h; u' / s_u; 1]`. The
+    /// kernel ignores the controls and the ridge spares the intercept, so the fit is the
+    /// same at any control: it is made at `u = 0` and the prediction at `u` is
+    /// `q̈(0) + B u`, the same bits whichever control a query came with.
     fn weighted_fit(
         &self,
         x: &SVector<f64, NX>,
-        u: &SVector<f64, NU>,
         near: &[(usize, f64)],
         scale: f64,
         prior: Option<(&SMatrix<f64, P, NQ>, f64)>,
@@ -489,7 +675,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
                 phi[j] = (s.x[j] - x[j]) * self.inv_h[j];
             }
             for j in 0..NU {
-                phi[NX + j] = (s.u[j] - u[j]) * su;
+                phi[NX + j] = s.u[j] * su;
             }
             phi[P - 1] = 1.0;
             g.syger(w, &phi, &phi, 1.0);
@@ -573,9 +759,9 @@ pub struct LearnedDynamics<const NQ: usize, const NX: usize, const NU: usize, co
     cache: FitCache<NQ, NX, NU>,
 }
 
-/// Fits by the bits of their state, with the control they were made at.
+/// Fits by the bits of their state, made at `u = 0`.
 type FitMap<const NQ: usize, const NX: usize, const NU: usize> =
-    std::collections::HashMap<[u64; NX], (SVector<f64, NU>, LocalFit<NQ, NX, NU>)>;
+    std::collections::HashMap<[u64; NX], LocalFit<NQ, NX, NU>>;
 
 /// The fits of one model; a copy starts empty.
 #[derive(Default)]
@@ -628,9 +814,20 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize>
 
     /// The fit at `(x, u)`, from the cache when `x` was fitted before.
     pub fn fit(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> LocalFit<NQ, NX, NU> {
+        self.fit_at(None, x, u)
+    }
+
+    /// [`LearnedDynamics::fit`] at a planner's time step `slot` (see [`Lwr::fit_at`]).
+    fn fit_at(
+        &self,
+        slot: Option<usize>,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> LocalFit<NQ, NX, NU> {
         let key: [u64; NX] = std::array::from_fn(|i| x[i].to_bits());
-        let shift = |(u0, fit): &(SVector<f64, NU>, LocalFit<NQ, NX, NU>)| LocalFit {
-            accel: fit.accel + fit.d_control * (u - u0),
+        // Kept at u = 0: `q̈(0) + B u` is the bits `Lwr::fit_at` gives at `u`.
+        let shift = |fit: &LocalFit<NQ, NX, NU>| LocalFit {
+            accel: fit.accel + fit.d_control * u,
             ..*fit
         };
         if let Some(hit) = self
@@ -642,13 +839,13 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize>
         {
             return shift(hit);
         }
-        let fit = SCRATCH.with_borrow_mut(|s| self.lwr.fit_with(x, u, s));
+        let fit = SCRATCH.with_borrow_mut(|s| self.lwr.fit_at(slot, x, &SVector::zeros(), s));
         let mut map = self.cache.0.lock().unwrap_or_else(|e| e.into_inner());
         if map.len() >= CACHE_LIMIT {
             map.clear();
         }
-        map.insert(key, (*u, fit));
-        fit
+        map.insert(key, fit);
+        shift(&fit)
     }
 
     fn advance(&self, x: &SVector<f64, NX>, a: &SVector<f64, NQ>) -> SVector<f64, NX> {
@@ -679,7 +876,32 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Dynamics
     }
 
     fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU> {
-        let fit = self.fit(x, u);
+        self.linearise_from(&self.fit(x, u), x)
+    }
+
+    fn step_at(&self, k: usize, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        self.advance(x, &self.fit_at(Some(k), x, u).accel)
+    }
+
+    fn linearise_at(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> Linearisation<NX, NU> {
+        self.linearise_from(&self.fit_at(Some(k), x, u), x)
+    }
+}
+
+impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize>
+    LearnedDynamics<NQ, NX, NU, P>
+{
+    /// The step's Jacobians from a fit at `x`.
+    fn linearise_from(
+        &self,
+        fit: &LocalFit<NQ, NX, NU>,
+        x: &SVector<f64, NX>,
+    ) -> Linearisation<NX, NU> {
         let dt = self.dt;
         let mut a_mat = SMatrix::<f64, NX, NX>::identity();
         let mut b_mat = SMatrix::<f64, NX, NU>::zeros();
@@ -842,6 +1064,90 @@ mod tests {
             let u = SVector::<f64, 1>::new(0.0);
             assert_eq!(models[0].fit(&x, &u), models[1].fit(&x, &u));
         }
+    }
+
+    /// A search that counts how often it is asked.
+    struct Counting<'a>(Exhaustive, &'a std::sync::atomic::AtomicUsize);
+
+    impl NeighbourSearch<2> for Counting<'_> {
+        fn rebuild(&mut self, _points: &[[f64; 2]]) {}
+
+        fn nearest(&self, p: &[[f64; 2]], q: &[f64; 2], k: usize, out: &mut Vec<(usize, f64)>) {
+            self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            NeighbourSearch::<2>::nearest(&self.0, p, q, k, out);
+        }
+    }
+
+    /// Points at equal distance (many copies of one start state) go to the lower index in
+    /// every search, and the anchored search, asked along slowly moving trajectories,
+    /// finds what the exhaustive one finds while searching in full only where it must.
+    #[test]
+    fn every_search_finds_the_same_neighbours_ties_included() {
+        let mut rng = crate::rng::stream(5, &[]);
+        let mut points: Vec<[f64; 2]> = (0..2000)
+            .map(|_| [rng.normal(), 2.0 * rng.normal()])
+            .collect();
+        for i in 0..300 {
+            points.insert(7 * i, [0.25, -0.5]);
+        }
+        let mut kd = KdTree::<2>::default();
+        kd.rebuild(&points);
+        let full = std::sync::atomic::AtomicUsize::new(0);
+        let mut anchored = Anchored::new(Counting(Exhaustive, &full), 64);
+        anchored.rebuild(&points);
+        let (mut want, mut got) = (Vec::new(), Vec::new());
+        let q = [0.25, -0.5];
+        for k in [1, 32, 299, 300, 301] {
+            Exhaustive.nearest(&points, &q, k, &mut want);
+            kd.nearest(&points, &q, k, &mut got);
+            assert_eq!(want, got, "k = {k}");
+        }
+        let (slots, sweeps) = (50, 10);
+        for sweep in 0..sweeps {
+            for slot in 0..slots {
+                let t = slot as f64 * 0.05;
+                let q = [t.sin() + 1e-3 * sweep as f64, t.cos() - 2e-3 * sweep as f64];
+                Exhaustive.nearest(&points, &q, 32, &mut want);
+                kd.nearest(&points, &q, 32, &mut got);
+                assert_eq!(want, got);
+                anchored.nearest_at(slot, &points, &q, 32, &mut got);
+                assert_eq!(want, got, "slot {slot}, sweep {sweep}");
+            }
+        }
+        let searched = full.load(std::sync::atomic::Ordering::Relaxed);
+        assert!(searched >= slots, "{searched}");
+        assert!(searched < slots * sweeps / 4, "{searched} full searches");
+        // A rebuilt index forgets its anchors.
+        anchored.rebuild(&points[..1000]);
+        anchored.nearest_at(0, &points[..1000], &[0.0, 1.0], 32, &mut got);
+        Exhaustive.nearest(&points[..1000], &[0.0, 1.0], 32, &mut want);
+        assert_eq!(want, got);
+    }
+
+    /// A learned model's step is a function of `(x, u)` alone, to the last bit: whatever
+    /// was asked before (its cache keeps fits made at `u = 0`), and at any time step.
+    #[test]
+    fn a_learned_step_does_not_depend_on_what_was_asked_before() {
+        let mut lwr = Lwr1::new(settings(SearchKind::KdTree)).unwrap();
+        let mut rng = crate::rng::stream(3, &[]);
+        for _ in 0..3000 {
+            let x = SVector::<f64, 2>::new(rng.normal(), 3.0 * rng.normal());
+            let u = SVector::<f64, 1>::new(50.0 * rng.normal());
+            let accel = SVector::<f64, 1>::new(x[0].sin() * 9.81 + 0.02 * u[0]);
+            lwr.push(Sample { x, u, accel });
+        }
+        lwr.reindex();
+        let model = LearnedDynamics::new(lwr, 0.01);
+        let x = SVector::<f64, 2>::new(0.3, -0.2);
+        let (u1, u2) = (SVector::from([40.0]), SVector::from([-7.0]));
+        let fresh = model.clone();
+        let first = fresh.step(&x, &u1);
+        model.step(&x, &u2);
+        assert_eq!(model.step(&x, &u1), first);
+        assert_eq!(model.step_at(17, &x, &u1), first);
+        assert_eq!(model.linearise_at(3, &x, &u1), fresh.linearise(&x, &u1));
+        let direct = model.lwr.fit(&x, &u1);
+        assert_eq!(model.fit(&x, &u1), direct);
     }
 
     /// The buffer keeps the newest `capacity` points, oldest first.

@@ -42,6 +42,24 @@ pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
     /// The Jacobians of [`Dynamics::step`] at `(x, u)`.
     fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU>;
+    /// [`Dynamics::step`] at control step `k` of a trajectory. The planner calls this form,
+    /// so that a model may keep working memory per time step (as Crocoddyl keeps action
+    /// data per node): the learned model starts its neighbour search from the one it made
+    /// at the same step before. The result must not depend on `k`.
+    fn step_at(&self, k: usize, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        let _ = k;
+        self.step(x, u)
+    }
+    /// [`Dynamics::linearise`] at control step `k` (see [`Dynamics::step_at`]).
+    fn linearise_at(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> Linearisation<NX, NU> {
+        let _ = k;
+        self.linearise(x, u)
+    }
     /// True when `f` is affine, so that one planner sweep is exact.
     fn is_linear(&self) -> bool {
         false
@@ -240,6 +258,22 @@ where
         Linearisation {
             next: self.step.step(x, u),
             ..self.jacobians.linearise(x, u)
+        }
+    }
+
+    fn step_at(&self, k: usize, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
+        self.step.step_at(k, x, u)
+    }
+
+    fn linearise_at(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: &SVector<f64, NU>,
+    ) -> Linearisation<NX, NU> {
+        Linearisation {
+            next: self.step.step_at(k, x, u),
+            ..self.jacobians.linearise_at(k, x, u)
         }
     }
 }

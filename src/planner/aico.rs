@@ -371,7 +371,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         }
         // A first point the model follows is a roll-out already: its cost is comparable.
         let mut feasible = (0..steps).all(|k| {
-            (model.step(&self.xhat[k], &self.uhat[k]) - self.xhat[k + 1]).amax()
+            (model.step_at(k, &self.xhat[k], &self.uhat[k]) - self.xhat[k + 1]).amax()
                 <= 1e-12 * (1.0 + self.xhat[k + 1].amax())
         });
         let mut j_now = if feasible {
@@ -537,17 +537,25 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         C: StageCost<NX, NU> + ?Sized,
     {
         let steps = self.steps();
+        let floor = cost.lower_bound();
         let mut a = self.settings.step;
-        while a >= self.settings.min_step {
+        'trials: while a >= self.settings.min_step {
             let mut x = *x1;
             let mut c = 0.0;
             for k in 0..steps {
                 let du = self.kff[k] * a + self.controller.gains[k] * (x - self.xhat[k]);
                 let u = self.clamp(self.uhat[k] + du);
                 c += cost.cost(k, &x, Some(&u));
+                // Steps k + 1 ..= T − 1 cost at least `floor` each: stop a trial that
+                // can no longer be accepted.
+                let hopeful = c + (steps - k) as f64 * floor < j_now;
+                if !hopeful {
+                    a *= 0.5;
+                    continue 'trials;
+                }
                 self.roll_u[k] = u;
                 self.roll_x[k] = x;
-                x = model.step(&x, &u);
+                x = model.step_at(k, &x, &u);
             }
             self.roll_x[steps] = x;
             c += cost.cost(steps, &x, None);
@@ -607,7 +615,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             self.r_hat[k] = sym(quad.r_mat) * 2.0;
             self.r_lin[k] = quad.r_vec * 2.0;
             if k < steps {
-                let lin = model.linearise(&self.xhat[k], &self.uhat[k]);
+                let lin = model.linearise_at(k, &self.xhat[k], &self.uhat[k]);
                 let hh = sym(quad.h_mat) * 2.0;
                 self.a_off[k] = lin.offset(&self.xhat[k], &self.uhat[k]);
                 self.gaps[k] = lin.next - self.xhat[k + 1];

@@ -41,6 +41,11 @@ impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> f
         }
     }
 
+    fn lower_bound(&self) -> f64 {
+        let b = self.inner.lower_bound();
+        if b >= 0.0 { 0.0 } else { f64::NEG_INFINITY }
+    }
+
     fn quadratise(
         &self,
         k: usize,
@@ -87,7 +92,7 @@ pub fn refine<D, const NX: usize, const NU: usize>(
         let u = clamp(controls[j] + controller.gains[j] * (x - reference));
         xs[i] = x;
         *u_i = u;
-        x = model.step(&x, &u);
+        x = model.step_at(i, &x, &u);
     }
     xs[us.len()] = x;
 }

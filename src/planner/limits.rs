@@ -36,6 +36,14 @@ where
         c
     }
 
+    fn lower_bound(&self) -> f64 {
+        if self.stiffness >= 0.0 {
+            self.inner.lower_bound()
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
+
     fn quadratise(
         &self,
         k: usize,
@@ -98,6 +106,14 @@ where
             }
         }
         c
+    }
+
+    fn lower_bound(&self) -> f64 {
+        if self.stiffness >= 0.0 {
+            self.inner.lower_bound()
+        } else {
+            f64::NEG_INFINITY
+        }
     }
 
     fn quadratise(

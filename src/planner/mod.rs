@@ -74,6 +74,12 @@ pub trait StageCost<const NX: usize, const NU: usize> {
         x: &SVector<f64, NX>,
         u: Option<&SVector<f64, NU>>,
     ) -> StageQuad<NX, NU>;
+    /// A number no step's cost is below (−∞, the default: none known). A line search
+    /// stops a trial roll-out as soon as the rest of it cannot bring its cost under the
+    /// one it must beat, which changes no accepted step.
+    fn lower_bound(&self) -> f64 {
+        f64::NEG_INFINITY
+    }
 }
 
 /// What a planner returns.
@@ -163,7 +169,7 @@ pub fn rollout_model_into<D, const NX: usize, const NU: usize>(
     xs[0] = x;
     for k in 0..controller.len() {
         let u = controller.control(k, &x);
-        x = model.step(&x, &u);
+        x = model.step_at(k, &x, &u);
         us[k] = u;
         xs[k + 1] = x;
     }

@@ -165,6 +165,17 @@ impl<const NX: usize, const NU: usize> StageCost<NX, NU> for ViaPointCost<NX, NU
         c
     }
 
+    /// 0 when every precision and control cost is non-negative (a sum of squares).
+    fn lower_bound(&self) -> f64 {
+        let nonneg = self.phases.iter().all(|p| {
+            p.precision
+                .iter()
+                .chain(p.control.iter())
+                .all(|v| *v >= 0.0)
+        }) && self.kappa >= 0.0;
+        if nonneg { 0.0 } else { f64::NEG_INFINITY }
+    }
+
     fn quadratise(
         &self,
         k: usize,

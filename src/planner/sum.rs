@@ -18,6 +18,19 @@ impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> f
         self.terms.iter().map(|(w, c)| w * c.cost(k, x, u)).sum()
     }
 
+    fn lower_bound(&self) -> f64 {
+        self.terms
+            .iter()
+            .map(|(w, c)| {
+                if *w >= 0.0 {
+                    w * c.lower_bound()
+                } else {
+                    f64::NEG_INFINITY
+                }
+            })
+            .sum()
+    }
+
     fn quadratise(
         &self,
         k: usize,
@@ -45,6 +58,10 @@ pub struct Shifted<C> {
 impl<const NX: usize, const NU: usize, C: StageCost<NX, NU>> StageCost<NX, NU> for Shifted<C> {
     fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
         self.inner.cost(k + self.offset, x, u)
+    }
+
+    fn lower_bound(&self) -> f64 {
+        self.inner.lower_bound()
     }
 
     fn quadratise(

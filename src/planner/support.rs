@@ -32,6 +32,14 @@ where
         }
     }
 
+    fn lower_bound(&self) -> f64 {
+        if self.weight >= 0.0 {
+            self.inner.lower_bound()
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
+
     fn quadratise(
         &self,
         k: usize,
@@ -70,6 +78,14 @@ where
         let (l, _) = self.support.log_support(x);
         let short = (self.log_min - l).max(0.0);
         self.inner.cost(k, x, u) + self.weight * short * short
+    }
+
+    fn lower_bound(&self) -> f64 {
+        if self.weight >= 0.0 {
+            self.inner.lower_bound()
+        } else {
+            f64::NEG_INFINITY
+        }
     }
 
     fn quadratise(
