@@ -28,6 +28,9 @@ use serde::{Deserialize, Serialize};
 /// An [`Anchored`] search keeps this many times a fit's neighbours.
 pub const ANCHOR_CANDIDATES: usize = 2;
 
+/// The earlier searches an [`Anchored`] search keeps per slot.
+pub const ANCHOR_WAYS: usize = 4;
+
 /// The most the guard may widen the bandwidths by.
 pub const MAX_WIDENING: f64 = 16.0;
 
@@ -260,9 +263,11 @@ impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
 /// the same: with `R` the distance of the farthest of the `candidates` nearest points of
 /// the earlier query `q₀`, every other point is at least `R − ‖q − q₀‖` from `q`, so if the
 /// `k`-th nearest candidate is closer than that, the candidates hold the `k` nearest
-/// points. Between a planner's sweeps the state at one time step moves little. Among
-/// points at equal distance the lower index wins, as in [`Exhaustive`]. The anchors are
-/// kept per thread, so any number of threads finds the same neighbours.
+/// points. Between a planner's sweeps the state at one time step moves little. Each slot
+/// keeps its [`ANCHOR_WAYS`] most recently used searches (a line search's trials and the
+/// trajectory they leave from). Among points at equal distance the lower index wins, as in
+/// [`Exhaustive`]. The anchors are kept per thread, and change no answer, so any number of
+/// threads finds the same neighbours.
 pub struct Anchored<S> {
     inner: S,
     candidates: usize,
@@ -275,6 +280,8 @@ pub struct Anchored<S> {
 #[derive(Default)]
 struct Anchor {
     id: u64,
+    /// When this slot last used it (a count of the slot's searches).
+    used: u64,
     query: Vec<f64>,
     candidates: Vec<usize>,
     radius2: f64,
@@ -333,11 +340,12 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
             return;
         }
         ANCHORS.with_borrow_mut(|anchors| {
-            if anchors.len() <= slot {
-                anchors.resize_with(slot + 1, Anchor::default);
+            if anchors.len() < (slot + 1) * ANCHOR_WAYS {
+                anchors.resize_with((slot + 1) * ANCHOR_WAYS, Anchor::default);
             }
-            let a = &mut anchors[slot];
-            if a.id == self.id {
+            let ways = &mut anchors[slot * ANCHOR_WAYS..(slot + 1) * ANCHOR_WAYS];
+            let clock = ways.iter().map(|a| a.used).max().unwrap_or(0) + 1;
+            for a in ways.iter_mut().filter(|a| a.id == self.id) {
                 let shift = a
                     .query
                     .iter()
@@ -346,24 +354,30 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
                     .sum::<f64>()
                     .sqrt();
                 let reach = a.radius2.sqrt() - shift;
-                if reach > 0.0 {
-                    out.clear();
-                    out.extend(
-                        a.candidates
-                            .iter()
-                            .map(|&i| (i, squared_distance(&points[i], q))),
-                    );
-                    out.select_nth_unstable_by(k - 1, |a, b| {
-                        a.1.total_cmp(&b.1).then(a.0.cmp(&b.0))
-                    });
-                    if out[k - 1].1 < reach * reach {
-                        keep_nearest(out, k);
-                        return;
-                    }
+                if reach <= 0.0 {
+                    continue;
+                }
+                out.clear();
+                out.extend(
+                    a.candidates
+                        .iter()
+                        .map(|&i| (i, squared_distance(&points[i], q))),
+                );
+                out.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                if out[k - 1].1 < reach * reach {
+                    a.used = clock;
+                    keep_nearest(out, k);
+                    return;
                 }
             }
             self.inner.nearest(points, q, self.candidates, out);
+            // The way used longest ago (or another index's) makes room.
+            let a = ways
+                .iter_mut()
+                .min_by_key(|a| if a.id == self.id { a.used } else { 0 })
+                .expect("at least one way");
             a.id = self.id;
+            a.used = clock;
             a.query.clear();
             a.query.extend_from_slice(q);
             a.candidates.clear();
@@ -547,7 +561,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
     /// weights 1), with the plain ridge on its slopes (zero slopes without data).
     fn global_fit(&self) -> SMatrix<f64, P, NQ> {
         let all: Vec<(usize, f64)> = (0..self.samples.len()).map(|i| (i, 0.0)).collect();
-        self.weighted_fit(&SVector::zeros(), &all, 0.0, None)
+        self.weighted_fit(&SVector::zeros(), &self.mean_control(&all), &all, 0.0, None)
             .unwrap_or_else(SMatrix::zeros)
     }
 
@@ -623,7 +637,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
                 let k = self.settings.prior_neighbours;
                 self.search.nearest(&self.points, &q, k, &mut near);
                 let wide_scale = 1.0 / self.settings.prior_widening.powi(2);
-                self.weighted_fit(x, &near, wide_scale, None)
+                self.weighted_fit(x, &self.mean_control(&near), &near, wide_scale, None)
             });
             wide.as_ref().map(|w| (w, prior))
         } else if prior > 0.0 {
@@ -631,12 +645,16 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         } else {
             None
         };
-        let Some(beta) = self.weighted_fit(x, scratch, scale, slopes) else {
+        // The kernel ignores the controls and the ridge spares the intercept, so the fit
+        // is the same at any control: the prediction at `u` is `q̈(0) + B u`, the same bits
+        // whichever control a query came with.
+        let u_ref = self.mean_control(scratch);
+        let Some(beta) = self.weighted_fit(x, &u_ref, scratch, scale, slopes) else {
             return LocalFit { support, ..empty };
         };
         let su = 1.0 / self.settings.control_scale;
         let d_control = SMatrix::from_fn(|r, c| beta[(NX + c, r)] * su);
-        let at_zero = SVector::<f64, NQ>::from_fn(|r, _| beta[(P - 1, r)]);
+        let at_zero = SVector::<f64, NQ>::from_fn(|r, _| beta[(P - 1, r)]) - d_control * u_ref;
         LocalFit {
             accel: at_zero + d_control * u,
             d_state: SMatrix::from_fn(|r, c| beta[(c, r)] * self.inv_h[c]),
@@ -648,13 +666,12 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
 
     /// Weighted least squares over `near` (`(index, scaled squared distance)`) with kernel
     /// weights `exp(−½ d² scale)`, the plain ridge on the slopes, pulled towards `prior`'s
-    /// slopes with its weight if given: `β` of `q̈ ≈ β' [(x' − x) ⊘ h; u' / s_u; 1]`. The
-    /// kernel ignores the controls and the ridge spares the intercept, so the fit is the
-    /// same at any control: it is made at `u = 0` and the prediction at `u` is
-    /// `q̈(0) + B u`, the same bits whichever control a query came with.
+    /// slopes with its weight if given: `β` of `q̈ ≈ β' [(x' − x) ⊘ h; (u' − ū) / s_u; 1]`
+    /// around `ū`, the points' mean control (which keeps the solve well conditioned).
     fn weighted_fit(
         &self,
         x: &SVector<f64, NX>,
+        u_ref: &SVector<f64, NU>,
         near: &[(usize, f64)],
         scale: f64,
         prior: Option<(&SMatrix<f64, P, NQ>, f64)>,
@@ -675,7 +692,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
                 phi[j] = (s.x[j] - x[j]) * self.inv_h[j];
             }
             for j in 0..NU {
-                phi[NX + j] = s.u[j] * su;
+                phi[NX + j] = (s.u[j] - u_ref[j]) * su;
             }
             phi[P - 1] = 1.0;
             g.syger(w, &phi, &phi, 1.0);
@@ -692,6 +709,16 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
         }
         g.fill_upper_triangle_with_lower_triangle();
         nalgebra::Cholesky::new(g).map(|c| c.solve(&b))
+    }
+
+    /// The mean control of the points `near`.
+    fn mean_control(&self, near: &[(usize, f64)]) -> SVector<f64, NU> {
+        let sum = near
+            .iter()
+            .fold(SVector::<f64, NU>::zeros(), |acc, &(i, _)| {
+                acc + self.samples[i].u
+            });
+        sum / near.len().max(1) as f64
     }
 
     /// The fit at `(x, u)`.
