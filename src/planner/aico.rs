@@ -69,7 +69,7 @@ pub enum LinearisationPoint {
     /// the model can follow, which keeps strongly unstable plants (the balancing robot)
     /// from being linearised far from anything reachable. With zero transition noise the
     /// backward message is then the Riccati cost-to-go of the local LQ problem, computed
-    /// in that form ([`Aico::riccati`]: 4×4 solves for 4 controls, box-constrained
+    /// in that form (`Aico::riccati`: 4×4 solves for 4 controls, box-constrained
     /// controls as in Box-DDP); forward messages are needed only for the covariances.
     Rollout,
 }
@@ -145,7 +145,7 @@ pub enum Step {
 /// [`Aico::new`], and reused by every sweep and every [`Aico::solve`]), and each stage of
 /// a sweep is a method: [`Self::linearise`], [`Self::forward`], [`Self::backward`],
 /// [`Self::beliefs`], then one of the two updates of the linearisation point
-/// ([`Self::rollout_step`], [`Self::belief_step`]).
+/// (the roll-out mode's line search, `Aico::line_search`, or [`Self::belief_step`]).
 pub struct Aico<const NX: usize, const NU: usize> {
     settings: AicoSettings,
     horizon: usize,
