@@ -53,7 +53,10 @@ fn main() {
     lines(
         std::path::Path::new(&a[4]),
         &Axes {
-            title: "Figure 12 at 100 episodes: F = 25 N s, σ = 10 N m".into(),
+            title: format!(
+                "Figure 12 at {} episodes: F = 25 N s, σ = 10 N m",
+                bands.iter().map(|b| b.x.len()).max().unwrap_or(0)
+            ),
             x_label: "episode".into(),
             y_label: "cost (log scale)".into(),
             log_y: true,
