@@ -154,6 +154,9 @@ thread_local! {
 /// Slots beyond this many are searched in full (a horizon longer than any task's).
 const MAX_SLOTS: usize = 100_000;
 
+/// Searches for more candidates than this are not kept (they would hold megabytes a slot).
+const MAX_CANDIDATES: usize = 4096;
+
 static NEXT_INDEX_ID: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
 impl<S> Anchored<S> {
@@ -195,7 +198,12 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
         k: usize,
         out: &mut Vec<(usize, f64)>,
     ) {
-        if k == 0 || k >= self.candidates || points.len() <= self.candidates || slot >= MAX_SLOTS {
+        if k == 0
+            || k >= self.candidates
+            || self.candidates > MAX_CANDIDATES
+            || points.len() <= self.candidates
+            || slot >= MAX_SLOTS
+        {
             self.inner.nearest(points, q, k, out);
             return;
         }
