@@ -494,12 +494,12 @@ fn coarse_to_fine_plans_reach_the_fine_plans_cost_inside_the_limits() {
     assert!(ac.converged && ac.cost <= af.cost && task.torque_ratio(&ac.controls) <= 1.0);
 }
 
-/// A cost that hides its lower bound, so that the line search rolls every trial out to
-/// the end.
+/// A cost that tells its lower bound or hides it (then the line search rolls every trial
+/// out to the end).
 #[derive(Clone)]
-struct Unbounded<C>(C);
+struct Bounded<C>(C, bool);
 
-impl<C: pmp::planner::StageCost<8, 4>> pmp::planner::StageCost<8, 4> for Unbounded<C> {
+impl<C: pmp::planner::StageCost<8, 4>> pmp::planner::StageCost<8, 4> for Bounded<C> {
     fn cost(
         &self,
         k: usize,
@@ -516,6 +516,14 @@ impl<C: pmp::planner::StageCost<8, 4>> pmp::planner::StageCost<8, 4> for Unbound
         u: Option<&nalgebra::Vector4<f64>>,
     ) -> pmp::planner::StageQuad<8, 4> {
         self.0.quadratise(k, x, u)
+    }
+
+    fn lower_bound(&self) -> f64 {
+        if self.1 {
+            self.0.lower_bound()
+        } else {
+            f64::NEG_INFINITY
+        }
     }
 }
 
@@ -536,10 +544,10 @@ fn a_line_search_that_stops_hopeless_trials_accepts_the_same_steps() {
     assert_eq!(StageCost::<8, 4>::lower_bound(&a2), 0.0);
     assert_eq!(StageCost::<8, 4>::lower_bound(&b), 0.0);
     for cost in [a2, b] {
-        let plan = |c| {
+        let plan = |tell| {
             pmp::primitives::balance_pmp::plan_constrained(
                 &task,
-                c,
+                Bounded(cost.clone(), tell),
                 TorqueLimits::Hard,
                 &capped,
                 &init,
@@ -548,20 +556,7 @@ fn a_line_search_that_stops_hopeless_trials_accepts_the_same_steps() {
             )
             .unwrap()
         };
-        let fast = plan(cost.clone());
-        let full = {
-            let c = Unbounded(cost);
-            pmp::primitives::balance_pmp::plan_constrained(
-                &task,
-                c,
-                TorqueLimits::Hard,
-                &capped,
-                &init,
-                &controls,
-                false,
-            )
-            .unwrap()
-        };
+        let (fast, full) = (plan(true), plan(false));
         assert_eq!(fast.sweeps, full.sweeps);
         assert_eq!(fast.cost.to_bits(), full.cost.to_bits());
         assert_eq!(fast.controls, full.controls);
