@@ -31,8 +31,13 @@ pub trait NeighbourSearch<const K: usize>: Send + Sync {
     }
 }
 
-fn squared_distance<const K: usize>(a: &[f64; K], b: &[f64; K]) -> f64 {
+fn squared_distance(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum()
+}
+
+/// The order of `(index, squared distance)` pairs: by distance, then by index.
+fn by_distance(a: &(usize, f64), b: &(usize, f64)) -> std::cmp::Ordering {
+    a.1.total_cmp(&b.1).then(a.0.cmp(&b.0))
 }
 
 /// The exhaustive search: every point's distance, then a selection of the nearest.
@@ -50,11 +55,7 @@ impl<const K: usize> NeighbourSearch<K> for Exhaustive {
                 .enumerate()
                 .map(|(i, p)| (i, squared_distance(p, q))),
         );
-        if out.len() > k {
-            out.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
-            out.truncate(k);
-        }
-        out.sort_unstable_by_key(|p| p.0);
+        keep_nearest(out, k);
     }
 }
 
@@ -75,6 +76,9 @@ impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
         let (Some(tree), Some(n)) = (&self.tree, std::num::NonZero::new(k + 1)) else {
             return;
         };
+        if k == 0 {
+            return;
+        }
         if k >= points.len() {
             out.extend((0..points.len()).map(|i| (i, squared_distance(&points[i], q))));
             return;
@@ -94,8 +98,6 @@ impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
                     (i, squared_distance(&points[i], q))
                 }),
         );
-        let by_distance =
-            |a: &(usize, f64), b: &(usize, f64)| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0));
         out.select_nth_unstable_by(k - 1, by_distance);
         let kth = out[k - 1].1;
         let next = out[k..].iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
@@ -174,7 +176,9 @@ impl<S> Anchored<S> {
 /// index, sorted by index.
 fn keep_nearest(out: &mut Vec<(usize, f64)>, k: usize) {
     if out.len() > k {
-        out.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        if k > 0 {
+            out.select_nth_unstable_by(k - 1, by_distance);
+        }
         out.truncate(k);
     }
     out.sort_unstable_by_key(|p| p.0);
@@ -214,13 +218,7 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
             let ways = &mut anchors[slot * ANCHOR_WAYS..(slot + 1) * ANCHOR_WAYS];
             let clock = ways.iter().map(|a| a.used).max().unwrap_or(0) + 1;
             for a in ways.iter_mut().filter(|a| a.id == self.id) {
-                let shift = a
-                    .query
-                    .iter()
-                    .zip(q)
-                    .map(|(x, y)| (x - y) * (x - y))
-                    .sum::<f64>()
-                    .sqrt();
+                let shift = squared_distance(&a.query, q).sqrt();
                 let reach = a.radius2.sqrt() - shift;
                 if reach <= 0.0 {
                     continue;
@@ -231,7 +229,7 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
                         .iter()
                         .map(|&i| (i, squared_distance(&points[i], q))),
                 );
-                out.select_nth_unstable_by(k - 1, |a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+                out.select_nth_unstable_by(k - 1, by_distance);
                 if out[k - 1].1 < reach * reach {
                     a.used = clock;
                     keep_nearest(out, k);
