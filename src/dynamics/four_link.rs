@@ -8,7 +8,8 @@
 //! internally the chain runs from the foot up (ankle, knee, hip, shoulder).
 //!
 //! The dynamics are computed by the recursive Newton-Euler algorithm (inverse dynamics;
-//! four calls give the mass matrix), generic over [`Scalar`] so that evaluating them on
+//! its four passes at unit accelerations, with their zero terms left out, give the mass
+//! matrix), generic over [`Scalar`] so that evaluating them on
 //! dual numbers gives their exact Jacobians.
 
 // Index loops over joints read as the recursions they implement.
@@ -145,14 +146,69 @@ impl FourLink {
         self.mass_matrix_at(&Self::trig(q))
     }
 
-    /// [`Self::mass_matrix`] at a posture given by [`Self::trig`].
+    /// [`Self::mass_matrix`] at a posture given by [`Self::trig`]: column `j` is
+    /// [`Self::rnea_at`] with `q̇ = 0`, `q̈ = e_j` and no gravity, with the terms that are
+    /// exactly zero there left out (links below `j` do not move; `ω = 0`), so that every
+    /// entry is the same number as that pass's (test `mass_matrix_is_rnea_to_the_bit`).
     fn mass_matrix_at<T: Scalar>(&self, trig: &[(T, T); 4]) -> [[T; 4]; 4] {
         let zero = T::cst(0.0);
         let mut m = [[zero; 4]; 4];
+        // The unit vectors along (e) and across (n) each link, and the arms from its
+        // centre of mass to its joint and to its child's joint.
+        let mut e = [(zero, zero); 4];
+        let mut n = [(zero, zero); 4];
+        let mut to_joint = [(zero, zero); 4];
+        let mut to_child = [(zero, zero); 4];
+        for i in 0..4 {
+            let (s, c) = trig[i];
+            let l = &self.links[i];
+            e[i] = (-s, c);
+            n[i] = (-c, -s);
+            to_joint[i] = (e[i].0 * -l.com, e[i].1 * -l.com);
+            let child_at = if i < 3 { l.length - l.com } else { 0.0 };
+            to_child[i] = (e[i].0 * child_at, e[i].1 * child_at);
+        }
         for j in 0..4 {
-            let mut e = [zero; 4];
-            e[j] = T::cst(1.0);
-            let col = self.rnea_at(trig, &[zero; 4], &e, 0.0);
+            // Links j.. accelerate at unit angular acceleration: α n, α = 1.
+            let mut pa = (zero, zero);
+            let mut ac = [(zero, zero); 4];
+            for i in j..4 {
+                let l = &self.links[i];
+                ac[i] = (pa.0 + n[i].0 * l.com, pa.1 + n[i].1 * l.com);
+                if i < 3 {
+                    pa = (pa.0 + n[i].0 * l.length, pa.1 + n[i].1 * l.length);
+                }
+            }
+            let mut f_child = (zero, zero);
+            let mut tau_child = zero;
+            for i in (0..4).rev() {
+                let l = &self.links[i];
+                let (f, tau) = if i >= j {
+                    let f = (ac[i].0 * l.mass + f_child.0, ac[i].1 * l.mass + f_child.1);
+                    let tau = T::cst(l.inertia) + tau_child - cross(to_joint[i], f)
+                        + cross(to_child[i], f_child);
+                    (f, tau)
+                } else {
+                    let tau = tau_child - cross(to_joint[i], f_child) + cross(to_child[i], f_child);
+                    (f_child, tau)
+                };
+                m[i][j] = tau;
+                f_child = f;
+                tau_child = tau;
+            }
+        }
+        m
+    }
+
+    /// The mass matrix column by column from [`Self::rnea_at`] (what
+    /// [`Self::mass_matrix_at`] reproduces).
+    #[cfg(test)]
+    fn mass_matrix_by_rnea(&self, trig: &[(f64, f64); 4]) -> [[f64; 4]; 4] {
+        let mut m = [[0.0; 4]; 4];
+        for j in 0..4 {
+            let mut e = [0.0; 4];
+            e[j] = 1.0;
+            let col = self.rnea_at(trig, &[0.0; 4], &e, 0.0);
             for i in 0..4 {
                 m[i][j] = col[i];
             }
@@ -348,5 +404,36 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let xdot =
             SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
         (xdot, fx, fu)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The specialised mass matrix is the Newton-Euler pass's, bit for bit, at random
+    /// postures and at upright (where sines are exactly 0).
+    #[test]
+    fn mass_matrix_is_rnea_to_the_bit() {
+        let robot = FourLink::default();
+        let mut r = crate::rng::stream(7, &[]);
+        let mut postures = vec![[0.0; 4]];
+        for _ in 0..2000 {
+            postures.push([0, 1, 2, 3].map(|_| 3.0 * (2.0 * r.uniform() - 1.0)));
+        }
+        for q in postures {
+            let trig = FourLink::trig(&q);
+            let fast = robot.mass_matrix_at(&trig);
+            let slow = robot.mass_matrix_by_rnea(&trig);
+            for i in 0..4 {
+                for j in 0..4 {
+                    assert_eq!(
+                        fast[i][j].to_bits(),
+                        slow[i][j].to_bits(),
+                        "{q:?} ({i}, {j})"
+                    );
+                }
+            }
+        }
     }
 }
