@@ -16,6 +16,7 @@
 
 pub mod dynamics;
 pub mod experiments;
+pub mod linalg;
 pub mod output;
 pub mod planner;
 pub mod primitives;

@@ -17,6 +17,7 @@
 
 use super::ContinuousDynamics;
 use super::dual::{Dual, Scalar};
+use crate::linalg::Cholesky;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -382,8 +383,7 @@ impl ContinuousDynamics<8, 4> for FourLink {
             &[0.0; 4],
             self.gravity,
         ));
-        let minv = m
-            .cholesky()
+        let minv = Cholesky::new(&m)
             .map(|c| c.inverse())
             .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
         let qdd = minv * (u - SVector::<f64, 4>::from(bias));

@@ -19,9 +19,9 @@
 //! belief mean is below the tolerance. On a linear model with quadratic cost one sweep is
 //! exact and the controller is the finite-horizon LQR controller.
 
-use super::linalg::Lu;
 use super::{LinearFeedback, Plan, PlanError, StageCost, rollout_model_into, total_cost};
 use crate::dynamics::Dynamics;
+use crate::linalg::{Cholesky, Lu};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -490,7 +490,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             let qxx = self.r_hat[k] + a.transpose() * va;
             let (kff, gain) = match &self.bounds {
                 None => {
-                    let chol = quu.cholesky()?;
+                    let chol = Cholesky::new(&quu)?;
                     (-chol.solve(&qu), -chol.solve(&qux))
                 }
                 Some((lo, hi)) => {
@@ -589,7 +589,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 break;
             };
             let c = sym(lu.solve(&s_cov));
-            let Some(chol) = self.h_hat[k].cholesky() else {
+            let Some(chol) = Cholesky::new(&self.h_hat[k]) else {
                 break;
             };
             let b = &self.b_mats[k];
@@ -621,7 +621,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 self.gaps[k] = lin.next - self.xhat[k + 1];
                 if messages {
                     // The control prior integrated out: a_t + B ū and W + B Ĥ⁻¹ B'.
-                    let chol = hh.cholesky().ok_or(PlanError::NotPositiveDefinite {
+                    let chol = Cholesky::new(&hh).ok_or(PlanError::NotPositiveDefinite {
                         what: "the control cost H",
                         step: k + 1,
                     })?;
@@ -686,7 +686,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             };
             let bt_mw = b.transpose() * mw;
             let l = sym(self.h_hat[k] + bt_mw * b);
-            let chol = l.cholesky().ok_or(PlanError::NotPositiveDefinite {
+            let chol = Cholesky::new(&l).ok_or(PlanError::NotPositiveDefinite {
                 what: "the control posterior precision",
                 step: k + 1,
             })?;

@@ -3,6 +3,7 @@
 //! (Box-DDP, Tassa, Mansard and Todorov 2014) and the torque-limited inverse dynamics of
 //! the DMP. Solved exactly by a primal active-set method on statically sized matrices.
 
+use crate::linalg::Cholesky;
 use nalgebra::{SMatrix, SVector};
 
 /// Where a component of the solution sits.
@@ -29,11 +30,8 @@ impl<const N: usize> BoxQp<N> {
     /// `Q` with the rows and columns of bound components replaced by the identity's: its
     /// Cholesky factor solves the free block `Q_FF` alone (rows of bound components give 0
     /// when their right-hand side is 0). `None` if `Q_FF` is not positive definite.
-    pub fn free_block(
-        &self,
-        q: &SMatrix<f64, N, N>,
-    ) -> Option<nalgebra::Cholesky<f64, nalgebra::Const<N>>> {
-        reduced(q, &self.active).cholesky()
+    pub fn free_block(&self, q: &SMatrix<f64, N, N>) -> Option<Cholesky<N>> {
+        Cholesky::new(&reduced(q, &self.active))
     }
 
     /// True when component `i` is at a bound.
@@ -95,7 +93,7 @@ pub fn box_qp<const N: usize>(
                 }
             }
         }
-        let p = reduced(q, &active).cholesky()?.solve(&rhs);
+        let p = Cholesky::new(&reduced(q, &active))?.solve(&rhs);
         // The largest step towards p that stays in the box; the component that blocks it.
         let mut alpha = 1.0;
         let mut block = None;

@@ -8,7 +8,6 @@ pub mod aico;
 pub mod box_qp;
 pub mod coarse;
 pub mod limits;
-pub mod linalg;
 pub mod phase_cost;
 pub mod sum;
 pub mod support;

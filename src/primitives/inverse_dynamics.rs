@@ -49,7 +49,7 @@ pub fn limited_torques(
         return clipped;
     }
     // ½ u'Qu - c'u with Q = M⁻², c = M⁻² u*: the same minimiser as the acceleration error.
-    let Some(chol) = m.cholesky() else {
+    let Some(chol) = crate::linalg::Cholesky::new(m) else {
         return clipped;
     };
     let m_inv = chol.inverse();

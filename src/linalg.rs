@@ -1,0 +1,196 @@
+//! Small dense solves on statically sized matrices, allocation-free.
+//!
+//! nalgebra's LU needs type-level dimension bounds that generic const-size code cannot
+//! name; [`Lu`] is a plain LU with partial pivoting for the planner's `(I + P Q)` solves.
+//! [`Cholesky`] is nalgebra's Cholesky factorisation and solves, operation for operation
+//! (the same numbers to the bit, test), on fixed-size loops instead of dynamic views.
+
+use nalgebra::SMatrix;
+
+/// The LU factorisation `P G = L U` of a square matrix (L unit lower, U upper, packed).
+#[derive(Clone, Copy, Debug)]
+pub struct Lu<const N: usize> {
+    lu: SMatrix<f64, N, N>,
+    perm: [usize; N],
+}
+
+impl<const N: usize> Lu<N> {
+    /// Factorises `g`; `None` when a pivot is zero or not finite.
+    pub fn new(g: &SMatrix<f64, N, N>) -> Option<Self> {
+        let mut lu = *g;
+        let mut perm = [0usize; N];
+        for (i, p) in perm.iter_mut().enumerate() {
+            *p = i;
+        }
+        for c in 0..N {
+            let mut piv = c;
+            let mut best = lu[(c, c)].abs();
+            for r in (c + 1)..N {
+                let v = lu[(r, c)].abs();
+                if v > best {
+                    best = v;
+                    piv = r;
+                }
+            }
+            if !(best > 0.0 && best.is_finite()) {
+                return None;
+            }
+            if piv != c {
+                lu.swap_rows(piv, c);
+                perm.swap(piv, c);
+            }
+            let d = lu[(c, c)];
+            for r in (c + 1)..N {
+                let f = lu[(r, c)] / d;
+                lu[(r, c)] = f;
+                for k in (c + 1)..N {
+                    lu[(r, k)] -= f * lu[(c, k)];
+                }
+            }
+        }
+        Some(Self { lu, perm })
+    }
+
+    /// Solves `G X = B` for every column of `B`.
+    pub fn solve<const M: usize>(&self, b: &SMatrix<f64, N, M>) -> SMatrix<f64, N, M> {
+        let mut x = SMatrix::<f64, N, M>::zeros();
+        for r in 0..N {
+            x.set_row(r, &b.row(self.perm[r]));
+        }
+        for m in 0..M {
+            for r in 0..N {
+                let mut s = x[(r, m)];
+                for k in 0..r {
+                    s -= self.lu[(r, k)] * x[(k, m)];
+                }
+                x[(r, m)] = s;
+            }
+            for r in (0..N).rev() {
+                let mut s = x[(r, m)];
+                for k in (r + 1)..N {
+                    s -= self.lu[(r, k)] * x[(k, m)];
+                }
+                x[(r, m)] = s / self.lu[(r, r)];
+            }
+        }
+        x
+    }
+}
+
+/// The Cholesky factor `L` of a symmetric positive definite matrix (`G = L Lᵀ`), computed
+/// and applied in the order of `nalgebra::Cholesky` (`new`, `solve`, `inverse`).
+#[derive(Clone, Copy, Debug)]
+pub struct Cholesky<const N: usize> {
+    l: SMatrix<f64, N, N>,
+}
+
+impl<const N: usize> Cholesky<N> {
+    /// Factorises `g` (its lower triangle); `None` when a pivot is zero, negative or NaN.
+    #[inline]
+    pub fn new(g: &SMatrix<f64, N, N>) -> Option<Self> {
+        let mut l = *g;
+        for j in 0..N {
+            for k in 0..j {
+                let f = -l[(j, k)];
+                for i in j..N {
+                    l[(i, j)] += f * l[(i, k)];
+                }
+            }
+            let d = l[(j, j)];
+            // As nalgebra's `try_sqrt` after its zero check: zero, negative and NaN fail.
+            if d.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+                return None;
+            }
+            let s = d.sqrt();
+            l[(j, j)] = s;
+            for i in (j + 1)..N {
+                l[(i, j)] /= s;
+            }
+        }
+        Some(Self { l })
+    }
+
+    /// Solves `G X = B` for every column of `B`: `L Y = B` forwards, then `Lᵀ X = Y`.
+    #[inline]
+    pub fn solve<const M: usize>(&self, b: &SMatrix<f64, N, M>) -> SMatrix<f64, N, M> {
+        let l = &self.l;
+        let mut x = *b;
+        for m in 0..M {
+            for i in 0..N {
+                let c = x[(i, m)] / l[(i, i)];
+                x[(i, m)] = c;
+                for k in (i + 1)..N {
+                    x[(k, m)] += -c * l[(k, i)];
+                }
+            }
+            for i in (0..N).rev() {
+                let mut dot = 0.0;
+                for k in (i + 1)..N {
+                    dot += l[(k, i)] * x[(k, m)];
+                }
+                x[(i, m)] = (x[(i, m)] - dot) / l[(i, i)];
+            }
+        }
+        x
+    }
+
+    /// `G⁻¹`.
+    #[inline]
+    pub fn inverse(&self) -> SMatrix<f64, N, N> {
+        self.solve(&SMatrix::<f64, N, N>::identity())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Matrix3, Matrix3x2};
+
+    #[test]
+    fn solves_with_pivoting() {
+        let g = Matrix3::new(0.0, 2.0, 1.0, 1.0, 1.0, 0.0, 3.0, 0.0, 1.0);
+        let b = Matrix3x2::new(1.0, 0.0, 2.0, 1.0, -1.0, 4.0);
+        let x = Lu::new(&g).unwrap().solve(&b);
+        assert!((g * x - b).abs().max() < 1e-12);
+        assert!(Lu::new(&Matrix3::<f64>::zeros()).is_none());
+    }
+
+    /// The same numbers as nalgebra's Cholesky, bit for bit, on random SPD matrices of
+    /// the sizes the planner and the robot use, and the same refusals.
+    #[test]
+    fn cholesky_is_nalgebras_to_the_bit() {
+        fn check<const N: usize>(r: &mut crate::rng::Rng) {
+            let a = SMatrix::<f64, N, N>::from_fn(|_, _| r.normal());
+            let g = a * a.transpose() + SMatrix::<f64, N, N>::identity() * (0.01 * r.uniform());
+            let b = SMatrix::<f64, N, 3>::from_fn(|_, _| r.normal());
+            let (ours, theirs) = (Cholesky::new(&g).unwrap(), g.cholesky().unwrap());
+            let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(ours.solve(&b).as_slice()),
+                bits(theirs.solve(&b).as_slice())
+            );
+            assert_eq!(
+                bits(ours.inverse().as_slice()),
+                bits(theirs.inverse().as_slice())
+            );
+            let v = b.column(0).into_owned();
+            assert_eq!(
+                bits(ours.solve(&v).as_slice()),
+                bits(theirs.solve(&v).as_slice())
+            );
+        }
+        let mut r = crate::rng::stream(3, &[]);
+        for _ in 0..500 {
+            check::<2>(&mut r);
+            check::<4>(&mut r);
+            check::<8>(&mut r);
+        }
+        for bad in [
+            Matrix3::new(1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0),
+            Matrix3::zeros(),
+            Matrix3::from_element(f64::NAN),
+        ] {
+            assert_eq!(Cholesky::new(&bad).is_none(), bad.cholesky().is_none());
+        }
+    }
+}
