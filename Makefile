@@ -2,6 +2,21 @@
 CARGO ?= cargo
 PMP = target/release/pmp
 
+# Built for x86-64-v3 (AVX2, FMA, BMI2: the x86 CPUs of about 2015 on) where the CPU that
+# builds has it: plans take about 20 % less time, and every number is the same to the bit
+# (Rust never fuses a multiply and an add unasked, so wider vectors change no result;
+# checked on whole trainings of every method). `make PORTABLE=1 ...` builds for any x86-64,
+# e.g. for a cluster whose nodes are older than the machine that builds. Plain `cargo`
+# builds portably too, into the same target/ (switching rebuilds).
+V3_FLAGS := avx avx2 bmi1 bmi2 f16c fma abm movbe
+ifndef PORTABLE
+ifeq ($(shell uname -m),x86_64)
+ifeq ($(strip $(foreach f,$(V3_FLAGS),$(shell grep -qw $(f) /proc/cpuinfo 2>/dev/null || echo missing))),)
+export RUSTFLAGS += -C target-cpu=x86-64-v3
+endif
+endif
+endif
+
 .PHONY: all build run test test-slurm lint figures figures-quick figures-balance bench docs-images clean
 
 all: build
