@@ -269,6 +269,21 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
         references.push(std::fs::read_to_string(out.join("models/run_00_reference.csv")).unwrap());
     }
     assert_eq!(references[0], references[1]);
+    // Its history: the babbling and demonstration roll-outs first (episode 0), then each
+    // roll-out cheaper than the one before it.
+    let history = std::fs::read_to_string(dir.join("1/models/run_00_reference_history.csv"))
+        .expect("a reference history");
+    let rows: Vec<(f64, f64)> = history
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (e, c) = l.split_once(',').expect("episode,rollout_cost");
+            (e.parse().unwrap(), c.parse().unwrap())
+        })
+        .collect();
+    assert!(history.starts_with("episode,rollout_cost\n") && rows[0].0 == 0.0);
+    assert!(rows.windows(2).all(|w| w[0].0 <= w[1].0 && w[1].1 < w[0].1));
+    assert!(rows.iter().all(|&(e, _)| e <= 1.0));
     let lines: Vec<&str> = references[0].lines().collect();
     assert_eq!(lines.len(), 1 + 500);
     assert!(

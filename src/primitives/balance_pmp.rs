@@ -817,6 +817,10 @@ struct ModelRun {
     /// The run's roll-out of lowest extrinsic cost so far: its cost, and its states and
     /// commanded torques continued over the horizon ([`PlanFrom::BestRollout`]).
     best: Option<(f64, Vec<State>, Vec<Torques>)>,
+    /// The episodes planned so far (0 while the babbling and demonstrations are learned).
+    episode: usize,
+    /// Each time `best` changed: the episode of its roll-out and that roll-out's cost.
+    best_history: Vec<(usize, f64)>,
 }
 
 impl ModelRun {
@@ -827,6 +831,7 @@ impl ModelRun {
             if c.is_finite() && self.best.as_ref().is_none_or(|b| c < b.0) {
                 let (states, controls) = continued(task, &r.states, &r.commands);
                 self.best = Some((c, states, controls));
+                self.best_history.push((self.episode, c));
             }
         }
     }
@@ -922,7 +927,12 @@ impl ModelLearning {
             }));
         }
         self.learn(&mut model, &data);
-        let mut run = ModelRun { model, best: None };
+        let mut run = ModelRun {
+            model,
+            best: None,
+            episode: 0,
+            best_history: Vec::new(),
+        };
         run.keep_best(task, &data);
         Ok(run)
     }
@@ -1185,9 +1195,10 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
                 *memory = Some(Box::new(learning.start(task)?));
             }
             let run = memory
-                .as_ref()
-                .and_then(|m| m.downcast_ref::<ModelRun>())
+                .as_mut()
+                .and_then(|m| m.downcast_mut::<ModelRun>())
                 .expect("a PMP-M run's memory");
+            run.episode += 1;
             return Ok(Box::new(
                 self.plan_in_run(theta, task, run, learning)?.controller,
             ));
@@ -1255,6 +1266,15 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
         let mut tables = vec![model_table(&run.model)];
         if let (true, Some((_, states, controls))) = (learning.has_trust_region(), &run.best) {
             tables.push(reference_table(states, controls));
+            tables.push(Table {
+                name: "reference_history.csv".into(),
+                header: vec!["episode".into(), "rollout_cost".into()],
+                rows: run
+                    .best_history
+                    .iter()
+                    .map(|&(e, c)| vec![e as f64, c])
+                    .collect(),
+            });
         }
         tables
     }
