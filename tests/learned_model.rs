@@ -343,5 +343,35 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
     ]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("best-rollout"));
+    // State tracking needs the reference too, and its weights must be in range.
+    for (tracking, plan_from, needle) in [
+        ("[10.0, 1.0]", "held", "best-rollout"),
+        (
+            "[-1.0, 1.0]",
+            "best-rollout",
+            "tracking must be two weights",
+        ),
+        ("[1.0, inf]", "best-rollout", "tracking must be two weights"),
+    ] {
+        std::fs::write(
+            &config,
+            format!(
+                "task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\n\
+                 [model_learning]\nimitation = 0.0\ntracking = {tracking}\nplan_from = \"{plan_from}\"\n"
+            ),
+        )
+        .unwrap();
+        let o = pmp_bin(&[
+            "train",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            dir.join("y").to_str().unwrap(),
+        ]);
+        assert!(!o.status.success(), "{tracking} {plan_from}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle) && err.lines().count() == 1, "{err}");
+        assert!(!dir.join("y").exists());
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -611,7 +611,8 @@ pub fn load_trust_region(
     if !reference.exists() {
         return Ok(None);
     }
-    let weight = match training_of(path)? {
+    let training = training_of(path)?;
+    let weight = match &training {
         Some((p, v)) => match v.pointer("/settings/model_learning/imitation") {
             Some(w) => w
                 .as_f64()
@@ -620,6 +621,16 @@ pub fn load_trust_region(
             None => 0.0,
         },
         None => 0.0,
+    };
+    let tracking = match &training {
+        Some((p, v)) => match v.pointer("/settings/model_learning/tracking") {
+            Some(w) => serde_json::from_value::<[f64; 2]>(w.clone())
+                .ok()
+                .filter(|w| w.iter().all(|w| w.is_finite() && *w >= 0.0))
+                .ok_or_else(|| anyhow!("bad model_learning tracking in {}", p.display()))?,
+            None => [0.0, 0.0],
+        },
+        None => [0.0, 0.0],
     };
     let bad = || {
         anyhow!(
@@ -652,6 +663,7 @@ pub fn load_trust_region(
         states,
         controls,
         weight,
+        tracking,
     }))
 }
 

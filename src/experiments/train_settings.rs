@@ -312,6 +312,16 @@ impl TrainSettings {
                     "model_learning imitation needs plan_from = \"best-rollout\" (its reference)"
                 );
             }
+            if !m.tracking.iter().all(|w| (0.0..=1e9).contains(w)) {
+                bail!(
+                    "model_learning tracking must be two weights in [0, 1e9], not [{}, {}]",
+                    show(m.tracking[0]),
+                    show(m.tracking[1])
+                );
+            }
+            if m.tracking.iter().any(|w| *w > 0.0) && !m.has_trust_region() {
+                bail!("model_learning tracking needs plan_from = \"best-rollout\" (its reference)");
+            }
             if !(m.imitation >= 0.0 && m.imitation <= 1e6) {
                 bail!(
                     "model_learning imitation must be in [0, 1e6], not {}",

@@ -18,7 +18,7 @@ pub use coarse::{Coarsened, refine};
 pub use limits::{ControlLimited, StateLimited};
 pub use phase_cost::{Phase, PhaseBoundary, ViaPointCost};
 pub use sum::{CostSum, Shifted};
-pub use support::{Imitating, Supported};
+pub use support::{Imitating, Supported, Tracking};
 
 use nalgebra::{SMatrix, SVector};
 use std::fmt;

@@ -3,7 +3,9 @@
 //! linearised in `L` (Gauss-Newton), so that a plan on the model stays where the model has
 //! seen data. [`Imitating`]: each control pays `λ_u ‖u_k − ū_k‖²` for leaving a reference
 //! sequence of torques, one the robot executed, so that the plan's torques stay where the
-//! model has seen their effect: a trust region around an executed roll-out.
+//! model has seen their effect: a trust region around an executed roll-out. [`Tracking`]:
+//! each state pays `Σ_i w_i (x_{k,i} − x̄_{k,i})²` for leaving a reference trajectory, a
+//! trust region on where the model has data rather than on the torques.
 
 use super::{StageCost, StageQuad};
 use crate::dynamics::DataSupport;
@@ -51,6 +53,59 @@ where
             // λ_u ‖u − ū‖² = uᵀ(λ_u I)u − 2 λ_u ūᵀu + c.
             q.h_mat += self.weight * SMatrix::<f64, NU, NU>::identity();
             q.h_vec += self.weight * r;
+        }
+        q
+    }
+}
+
+/// `inner` plus `Σ_i w_i (x_{k,i} − x̄_{k,i})²` on every step with a reference state.
+#[derive(Clone, Debug)]
+pub struct Tracking<'a, C, const NX: usize> {
+    /// The cost without it.
+    pub inner: C,
+    /// `x̄_k`, one per step.
+    pub reference: &'a [SVector<f64, NX>],
+    /// `w_i`, per squared state unit and step (all 0: `inner` alone, to the bit).
+    pub weights: SVector<f64, NX>,
+}
+
+impl<C, const NX: usize, const NU: usize> StageCost<NX, NU> for Tracking<'_, C, NX>
+where
+    C: StageCost<NX, NU>,
+{
+    fn cost(&self, k: usize, x: &SVector<f64, NX>, u: Option<&SVector<f64, NU>>) -> f64 {
+        let c = self.inner.cost(k, x, u);
+        match self.reference.get(k) {
+            Some(r) if self.weights.iter().any(|w| *w != 0.0) => {
+                c + (x - r).component_mul(&(x - r)).dot(&self.weights)
+            }
+            _ => c,
+        }
+    }
+
+    fn lower_bound(&self) -> f64 {
+        if self.weights.iter().all(|w| *w >= 0.0) {
+            self.inner.lower_bound()
+        } else {
+            f64::NEG_INFINITY
+        }
+    }
+
+    fn quadratise(
+        &self,
+        k: usize,
+        x: &SVector<f64, NX>,
+        u: Option<&SVector<f64, NU>>,
+    ) -> StageQuad<NX, NU> {
+        let mut q = self.inner.quadratise(k, x, u);
+        if let Some(r) = self.reference.get(k)
+            && self.weights.iter().any(|w| *w != 0.0)
+        {
+            // Σ w_i (x_i − x̄_i)² = xᵀ diag(w) x − 2 (w ∘ x̄)ᵀx + c.
+            for i in 0..NX {
+                q.r_mat[(i, i)] += self.weights[i];
+            }
+            q.r_vec += self.weights.component_mul(r);
         }
         q
     }
@@ -196,5 +251,38 @@ mod tests {
         }
         assert_eq!(c.cost(1, &x, None), 0.0);
         assert_eq!(c.cost(2, &x, Some(&nalgebra::Vector1::new(4.0))), 0.0);
+    }
+
+    /// The tracking term is an exact quadratic in the state, as the imitation term is in the
+    /// control; with zero weights the cost and its model are the inner ones.
+    #[test]
+    fn tracking_a_reference_is_an_exact_quadratic_in_the_state() {
+        let reference = [Vector2::new(1.0, -2.0), Vector2::new(0.5, 0.0)];
+        let c = Tracking {
+            inner: Zero,
+            reference: &reference,
+            weights: Vector2::new(3.0, 0.25),
+        };
+        let u = nalgebra::Vector1::new(0.0);
+        for (k, r) in reference.iter().enumerate() {
+            let q = StageCost::<2, 1>::quadratise(&c, k, &Vector2::zeros(), Some(&u));
+            let model = |x: &Vector2<f64>| (x.transpose() * q.r_mat * x)[0] - 2.0 * q.r_vec.dot(x);
+            let offset = c.cost(k, &Vector2::zeros(), Some(&u)) - model(&Vector2::zeros());
+            for x in [Vector2::new(-3.0, 0.7), Vector2::new(5.0, 1.5)] {
+                let exact = 3.0 * (x[0] - r[0]).powi(2) + 0.25 * (x[1] - r[1]).powi(2);
+                assert!((c.cost(k, &x, Some(&u)) - exact).abs() < 1e-12);
+                assert!((model(&x) + offset - exact).abs() < 1e-12, "{k} {x}");
+            }
+        }
+        assert_eq!(c.cost(2, &Vector2::new(4.0, 4.0), Some(&u)), 0.0);
+        let off = Tracking {
+            weights: Vector2::zeros(),
+            ..c
+        };
+        assert_eq!(off.cost(0, &Vector2::new(4.0, 4.0), Some(&u)), 0.0);
+        assert_eq!(
+            StageCost::<2, 1>::quadratise(&off, 0, &Vector2::new(4.0, 4.0), Some(&u)).r_vec,
+            Vector2::zeros()
+        );
     }
 }

@@ -748,6 +748,11 @@ pub struct ModelLearning {
     /// leaving the torques of the plan's first guess ([`ModelLearning::plan_from`];
     /// default 0.01; 0, as in the paper, none). Beyond the paper.
     pub imitation: f64,
+    /// `[w_q, w_q̇]` of [`planner::Tracking`]: each planned state pays `w_q` per squared
+    /// radian of its angles and `w_q̇` per squared rad/s of its velocities for leaving the
+    /// reference roll-out's states (default `[0, 0]`: none). A trust region on where the
+    /// model has data instead of on the torques (README, "PMP-M"). Beyond the paper.
+    pub tracking: [f64; 2],
     /// Where each plan's first linearisation lies: the run's best roll-out so far (the
     /// default), or the held start, as on the analytic model and in the paper's loop.
     pub plan_from: PlanFrom,
@@ -765,6 +770,7 @@ impl Default for ModelLearning {
             babbling_rollouts: 10,
             demonstrations: 10,
             imitation: 0.01,
+            tracking: [0.0, 0.0],
             plan_from: PlanFrom::BestRollout,
         }
     }
@@ -897,6 +903,8 @@ pub struct TrustRegion {
     pub controls: Vec<Torques>,
     /// `λ_u` ([`ModelLearning::imitation`]).
     pub weight: f64,
+    /// `[w_q, w_q̇]` ([`ModelLearning::tracking`]).
+    pub tracking: [f64; 2],
 }
 
 impl ModelLearning {
@@ -1062,12 +1070,14 @@ impl BalancePmpPrimitive {
             states,
             controls,
             weight: learning.imitation,
+            tracking: learning.tracking,
         };
         self.plan_in_trust_region(theta, task, &run.model, &trust, &settings)
     }
 
     /// The plan of `theta` on `model` from `trust`'s reference, paying `λ_u ‖u_k − ū_k‖²`
-    /// for leaving its torques ([`planner::Imitating`]).
+    /// for leaving its torques ([`planner::Imitating`]) and, if set, for leaving its states
+    /// ([`planner::Tracking`]).
     fn plan_in_trust_region(
         &self,
         theta: &[f64],
@@ -1076,13 +1086,18 @@ impl BalancePmpPrimitive {
         trust: &TrustRegion,
         settings: &AicoSettings,
     ) -> Result<Plan<8, 4>, PlanError> {
-        let cost = planner::Imitating {
-            inner: BalancePmp {
-                theta: theta.to_vec(),
-            }
-            .cost(task, self.kappa),
-            reference: &trust.controls,
-            weight: trust.weight,
+        let [w_q, w_v] = trust.tracking;
+        let cost = planner::Tracking {
+            inner: planner::Imitating {
+                inner: BalancePmp {
+                    theta: theta.to_vec(),
+                }
+                .cost(task, self.kappa),
+                reference: &trust.controls,
+                weight: trust.weight,
+            },
+            reference: &trust.states,
+            weights: State::from_fn(|i, _| if i < 4 { w_q } else { w_v }),
         };
         plan_constrained_on(
             model,

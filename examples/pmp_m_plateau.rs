@@ -1,0 +1,176 @@
+//! Why PMP-M levels off above the PMP (README, "PMP-M"): one run's learned policy and a
+//! PMP's learned policy, each planned on {the run's learned model, the analytic robot} ×
+//! {inside the run's trust region, without it}, and each plan's controller over 100 fresh
+//! roll-outs of the pushed robot (F = 25, σ = 10).
+//!
+//! `cargo run --release --example pmp_m_plateau -- RUN_DIR THETAS.json`
+//!
+//! `RUN_DIR` holds a PMP-M run as a training writes it (`summary.json`,
+//! `models/run_XX_model.csv`, `models/run_XX_reference.csv`); `THETAS.json` maps names to
+//! parameter vectors (natural units), e.g. `{"PMP-M": [...], "PMP": [...]}`.
+
+use pmp::dynamics::Controller;
+use pmp::experiments::model::{load_model, load_trust_region};
+use pmp::experiments::rollouts::{CostSummary, rollouts};
+use pmp::planner;
+use pmp::primitives::balance_pmp::{
+    BalancePmp, BalancePmpPrimitive, TorqueLimits, plan_constrained, plan_constrained_on,
+};
+use pmp::tasks::balance::BalanceTask;
+
+type Torques = nalgebra::SVector<f64, 4>;
+
+/// A trust region to plan in: its label, the reference torques and `λ_u`, and the
+/// weights `[w_q, w_q̇]` on leaving the reference states.
+type Variant<'a> = (String, Option<(&'a [Torques], f64)>, Option<(f64, f64)>);
+
+fn main() -> anyhow::Result<()> {
+    let a: Vec<String> = std::env::args().collect();
+    anyhow::ensure!(a.len() == 3, "usage: pmp_m_plateau RUN_DIR THETAS.json");
+    let task = BalanceTask::default();
+    let models = std::path::Path::new(&a[1]).join("models");
+    let model_file = std::fs::read_dir(&models)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|p| p.to_string_lossy().ends_with("_model.csv"))
+        .ok_or_else(|| anyhow::anyhow!("no model in {}", models.display()))?;
+    let model = load_model(&model_file, task.dt)?;
+    let trust = load_trust_region(&model_file, &task)?
+        .ok_or_else(|| anyhow::anyhow!("no reference beside {}", model_file.display()))?;
+    let thetas: std::collections::BTreeMap<String, Vec<f64>> =
+        serde_json::from_str(&std::fs::read_to_string(&a[2])?)?;
+    let mut settings = BalancePmpPrimitive::planner_settings();
+    settings.covariance = false;
+    settings.max_sweeps = 10; // as in the training (`planner_sweeps = 10`)
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
+        std::path::Path::new(&a[1]).join("summary.json"),
+    )?)?;
+    let kappa = summary
+        .pointer("/settings/kappa")
+        .and_then(|k| k.as_f64())
+        .ok_or_else(|| anyhow::anyhow!("no settings.kappa in the run's summary.json"))?;
+    println!(
+        "| θ | model | trust region | sweeps | converged | RMS ‖u − ū‖ (N m) | mean over 100 roll-outs | median | falls |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let smooth = |w: usize| -> Vec<Torques> {
+        let n = trust.controls.len();
+        (0..n)
+            .map(|k| {
+                let (a, b) = (k.saturating_sub(w / 2), (k + w / 2 + 1).min(n));
+                trust.controls[a..b].iter().sum::<Torques>() / (b - a) as f64
+            })
+            .collect()
+    };
+    let raw = trust.controls.clone();
+    let (s11, s31) = (smooth(11), smooth(31));
+    let rms = |a: &[Torques], b: &[Torques]| {
+        (a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).norm_squared())
+            .sum::<f64>()
+            / a.len() as f64)
+            .sqrt()
+    };
+    println!(
+        "reference torques: RMS {:.1} N m; RMS change by smoothing over 11 / 31 steps: {:.1} / {:.1}\n",
+        rms(&raw, &vec![Torques::zeros(); raw.len()]),
+        rms(&raw, &s11),
+        rms(&raw, &s31)
+    );
+    // (label, reference torques and λ_u, state weights on angles and velocities)
+    let w = trust.weight;
+    let variants: Vec<Variant> = vec![
+        (format!("ū raw, λ_u {w}"), Some((&raw, w)), None),
+        (
+            format!("ū raw, λ_u {}", w / 10.0),
+            Some((&raw, w / 10.0)),
+            None,
+        ),
+        (format!("ū over 11 steps, λ_u {w}"), Some((&s11, w)), None),
+        (format!("ū over 31 steps, λ_u {w}"), Some((&s31, w)), None),
+        ("x̄, 1e3 / 1e1".into(), None, Some((1e3, 1e1))),
+        ("x̄, 1e4 / 1e2".into(), None, Some((1e4, 1e2))),
+        ("x̄, 1e5 / 1e3".into(), None, Some((1e5, 1e3))),
+        ("none, from the reference".into(), Some((&raw, 0.0)), None),
+        ("none, from the held start".into(), None, None),
+    ];
+    for (name, theta) in &thetas {
+        let pmp = BalancePmp {
+            theta: theta.clone(),
+        };
+        for learned in [true, false] {
+            for (label, imitate, track) in &variants {
+                let inner = pmp.cost(&task, kappa);
+                let plan = match (imitate, track) {
+                    (None, None) if learned => {
+                        pmp.plan_on(&model, &task, kappa, TorqueLimits::Hard, &settings)
+                    }
+                    (None, None) => pmp.plan(&task, kappa, TorqueLimits::Hard, &settings),
+                    _ => {
+                        let (reference, weight) = imitate.unwrap_or((&raw, 0.0));
+                        let (w_q, w_v) = track.unwrap_or((0.0, 0.0));
+                        let cost = planner::Tracking {
+                            inner: planner::Imitating {
+                                inner,
+                                reference,
+                                weight,
+                            },
+                            reference: &trust.states,
+                            weights: nalgebra::SVector::<f64, 8>::from_fn(|i, _| {
+                                if i < 4 { w_q } else { w_v }
+                            }),
+                        };
+                        if learned {
+                            plan_constrained_on(
+                                &model,
+                                &task,
+                                cost,
+                                TorqueLimits::Hard,
+                                &settings,
+                                &trust.states,
+                                &trust.controls,
+                                false,
+                            )
+                        } else {
+                            plan_constrained(
+                                &task,
+                                cost,
+                                TorqueLimits::Hard,
+                                &settings,
+                                &trust.states,
+                                &trust.controls,
+                                false,
+                            )
+                        }
+                    }
+                };
+                let head = format!(
+                    "| {name} | {} | {label} |",
+                    if learned { "learned" } else { "analytic" },
+                );
+                let plan = match plan {
+                    Ok(p) => p,
+                    Err(e) => {
+                        println!("{head} plan failed: {e} |||||");
+                        continue;
+                    }
+                };
+                let c: &dyn Controller<8, 4> = &plan.controller;
+                let rs = rollouts(&task, c, 100, 7, &[]);
+                let s = CostSummary::of(&rs);
+                let mut costs: Vec<f64> = rs.iter().map(|r| r.cost.total()).collect();
+                costs.sort_by(f64::total_cmp);
+                println!(
+                    "{head} {} | {} | {:.1} | {:.1} | {:.1} | {} |",
+                    plan.sweeps,
+                    plan.converged,
+                    rms(&plan.controls, &raw),
+                    s.cost_mean,
+                    0.5 * (costs[49] + costs[50]),
+                    s.fallen
+                );
+            }
+        }
+    }
+    Ok(())
+}
