@@ -1,7 +1,9 @@
 //! Why PMP-M levels off above the PMP (README, "PMP-M"): one run's learned policy and a
 //! PMP's learned policy, each planned on {the run's learned model, the analytic robot} ×
-//! {inside the run's trust region, without it}, and each plan's controller over 100 fresh
-//! roll-outs of the pushed robot (F = 25, σ = 10).
+//! {the run's trust region on the reference roll-out's torques (as trained, 10 times
+//! weaker, the torques averaged over 11 or 31 steps), a trust region on its states
+//! instead, none}, each plan's controller over 100 fresh roll-outs of the pushed robot
+//! (F = 25, σ = 10), with the planner's settings in training (10 sweeps a stage).
 //!
 //! `cargo run --release --example pmp_m_plateau -- RUN_DIR THETAS.json`
 //!
