@@ -5,18 +5,19 @@
 //! instead, none}, each plan's controller over 100 fresh roll-outs of the pushed robot
 //! (F = 25, σ = 10), with the planner's settings in training (10 sweeps a stage).
 //!
-//! `cargo run --release --example pmp_m_plateau -- RUN_DIR THETAS.json`
+//! `cargo run --release --example pmp_m_plateau -- PMP_M_RUN.json OTHER_RUN.json ...`
 //!
-//! `RUN_DIR` holds a PMP-M run as a training writes it (`summary.json`,
-//! `models/run_XX_model.csv`, `models/run_XX_reference.csv`); `THETAS.json` maps names to
-//! parameter vectors (natural units), e.g. `{"PMP-M": [...], "PMP": [...]}`.
+//! Each argument is one run of a training's store (`<out>.shards/K-of-N/run_XXXX.json` of
+//! `pmp train --shard K/N`, with the store's `settings.json` beside it); the first must be a
+//! PMP-M run with a trust region, whose model, reference and settings the plans use. Each
+//! run's learned policy (`final_mean`) is planned in every trust region.
 
-use pmp::dynamics::Controller;
+use pmp::dynamics::{Controller, Dynamics};
 use pmp::experiments::model::{load_model, load_trust_region};
 use pmp::experiments::rollouts::{CostSummary, rollouts};
 use pmp::planner;
 use pmp::primitives::balance_pmp::{
-    BalancePmp, BalancePmpPrimitive, TorqueLimits, plan_constrained, plan_constrained_on,
+    BalancePmp, BalancePmpPrimitive, TorqueLimits, plan_constrained_on,
 };
 use pmp::tasks::balance::BalanceTask;
 
@@ -26,30 +27,59 @@ type Torques = nalgebra::SVector<f64, 4>;
 /// weights `[w_q, w_q̇]` on leaving the reference states.
 type Variant<'a> = (String, Option<(&'a [Torques], f64)>, Option<(f64, f64)>);
 
+/// A store's run written as a training folder that `load_model` and `load_trust_region`
+/// read (in a temporary folder): the run's learned tables as `models/run_00_*.csv`, the
+/// store's settings as `summary.json`. Returns the folder and the settings.
+fn as_training_folder(
+    run_file: &std::path::Path,
+) -> anyhow::Result<(std::path::PathBuf, serde_json::Value)> {
+    let settings_file = run_file.with_file_name("settings.json");
+    let settings: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&settings_file)?)?;
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run_file)?)?;
+    let dir = std::env::temp_dir().join(format!("pmp-m-plateau-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("models"))?;
+    std::fs::copy(&settings_file, dir.join("summary.json"))?;
+    let tables: Vec<pmp::primitives::Table> = serde_json::from_value(run["learned"].clone())?;
+    for t in &tables {
+        let mut text = t.header.join(",") + "\n";
+        for row in &t.rows {
+            let cells: Vec<String> = row.iter().map(|v| v.to_string()).collect();
+            text += &(cells.join(",") + "\n");
+        }
+        std::fs::write(dir.join(format!("models/run_00_{}", t.name)), text)?;
+    }
+    Ok((dir, settings))
+}
+
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
-    anyhow::ensure!(a.len() == 3, "usage: pmp_m_plateau RUN_DIR THETAS.json");
+    anyhow::ensure!(
+        a.len() >= 2,
+        "usage: pmp_m_plateau PMP_M_RUN.json [OTHER_RUN.json ...]"
+    );
     let task = BalanceTask::default();
-    let models = std::path::Path::new(&a[1]).join("models");
-    let model_file = std::fs::read_dir(&models)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .find(|p| p.to_string_lossy().ends_with("_model.csv"))
-        .ok_or_else(|| anyhow::anyhow!("no model in {}", models.display()))?;
+    let (dir, summary) = as_training_folder(std::path::Path::new(&a[1]))?;
+    let model_file = dir.join("models/run_00_model.csv");
     let model = load_model(&model_file, task.dt)?;
     let trust = load_trust_region(&model_file, &task)?
-        .ok_or_else(|| anyhow::anyhow!("no reference beside {}", model_file.display()))?;
-    let thetas: std::collections::BTreeMap<String, Vec<f64>> =
-        serde_json::from_str(&std::fs::read_to_string(&a[2])?)?;
+        .ok_or_else(|| anyhow::anyhow!("{} has no trust region's reference", a[1]))?;
+    std::fs::remove_dir_all(&dir)?;
+    let mut thetas = Vec::new();
+    for f in &a[1..] {
+        let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(f)?)?;
+        let theta = serde_json::from_value::<Vec<f64>>(run["final_mean"].clone())
+            .map_err(|e| anyhow::anyhow!("{f}: no final_mean ({e})"))?;
+        thetas.push((f.clone(), theta));
+    }
+    let analytic = task.planning_model();
     let mut settings = BalancePmpPrimitive::planner_settings();
     settings.covariance = false;
     settings.max_sweeps = 10; // as in the training (`planner_sweeps = 10`)
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(
-        std::path::Path::new(&a[1]).join("summary.json"),
-    )?)?;
     let kappa = summary
         .pointer("/settings/kappa")
         .and_then(|k| k.as_f64())
-        .ok_or_else(|| anyhow::anyhow!("no settings.kappa in the run's summary.json"))?;
+        .ok_or_else(|| anyhow::anyhow!("no settings.kappa in the store's settings.json"))?;
     println!(
         "| θ | model | trust region | sweeps | converged | RMS ‖u − ū‖ (N m) | mean over 100 roll-outs | median | falls |"
     );
@@ -97,6 +127,9 @@ fn main() -> anyhow::Result<()> {
         ("none, from the held start".into(), None, None),
     ];
     for (name, theta) in &thetas {
+        let name = std::path::Path::new(name)
+            .file_stem()
+            .map_or(name.clone(), |n| n.to_string_lossy().to_string());
         let pmp = BalancePmp {
             theta: theta.clone(),
         };
@@ -122,28 +155,17 @@ fn main() -> anyhow::Result<()> {
                                 if i < 4 { w_q } else { w_v }
                             }),
                         };
-                        if learned {
-                            plan_constrained_on(
-                                &model,
-                                &task,
-                                cost,
-                                TorqueLimits::Hard,
-                                &settings,
-                                &trust.states,
-                                &trust.controls,
-                                false,
-                            )
-                        } else {
-                            plan_constrained(
-                                &task,
-                                cost,
-                                TorqueLimits::Hard,
-                                &settings,
-                                &trust.states,
-                                &trust.controls,
-                                false,
-                            )
-                        }
+                        let on: &dyn Dynamics<8, 4> = if learned { &model } else { &analytic };
+                        plan_constrained_on(
+                            on,
+                            &task,
+                            cost,
+                            TorqueLimits::Hard,
+                            &settings,
+                            &trust.states,
+                            &trust.controls,
+                            false,
+                        )
                     }
                 };
                 let head = format!(

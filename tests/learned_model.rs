@@ -327,37 +327,28 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
         err.contains("run_00_reference.csv") && err.contains("500 rows"),
         "{err}"
     );
-    std::fs::write(
-        &config,
-        format!(
-            "task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\n{table}plan_from = \"held\"\n"
-        ),
-    )
-    .unwrap();
-    let o = pmp_bin(&[
-        "train",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        dir.join("x").to_str().unwrap(),
-    ]);
-    assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("best-rollout"));
-    // State tracking needs the reference too, and its weights must be in range.
-    for (tracking, plan_from, needle) in [
-        ("[10.0, 1.0]", "held", "best-rollout"),
+    // An imitation weight or state tracking needs the reference (plan_from =
+    // "best-rollout"), and tracking's weights must be in range.
+    for (learning, needle) in [
+        ("imitation = 0.01\nplan_from = \"held\"", "best-rollout"),
         (
-            "[-1.0, 1.0]",
+            "imitation = 0.0\ntracking = [10.0, 1.0]\nplan_from = \"held\"",
             "best-rollout",
+        ),
+        (
+            "imitation = 0.0\ntracking = [-1.0, 1.0]",
             "tracking must be two weights",
         ),
-        ("[1.0, inf]", "best-rollout", "tracking must be two weights"),
+        (
+            "imitation = 0.0\ntracking = [1.0, inf]",
+            "tracking must be two weights",
+        ),
     ] {
         std::fs::write(
             &config,
             format!(
                 "task = \"balance\"\nmethod = \"pmp\"\nruns = 1\nepisodes = 1\n\
-                 [model_learning]\nimitation = 0.0\ntracking = {tracking}\nplan_from = \"{plan_from}\"\n"
+                 [model_learning]\n{learning}\n"
             ),
         )
         .unwrap();
@@ -366,12 +357,12 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
             "--config",
             config.to_str().unwrap(),
             "--out",
-            dir.join("y").to_str().unwrap(),
+            dir.join("x").to_str().unwrap(),
         ]);
-        assert!(!o.status.success(), "{tracking} {plan_from}");
+        assert!(!o.status.success(), "{learning}");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle) && err.lines().count() == 1, "{err}");
-        assert!(!dir.join("y").exists());
+        assert!(!dir.join("x").exists());
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

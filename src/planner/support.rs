@@ -77,7 +77,8 @@ where
         let c = self.inner.cost(k, x, u);
         match self.reference.get(k) {
             Some(r) if self.weights.iter().any(|w| *w != 0.0) => {
-                c + (x - r).component_mul(&(x - r)).dot(&self.weights)
+                let d = x - r;
+                c + d.component_mul(&d).dot(&self.weights)
             }
             _ => c,
         }
