@@ -327,8 +327,8 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
         err.contains("run_00_reference.csv") && err.contains("500 rows"),
         "{err}"
     );
-    // An imitation weight or state tracking needs the reference (plan_from =
-    // "best-rollout"), and tracking's weights must be in range.
+    // An imitation weight, state tracking or a moving reference needs the reference
+    // (plan_from = "best-rollout"), and their values must be in range.
     for (learning, needle) in [
         ("imitation = 0.01\nplan_from = \"held\"", "best-rollout"),
         (
@@ -342,6 +342,14 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
         (
             "imitation = 0.0\ntracking = [1.0, inf]",
             "tracking must be two weights",
+        ),
+        (
+            "imitation = 0.0\nreference_window = 30\nplan_from = \"held\"",
+            "best-rollout",
+        ),
+        (
+            "reference_window = 2000000",
+            "reference_window must be at most",
         ),
     ] {
         std::fs::write(

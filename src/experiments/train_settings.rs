@@ -322,6 +322,17 @@ impl TrainSettings {
             if m.tracking.iter().any(|w| *w > 0.0) && !m.has_trust_region() {
                 bail!("model_learning tracking needs plan_from = \"best-rollout\" (its reference)");
             }
+            if m.reference_window > 1_000_000 {
+                bail!(
+                    "model_learning reference_window must be at most 1000000 episodes (0: the whole run), not {}",
+                    m.reference_window
+                );
+            }
+            if m.reference_window > 0 && !m.has_trust_region() {
+                bail!(
+                    "model_learning reference_window needs plan_from = \"best-rollout\" (its reference)"
+                );
+            }
             if !(m.imitation >= 0.0 && m.imitation <= 1e6) {
                 bail!(
                     "model_learning imitation must be in [0, 1e6], not {}",

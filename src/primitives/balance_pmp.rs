@@ -753,6 +753,11 @@ pub struct ModelLearning {
     /// reference roll-out's states (default `[0, 0]`: none). A trust region on where the
     /// model has data instead of on the torques (README, "PMP-M"). Beyond the paper.
     pub tracking: [f64; 2],
+    /// How many of the latest episodes the reference is chosen from: their cheapest
+    /// roll-out, so that the trust region's centre moves with the search (0, the default:
+    /// the cheapest of the whole run, which a lucky roll-out can hold for good; README,
+    /// "PMP-M"). Beyond the paper.
+    pub reference_window: usize,
     /// Where each plan's first linearisation lies: the run's best roll-out so far (the
     /// default), or the held start, as on the analytic model and in the paper's loop.
     pub plan_from: PlanFrom,
@@ -771,6 +776,7 @@ impl Default for ModelLearning {
             demonstrations: 10,
             imitation: 0.01,
             tracking: [0.0, 0.0],
+            reference_window: 0,
             plan_from: PlanFrom::BestRollout,
         }
     }
@@ -783,8 +789,9 @@ pub enum PlanFrom {
     /// [`held_start`].
     Held,
     /// The executed roll-out of lowest extrinsic cost among the run's babbling,
-    /// demonstrations and episodes so far (its states and commanded torques; a fallen one
-    /// continued as [`held_from`] its last state): where the model has data.
+    /// demonstrations and episodes so far, or among its last
+    /// [`ModelLearning::reference_window`] episodes (its states and commanded torques; a
+    /// fallen one continued as [`held_from`] its last state): where the model has data.
     BestRollout,
 }
 
@@ -820,35 +827,93 @@ pub fn babbling_controller(task: &BalanceTask) -> impl Fn(usize, &State) -> Torq
 /// What a PMP-M run carries between its episodes.
 struct ModelRun {
     model: LearnedRobot,
-    /// The run's roll-out of lowest extrinsic cost so far: its cost, and its states and
-    /// commanded torques continued over the horizon ([`PlanFrom::BestRollout`]).
-    best: Option<(f64, Vec<State>, Vec<Torques>)>,
+    /// The trust region's reference ([`PlanFrom::BestRollout`]): the cheapest executed
+    /// roll-out of the run, or of its last [`ModelLearning::reference_window`] episodes,
+    /// with its states and commanded torques continued over the horizon.
+    references: WindowMinimum<(Vec<State>, Vec<Torques>)>,
     /// The episodes planned so far (0 while the babbling and demonstrations are learned).
     episode: usize,
-    /// Each time `best` changed: the episode of its roll-out and that roll-out's cost.
-    best_history: Vec<(usize, f64)>,
 }
 
 impl ModelRun {
-    /// Keeps the cheapest of `rollouts` if it beats the best so far.
+    /// Offers the cheapest of `rollouts` (the earliest among equal costs) as a reference.
     fn keep_best(&mut self, task: &BalanceTask, rollouts: &[Rollout<8, 4>]) {
+        let mut cheapest: Option<&Rollout<8, 4>> = None;
         for r in rollouts {
             let c = r.cost.total();
-            if c.is_finite() && self.best.as_ref().is_none_or(|b| c < b.0) {
-                let (states, controls) = continued(task, &r.states, &r.commands);
-                self.best = Some((c, states, controls));
-                self.best_history.push((self.episode, c));
+            if c.is_finite() && cheapest.is_none_or(|b| c < b.cost.total()) {
+                cheapest = Some(r);
             }
+        }
+        if let Some(r) = cheapest {
+            self.references.offer(self.episode, r.cost.total(), || {
+                continued(task, &r.states, &r.commands)
+            });
         }
     }
 
     /// The first linearisation `from` asks for.
     fn first_guess(&self, task: &BalanceTask, from: PlanFrom) -> (Vec<State>, Vec<Torques>) {
-        match (&self.best, from) {
-            (Some((_, states, controls)), PlanFrom::BestRollout) => {
-                (states.clone(), controls.clone())
-            }
+        match (self.references.front(), from) {
+            (Some((states, controls)), PlanFrom::BestRollout) => (states.clone(), controls.clone()),
             _ => held_start(task),
+        }
+    }
+}
+
+/// The cheapest of the items offered in the last `window` episodes (of all, with `window`
+/// 0): a sliding-window minimum, kept as a queue whose episodes rise and whose costs never
+/// fall, so that its front is the answer; the earliest wins among equal costs.
+struct WindowMinimum<T> {
+    window: usize,
+    /// `(episode, cost, item)`.
+    queue: std::collections::VecDeque<(usize, f64, T)>,
+    /// Each time the front changed: its episode and cost.
+    history: Vec<(usize, f64)>,
+}
+
+impl<T> WindowMinimum<T> {
+    fn new(window: usize) -> Self {
+        Self {
+            window,
+            queue: std::collections::VecDeque::new(),
+            history: Vec::new(),
+        }
+    }
+
+    /// The cheapest item in the window.
+    fn front(&self) -> Option<&T> {
+        self.queue.front().map(|e| &e.2)
+    }
+
+    /// Offers an item of `episode` (never earlier than the last offered): it displaces
+    /// every kept item that costs more, since it is newer (made only if it is kept).
+    fn offer(&mut self, episode: usize, cost: f64, item: impl FnOnce() -> T) {
+        while self.queue.back().is_some_and(|e| e.1 > cost) {
+            self.queue.pop_back();
+        }
+        if self.window == 0 && !self.queue.is_empty() {
+            return;
+        }
+        if self.queue.is_empty() {
+            self.history.push((episode, cost));
+        }
+        self.queue.push_back((episode, cost, item()));
+    }
+
+    /// Moves the window to end at `episode`: items older than its last `window` episodes
+    /// leave, except the newest, so that there always is a reference once one was offered.
+    fn advance(&mut self, episode: usize) {
+        while self.window > 0
+            && self.queue.len() > 1
+            && self
+                .queue
+                .front()
+                .is_some_and(|e| e.0 + self.window < episode)
+        {
+            self.queue.pop_front();
+            let next = self.queue.front().expect("one is left");
+            self.history.push((next.0, next.1));
         }
     }
 }
@@ -937,9 +1002,8 @@ impl ModelLearning {
         self.learn(&mut model, &data);
         let mut run = ModelRun {
             model,
-            best: None,
+            references: WindowMinimum::new(self.reference_window),
             episode: 0,
-            best_history: Vec::new(),
         };
         run.keep_best(task, &data);
         Ok(run)
@@ -1214,6 +1278,7 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
                 .and_then(|m| m.downcast_mut::<ModelRun>())
                 .expect("a PMP-M run's memory");
             run.episode += 1;
+            run.references.advance(run.episode);
             return Ok(Box::new(
                 self.plan_in_run(theta, task, run, learning)?.controller,
             ));
@@ -1279,13 +1344,16 @@ impl Primitive<BalanceTask, 8, 4> for BalancePmpPrimitive {
             return Vec::new();
         };
         let mut tables = vec![model_table(&run.model)];
-        if let (true, Some((_, states, controls))) = (learning.has_trust_region(), &run.best) {
+        if let (true, Some((states, controls))) =
+            (learning.has_trust_region(), run.references.front())
+        {
             tables.push(reference_table(states, controls));
             tables.push(Table {
                 name: "reference_history.csv".into(),
                 header: vec!["episode".into(), "rollout_cost".into()],
                 rows: run
-                    .best_history
+                    .references
+                    .history
                     .iter()
                     .map(|&(e, c)| vec![e as f64, c])
                     .collect(),
@@ -1427,6 +1495,59 @@ pub fn extrinsic_stage_cost(task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The trust region's reference is the cheapest roll-out of the last `window` episodes
+    /// (of all with 0), the earliest among equal costs, as a brute-force scan finds it; its
+    /// history lists every change.
+    #[test]
+    fn the_reference_is_the_cheapest_of_its_window() {
+        let mut rng = crate::rng::stream(3, &[]);
+        for window in [0usize, 1, 2, 7, 30] {
+            let mut w = WindowMinimum::new(window);
+            let mut offered: Vec<(usize, f64)> = Vec::new();
+            let mut changes = 0;
+            for episode in 0..400 {
+                // What the plan of `episode` uses: the items of the episodes before it.
+                let before = w.front().copied();
+                w.advance(episode);
+                let live = offered
+                    .iter()
+                    .filter(|e| window == 0 || e.0 + window >= episode);
+                let want = live
+                    .fold(None::<(usize, f64)>, |b, e| match b {
+                        Some(b) if b.1 <= e.1 => Some(b),
+                        _ => Some(*e),
+                    })
+                    .or(offered.last().copied())
+                    .map(|e| e.0);
+                assert_eq!(
+                    w.front().copied(),
+                    want,
+                    "window {window}, episode {episode}"
+                );
+                if w.front().copied() != before {
+                    changes += 1;
+                }
+                // Costs drift down with repeats, as a run's do; some episodes offer none.
+                let cost = ((100.0 - 0.2 * episode as f64) + 20.0 * rng.normal()).round();
+                if episode % 5 != 3 {
+                    let before = w.front().copied();
+                    w.offer(episode, cost, || episode);
+                    offered.push((episode, cost));
+                    if w.front().copied() != before {
+                        changes += 1;
+                    }
+                }
+                if window == 0 {
+                    assert!(w.queue.len() <= 1);
+                }
+            }
+            assert_eq!(w.history.len(), changes, "window {window}");
+            if window == 0 {
+                assert!(w.history.windows(2).all(|h| h[1].1 < h[0].1));
+            }
+        }
+    }
 
     fn plan_marked(v: f64) -> Plan<8, 4> {
         let task = BalanceTask::default();
