@@ -184,6 +184,8 @@ pub struct Lwr<const NQ: usize, const NX: usize, const NU: usize, const P: usize
     next: usize,
     inv_h: SVector<f64, NX>,
     search: Box<dyn NeighbourSearch<NX>>,
+    /// The points written since the last [`Lwr::reindex`].
+    changed: Vec<usize>,
     /// The slopes of the affine fit of the whole buffer, on the scaled regressors
     /// (`global_prior`; refreshed by [`Lwr::reindex`]).
     prior: SMatrix<f64, P, NQ>,
@@ -243,6 +245,7 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
             next: 0,
             inv_h,
             search,
+            changed: Vec::new(),
             prior: SMatrix::zeros(),
         })
     }
@@ -277,9 +280,11 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
     pub fn push(&mut self, s: Sample<NQ, NX, NU>) {
         let p = self.scaled(&s.x);
         if self.samples.len() < self.settings.capacity {
+            self.changed.push(self.samples.len());
             self.samples.push(s);
             self.points.push(p);
         } else {
+            self.changed.push(self.next);
             self.samples[self.next] = s;
             self.points[self.next] = p;
             self.next = (self.next + 1) % self.settings.capacity;
@@ -310,7 +315,8 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
     /// Rebuilds the neighbour index (and the global fit `global_prior` needs) after
     /// [`Lwr::push`].
     pub fn reindex(&mut self) {
-        self.search.rebuild(&self.points);
+        self.search.update(&self.points, &self.changed);
+        self.changed.clear();
         if self.settings.global_prior > 0.0 {
             self.prior = self.global_fit();
         }
@@ -454,8 +460,22 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
                 phi[NX + j] = (s.u[j] - u_ref[j]) * su;
             }
             phi[P - 1] = 1.0;
-            g.syger(w, &phi, &phi, 1.0);
-            b.ger(w, &phi, &s.accel, 1.0);
+            // `g += w φ φ'` and `b += w φ q̈'` with nalgebra's `syger` and `ger`'s own
+            // operations (`(w φ_c) φ_r + g_rc`), the same bits, on whole columns (which
+            // vectorise; the upper triangle is overwritten below).
+            let f: &[f64; P] = phi.as_slice().try_into().expect("P regressors");
+            for (c, col) in g.as_mut_slice().chunks_exact_mut(P).enumerate() {
+                let wc = w * f[c];
+                for (gr, fr) in col[c..].iter_mut().zip(&f[c..]) {
+                    *gr = wc * fr + *gr;
+                }
+            }
+            for c in 0..NQ {
+                let wc = w * s.accel[c];
+                for r in 0..P {
+                    b[(r, c)] = wc * phi[r] + b[(r, c)];
+                }
+            }
         }
         let (slopes, weight) = prior.map_or((None, 0.0), |(p, w)| (Some(p), w));
         for j in 0..P - 1 {
