@@ -460,20 +460,20 @@ impl<const NQ: usize, const NX: usize, const NU: usize, const P: usize> Lwr<NQ, 
                 phi[NX + j] = (s.u[j] - u_ref[j]) * su;
             }
             phi[P - 1] = 1.0;
-            // `g += w φ φ'` and `b += w φ q̈'` with nalgebra's `syger` and `ger`'s own
-            // operations (`(w φ_c) φ_r + g_rc`), the same bits, on whole columns (which
-            // vectorise; the upper triangle is overwritten below).
+            // `g += w φ φ'` (lower triangle) and `b += w φ q̈'` with nalgebra's `syger` and
+            // `ger`'s own operations (`g_rc + (w φ_c) φ_r`), the same bits, on slices of
+            // fixed length instead of their dynamic views.
             let f: &[f64; P] = phi.as_slice().try_into().expect("P regressors");
             for (c, col) in g.as_mut_slice().chunks_exact_mut(P).enumerate() {
                 let wc = w * f[c];
                 for (gr, fr) in col[c..].iter_mut().zip(&f[c..]) {
-                    *gr = wc * fr + *gr;
+                    *gr += wc * fr;
                 }
             }
             for c in 0..NQ {
                 let wc = w * s.accel[c];
                 for r in 0..P {
-                    b[(r, c)] = wc * phi[r] + b[(r, c)];
+                    b[(r, c)] += wc * phi[r];
                 }
             }
         }

@@ -420,8 +420,7 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
                 .max()
                 .unwrap_or(0)
                 + 1;
-            for w in here..here + ANCHOR_WAYS {
-                let a = &mut ways[w];
+            for a in &mut ways[here..here + ANCHOR_WAYS] {
                 if a.family != self.family {
                     continue;
                 }
