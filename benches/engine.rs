@@ -281,7 +281,57 @@ fn main() {
             "the same, ridge 1e-6, inside the trust region",
             t.elapsed().as_secs_f64(),
             plan.as_ref().map_or(0, |p| p.sweeps),
-            plan.map_or(f64::NAN, |p| p.cost)
+            plan.as_ref().map_or(f64::NAN, |p| p.cost)
+        );
+        // Plans inside a learning run: after each plan its controller's 10 roll-outs enter
+        // the model (as an episode's do), and the next plan is made on the updated model,
+        // inside the trust region on the reference's states
+        // (`balance_train_pmp_m_tracking.toml`).
+        let mut m = m;
+        let mut last = plan.expect("the trust-region plan").controller;
+        let mut times = Vec::new();
+        let mut sweeps = Vec::new();
+        for episode in 0..8u64 {
+            let data: Vec<_> = (0..10)
+                .map(|i| btask.rollout(&last, &mut rng::stream(3, &[episode, i])))
+                .collect();
+            m.learn(
+                data.iter()
+                    .map(|r| (r.states.as_slice(), TorqueSignal::Measured.of(r))),
+            );
+            let cost = pmp::planner::Tracking {
+                inner: pmp::planner::Imitating {
+                    inner: bpmp.cost(&btask, 0.1),
+                    reference: &best.commands,
+                    weight: 0.0,
+                },
+                reference: &best.states,
+                weights: nalgebra::SVector::<f64, 8>::from_fn(|i, _| {
+                    if i < 4 { 1e3 } else { 1e1 }
+                }),
+            };
+            let t = Instant::now();
+            let plan = pmp::primitives::balance_pmp::plan_constrained_on(
+                &m,
+                &btask,
+                cost,
+                TorqueLimits::Hard,
+                &capped,
+                init,
+                controls,
+                false,
+            )
+            .expect("a plan on the updated model");
+            times.push(t.elapsed().as_secs_f64());
+            sweeps.push(plan.sweeps);
+            last = plan.controller;
+        }
+        times.sort_by(f64::total_cmp);
+        println!(
+            "{:<48} {:>10.1} ms  (median of 8; sweeps {:?})",
+            "PMP-M plan in a learning run (states' region)",
+            times[4] * 1e3,
+            sweeps
         );
     }
     for n in [8usize, 33, 48] {
