@@ -295,15 +295,15 @@ impl<S> Anchored<S> {
             let mut qk = [0.0; K_MAX];
             qk.copy_from_slice(q);
             // Widened against the tree's own rounding; our distances decide.
-            let found = tree
-                .query(&qk)
+            tree.query(&qk)
                 .within::<kiddo::SquaredEuclidean<f64>>(reach2 * (1.0 + 1e-9) + f64::MIN_POSITIVE)
                 .unsorted()
-                .execute();
-            near.extend(found.into_iter().filter_map(|nb| {
-                let i = self.recent_index[nb.item as usize];
-                (self.written[i] > since).then(|| (i, squared_distance(&points[i], q)))
-            }));
+                .visit(|nb| {
+                    let i = self.recent_index[nb.item as usize];
+                    if self.written[i] > since {
+                        near.push((i, squared_distance(&points[i], q)));
+                    }
+                });
         }
         near.retain(|p| p.1 < reach2);
         near.sort_unstable_by_key(|p| p.0);
