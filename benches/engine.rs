@@ -306,9 +306,7 @@ fn main() {
                     weight: 0.0,
                 },
                 reference: &best.states,
-                weights: nalgebra::SVector::<f64, 8>::from_fn(|i, _| {
-                    if i < 4 { 1e3 } else { 1e1 }
-                }),
+                weights: nalgebra::SVector::<f64, 8>::from_fn(|i, _| if i < 4 { 1e3 } else { 1e1 }),
             };
             let t = Instant::now();
             let plan = pmp::primitives::balance_pmp::plan_constrained_on(
