@@ -462,12 +462,12 @@ mod tests {
     /// A search that counts how often it is asked.
     struct Counting<'a>(Exhaustive, &'a std::sync::atomic::AtomicUsize);
 
-    impl NeighbourSearch<8> for Counting<'_> {
-        fn rebuild(&mut self, _points: &[[f64; 8]]) {}
+    impl<const K: usize> NeighbourSearch<K> for Counting<'_> {
+        fn rebuild(&mut self, _points: &[[f64; K]]) {}
 
-        fn nearest(&self, p: &[[f64; 8]], q: &[f64; 8], k: usize, out: &mut Vec<(usize, f64)>) {
+        fn nearest(&self, p: &[[f64; K]], q: &[f64; K], k: usize, out: &mut Vec<(usize, f64)>) {
             self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            NeighbourSearch::<8>::nearest(&self.0, p, q, k, out);
+            NeighbourSearch::<K>::nearest(&self.0, p, q, k, out);
         }
     }
 
@@ -541,15 +541,6 @@ mod tests {
         Exhaustive.nearest(&points, &reference[0], 32, &mut want);
         assert_eq!(want, got);
         assert_eq!(full.load(std::sync::atomic::Ordering::Relaxed), before + 1);
-    }
-
-    impl NeighbourSearch<2> for Counting<'_> {
-        fn rebuild(&mut self, _points: &[[f64; 2]]) {}
-
-        fn nearest(&self, p: &[[f64; 2]], q: &[f64; 2], k: usize, out: &mut Vec<(usize, f64)>) {
-            self.1.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            NeighbourSearch::<2>::nearest(&self.0, p, q, k, out);
-        }
     }
 
     /// Points at equal distance (many copies of one start state) go to the lower index in
