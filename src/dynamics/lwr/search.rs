@@ -184,6 +184,29 @@ struct Anchor {
 }
 
 impl Anchor {
+    /// Makes this the anchor of `(family, version)` at `q` with the candidates `near` (by
+    /// index), which hold every point within `radius2` of `q`.
+    fn set<const K: usize>(
+        &mut self,
+        (family, version): (u64, u64),
+        q: &[f64; K],
+        near: &[(usize, f64)],
+        points: &[[f64; K]],
+        radius2: f64,
+    ) {
+        self.family = family;
+        self.version = version;
+        self.query.clear();
+        self.query.extend_from_slice(q);
+        self.candidates.clear();
+        self.candidates.extend(near.iter().map(|p| p.0));
+        self.coordinates.clear();
+        for p in near {
+            self.coordinates.extend_from_slice(&points[p.0]);
+        }
+        self.radius2 = radius2;
+    }
+
     /// The `k` nearest points to `q` in `out` (by index) if the candidates prove them so.
     fn answer<const K: usize>(
         &self,
@@ -308,17 +331,7 @@ impl<S> Anchored<S> {
         near.retain(|p| p.1 < reach2);
         near.sort_unstable_by_key(|p| p.0);
         near.dedup_by_key(|p| p.0);
-        anchor.family = self.family;
-        anchor.version = self.version;
-        anchor.query.clear();
-        anchor.query.extend_from_slice(q);
-        anchor.candidates.clear();
-        anchor.candidates.extend(near.iter().map(|p| p.0));
-        anchor.coordinates.clear();
-        for p in near.iter() {
-            anchor.coordinates.extend_from_slice(&points[p.0]);
-        }
-        anchor.radius2 = reach2;
+        anchor.set((self.family, self.version), q, near, points, reach2);
         true
     }
 }
@@ -438,18 +451,9 @@ impl<S: NeighbourSearch<K>, const K: usize> NeighbourSearch<K> for Anchored<S> {
                 .iter_mut()
                 .min_by_key(|a| if a.family == self.family { a.used } else { 0 })
                 .expect("at least one way");
-            a.family = self.family;
-            a.version = self.version;
             a.used = clock;
-            a.query.clear();
-            a.query.extend_from_slice(q);
-            a.candidates.clear();
-            a.candidates.extend(out.iter().map(|p| p.0));
-            a.coordinates.clear();
-            for p in out.iter() {
-                a.coordinates.extend_from_slice(&points[p.0]);
-            }
-            a.radius2 = out.iter().map(|p| p.1).fold(0.0, f64::max);
+            let radius2 = out.iter().map(|p| p.1).fold(0.0, f64::max);
+            a.set((self.family, self.version), q, out, points, radius2);
             keep_nearest(out, k);
         });
     }
