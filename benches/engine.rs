@@ -254,28 +254,38 @@ fn main() {
         let lwr = pmp::primitives::balance_pmp::ModelLearning::default().lwr;
         let m = model_from(&data, TorqueSignal::Measured, 100_000, &lwr, btask.dt).unwrap();
         let best = btask.rollout(&bplan.controller, &mut rng::stream(1, &[2]));
-        let cost = pmp::planner::Imitating {
-            inner: bpmp.cost(&btask, 0.1),
-            reference: &best.commands,
-            weight: 0.01,
-        };
         let capped = pmp::planner::AicoSettings {
             max_sweeps: 10,
             covariance: false,
             ..bset.clone()
         };
-        let (init, controls) = (&best.states, &best.commands);
+        // A plan on `m` from the roll-out, paying `λ_u` for leaving its torques and
+        // `[w_q, w_q̇]` for leaving its states, as `BalancePmpPrimitive` plans in a run.
+        let trust_plan = |m: &pmp::dynamics::lwr::LearnedRobot,
+                          weight: f64,
+                          [w_q, w_v]: [f64; 2]| {
+            let cost = pmp::planner::Tracking {
+                inner: pmp::planner::Imitating {
+                    inner: bpmp.cost(&btask, 0.1),
+                    reference: &best.commands,
+                    weight,
+                },
+                reference: &best.states,
+                weights: nalgebra::SVector::<f64, 8>::from_fn(|i, _| if i < 4 { w_q } else { w_v }),
+            };
+            pmp::primitives::balance_pmp::plan_constrained_on(
+                m,
+                &btask,
+                cost,
+                TorqueLimits::Hard,
+                &capped,
+                &best.states,
+                &best.commands,
+                false,
+            )
+        };
         let t = Instant::now();
-        let plan = pmp::primitives::balance_pmp::plan_constrained_on(
-            &m,
-            &btask,
-            cost,
-            TorqueLimits::Hard,
-            &capped,
-            init,
-            controls,
-            false,
-        );
+        let plan = trust_plan(&m, 0.01, [0.0, 0.0]);
         println!(
             "{:<48} {:>10.2} s  ({} sweeps, cost {:.2})",
             "the same, ridge 1e-6, inside the trust region",
@@ -299,27 +309,8 @@ fn main() {
                 data.iter()
                     .map(|r| (r.states.as_slice(), TorqueSignal::Measured.of(r))),
             );
-            let cost = pmp::planner::Tracking {
-                inner: pmp::planner::Imitating {
-                    inner: bpmp.cost(&btask, 0.1),
-                    reference: &best.commands,
-                    weight: 0.0,
-                },
-                reference: &best.states,
-                weights: nalgebra::SVector::<f64, 8>::from_fn(|i, _| if i < 4 { 1e3 } else { 1e1 }),
-            };
             let t = Instant::now();
-            let plan = pmp::primitives::balance_pmp::plan_constrained_on(
-                &m,
-                &btask,
-                cost,
-                TorqueLimits::Hard,
-                &capped,
-                init,
-                controls,
-                false,
-            )
-            .expect("a plan on the updated model");
+            let plan = trust_plan(&m, 0.0, [1e3, 1e1]).expect("a plan on the updated model");
             times.push(t.elapsed().as_secs_f64());
             sweeps.push(plan.sweeps);
             last = plan.controller;
