@@ -143,7 +143,7 @@ impl FourLink {
     }
 
     /// The mass matrix in chain order.
-    fn mass_matrix<T: Scalar>(&self, q: &[T; 4]) -> [[T; 4]; 4] {
+    fn mass_matrix(&self, q: &[f64; 4]) -> [[f64; 4]; 4] {
         self.mass_matrix_at(&Self::trig(q))
     }
 
@@ -151,51 +151,68 @@ impl FourLink {
     /// [`Self::rnea_at`] with `q̇ = 0`, `q̈ = e_j` and no gravity, with the terms that are
     /// exactly zero there left out (links below `j` do not move; `ω = 0`), so that every
     /// entry is the same number as that pass's (test `mass_matrix_is_rnea_to_the_bit`).
-    fn mass_matrix_at<T: Scalar>(&self, trig: &[(T, T); 4]) -> [[T; 4]; 4] {
-        let zero = T::cst(0.0);
-        let mut m = [[zero; 4]; 4];
-        // The unit vectors along (e) and across (n) each link, and the arms from its
-        // centre of mass to its joint and to its child's joint.
-        let mut e = [(zero, zero); 4];
-        let mut n = [(zero, zero); 4];
-        let mut to_joint = [(zero, zero); 4];
-        let mut to_child = [(zero, zero); 4];
+    /// The four columns' passes run side by side, lane `j` column `j`; a link below `j`
+    /// passes its child's force down (the lanes compute both cases and keep one).
+    fn mass_matrix_at(&self, trig: &[(f64, f64); 4]) -> [[f64; 4]; 4] {
+        type Lanes = [f64; 4];
+        // The unit vectors across (n) each link, and the arms from its centre of mass to
+        // its joint and to its child's joint.
+        let mut n = [(0.0, 0.0); 4];
+        let mut to_joint = [(0.0, 0.0); 4];
+        let mut to_child = [(0.0, 0.0); 4];
         for i in 0..4 {
             let (s, c) = trig[i];
             let l = &self.links[i];
-            e[i] = (-s, c);
+            let e = (-s, c);
             n[i] = (-c, -s);
-            to_joint[i] = (e[i].0 * -l.com, e[i].1 * -l.com);
+            to_joint[i] = (e.0 * -l.com, e.1 * -l.com);
             let child_at = if i < 3 { l.length - l.com } else { 0.0 };
-            to_child[i] = (e[i].0 * child_at, e[i].1 * child_at);
+            to_child[i] = (e.0 * child_at, e.1 * child_at);
         }
-        for j in 0..4 {
-            // Links j.. accelerate at unit angular acceleration: α n, α = 1.
-            let mut pa = (zero, zero);
-            let mut ac = [(zero, zero); 4];
-            for i in j..4 {
-                let l = &self.links[i];
-                ac[i] = (pa.0 + n[i].0 * l.com, pa.1 + n[i].1 * l.com);
+        // Links j.. accelerate at unit angular acceleration: α n, α = 1; the joint
+        // acceleration is 0 up to link j.
+        let (mut pa0, mut pa1): (Lanes, Lanes) = ([0.0; 4], [0.0; 4]);
+        let mut ac = [([0.0; 4], [0.0; 4]); 4];
+        for i in 0..4 {
+            let l = &self.links[i];
+            for j in 0..4 {
+                ac[i].0[j] = pa0[j] + n[i].0 * l.com;
+                ac[i].1[j] = pa1[j] + n[i].1 * l.com;
                 if i < 3 {
-                    pa = (pa.0 + n[i].0 * l.length, pa.1 + n[i].1 * l.length);
+                    let moves = i >= j;
+                    pa0[j] = if moves {
+                        pa0[j] + n[i].0 * l.length
+                    } else {
+                        0.0
+                    };
+                    pa1[j] = if moves {
+                        pa1[j] + n[i].1 * l.length
+                    } else {
+                        0.0
+                    };
                 }
             }
-            let mut f_child = (zero, zero);
-            let mut tau_child = zero;
-            for i in (0..4).rev() {
-                let l = &self.links[i];
-                let (f, tau) = if i >= j {
-                    let f = (ac[i].0 * l.mass + f_child.0, ac[i].1 * l.mass + f_child.1);
-                    let tau = T::cst(l.inertia) + tau_child - cross(to_joint[i], f)
-                        + cross(to_child[i], f_child);
-                    (f, tau)
-                } else {
-                    let tau = tau_child - cross(to_joint[i], f_child) + cross(to_child[i], f_child);
-                    (f_child, tau)
-                };
+        }
+        let (mut f0, mut f1, mut tau_child): (Lanes, Lanes, Lanes) = ([0.0; 4], [0.0; 4], [0.0; 4]);
+        let mut m = [[0.0; 4]; 4];
+        for i in (0..4).rev() {
+            let l = &self.links[i];
+            let (tj, tc) = (to_joint[i], to_child[i]);
+            for j in 0..4 {
+                let (c0, c1) = (f0[j], f1[j]);
+                let at_child = tc.0 * c1 - tc.1 * c0;
+                // The link moves (i >= j): its own inertia and force.
+                let g0 = ac[i].0[j] * l.mass + c0;
+                let g1 = ac[i].1[j] * l.mass + c1;
+                let moving = l.inertia + tau_child[j] - (tj.0 * g1 - tj.1 * g0) + at_child;
+                // It does not: the child's force passes through.
+                let still = tau_child[j] - (tj.0 * c1 - tj.1 * c0) + at_child;
+                let moves = i >= j;
+                let tau = if moves { moving } else { still };
                 m[i][j] = tau;
-                f_child = f;
-                tau_child = tau;
+                f0[j] = if moves { g0 } else { c0 };
+                f1[j] = if moves { g1 } else { c1 };
+                tau_child[j] = tau;
             }
         }
         m
@@ -218,9 +235,9 @@ impl FourLink {
     }
 
     /// Forward dynamics in paper order: joint accelerations for angles, velocities and torques.
-    pub fn accelerations<T: Scalar>(&self, q: [T; 4], qd: [T; 4], tau: [T; 4]) -> [T; 4] {
+    pub fn accelerations(&self, q: [f64; 4], qd: [f64; 4], tau: [f64; 4]) -> [f64; 4] {
         let (q, qd, tau) = (chain(q), chain(qd), chain(tau));
-        let zero = T::cst(0.0);
+        let zero = 0.0;
         let trig = Self::trig(&q);
         let bias = self.rnea_at(&trig, &qd, &[zero; 4], self.gravity);
         let mut m = self.mass_matrix_at(&trig);
@@ -233,16 +250,16 @@ impl FourLink {
             for r in (c + 1)..4 {
                 let f = m[r][c] / m[c][c];
                 for k in c..4 {
-                    m[r][k] = m[r][k] - f * m[c][k];
+                    m[r][k] -= f * m[c][k];
                 }
-                b[r] = b[r] - f * b[c];
+                b[r] -= f * b[c];
             }
         }
         let mut x = [zero; 4];
         for r in (0..4).rev() {
             let mut s = b[r];
             for k in (r + 1)..4 {
-                s = s - m[r][k] * x[k];
+                s -= m[r][k] * x[k];
             }
             x[r] = s / m[r][r];
         }
@@ -362,6 +379,10 @@ impl ContinuousDynamics<8, 4> for FourLink {
     ) -> (SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
         let (_, fx, fu) = self.xdot_and_jacobians(x, u);
         (fx, fu)
+    }
+
+    fn is_second_order(&self) -> bool {
+        true
     }
 
     /// From the inverse dynamics `τ = ID(q, q̇, q̈) = M(q) q̈ + b(q, q̇)`: at the forward

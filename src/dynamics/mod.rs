@@ -157,6 +157,40 @@ pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
     fn is_linear(&self) -> bool {
         false
     }
+    /// True for a mechanical plant `x = [q, q̇]` whose `F` begins with `q̇` itself:
+    /// `∂F/∂x = [[0, I], [·, ·]]` and `∂F/∂u = [[0], [·]]`, which [`Rk4`]'s step
+    /// Jacobian uses to skip the products with the known half.
+    fn is_second_order(&self) -> bool {
+        false
+    }
+}
+
+/// `a s` for the state Jacobian `a = [[0, I], [·, ·]]` of a second-order plant: the upper
+/// half is the lower half of `s`; the lower half sums `a_ik s_kj` over `k` in order, as
+/// nalgebra's product does, so that every entry is the same number as the full product's.
+#[inline]
+fn second_order_mul<const NX: usize, const C: usize>(
+    a: &SMatrix<f64, NX, NX>,
+    s: &SMatrix<f64, NX, C>,
+) -> SMatrix<f64, NX, C> {
+    let half = NX / 2;
+    let mut out = SMatrix::<f64, NX, C>::zeros();
+    for j in 0..C {
+        for i in 0..half {
+            out[(i, j)] = s[(half + i, j)];
+        }
+        let s0 = s[(0, j)];
+        for i in half..NX {
+            out[(i, j)] = a[(i, 0)] * s0;
+        }
+        for k in 1..NX {
+            let skj = s[(k, j)];
+            for i in half..NX {
+                out[(i, j)] += a[(i, k)] * skj;
+            }
+        }
+    }
+    out
 }
 
 /// Explicit Euler with the control held over the step: `x_{t+1} = x_t + Δt F(x_t, u_t)`.
@@ -349,6 +383,7 @@ where
             };
         }
         let mut x = *x0;
+        let second_order = self.plant.is_second_order() && NX.is_multiple_of(2);
         // d x / d x0 and d x / d u, carried through the sub-steps.
         let mut sx = id;
         let mut su = SMatrix::<f64, NX, NU>::zeros();
@@ -361,15 +396,31 @@ where
             let (k3, a3, b3) = self.plant.xdot_and_jacobians(&x3, u);
             let x4 = x + k3 * h;
             let (k4, a4, b4) = self.plant.xdot_and_jacobians(&x4, u);
-            // Stage derivatives with respect to the sub-step's start state and the control.
+            // Stage derivatives with respect to the sub-step's start state and the control
+            // (for a second-order plant, the products with its Jacobian's known half
+            // skipped: the same numbers).
+            let mul_x = |a: &SMatrix<f64, NX, NX>, s: &SMatrix<f64, NX, NX>| {
+                if second_order {
+                    second_order_mul(a, s)
+                } else {
+                    a * s
+                }
+            };
+            let mul_u = |a: &SMatrix<f64, NX, NX>, s: &SMatrix<f64, NX, NU>| {
+                if second_order {
+                    second_order_mul(a, s)
+                } else {
+                    a * s
+                }
+            };
             let d1x = a1;
             let d1u = b1;
-            let d2x = a2 * (id + d1x * (0.5 * h));
-            let d2u = a2 * d1u * (0.5 * h) + b2;
-            let d3x = a3 * (id + d2x * (0.5 * h));
-            let d3u = a3 * d2u * (0.5 * h) + b3;
-            let d4x = a4 * (id + d3x * h);
-            let d4u = a4 * d3u * h + b4;
+            let d2x = mul_x(&a2, &(id + d1x * (0.5 * h)));
+            let d2u = mul_u(&a2, &d1u) * (0.5 * h) + b2;
+            let d3x = mul_x(&a3, &(id + d2x * (0.5 * h)));
+            let d3u = mul_u(&a3, &d2u) * (0.5 * h) + b3;
+            let d4x = mul_x(&a4, &(id + d3x * h));
+            let d4u = mul_u(&a4, &d3u) * h + b4;
             let step_x = id + (d1x + d2x * 2.0 + d3x * 2.0 + d4x) * (h / 6.0);
             let step_u = (d1u + d2u * 2.0 + d3u * 2.0 + d4u) * (h / 6.0);
             // The first sub-step's derivatives are the step's (products with I and 0
@@ -400,5 +451,39 @@ where
             dt: self.dt * factor as f64,
             ..*self
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The product with a second-order plant's state Jacobian is nalgebra's, bit for bit,
+    /// at random matrices of that form (exact zeros and ones in the upper half, as the
+    /// robot's `∂F/∂x` has them).
+    #[test]
+    fn second_order_product_is_nalgebras_to_the_bit() {
+        let mut r = crate::rng::stream(9, &[]);
+        for _ in 0..500 {
+            let mut a = SMatrix::<f64, 8, 8>::from_fn(|_, _| 10.0 * r.normal());
+            a.fixed_view_mut::<4, 8>(0, 0).fill(0.0);
+            for i in 0..4 {
+                a[(i, 4 + i)] = 1.0;
+            }
+            let s = SMatrix::<f64, 8, 8>::from_fn(|_, _| r.normal());
+            let b = SMatrix::<f64, 8, 4>::from_fn(|_, _| r.normal());
+            let (fast, slow) = (second_order_mul(&a, &s), a * s);
+            assert!(
+                fast.iter()
+                    .zip(slow.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            );
+            let (fast, slow) = (second_order_mul(&a, &b), a * b);
+            assert!(
+                fast.iter()
+                    .zip(slow.iter())
+                    .all(|(x, y)| x.to_bits() == y.to_bits())
+            );
+        }
     }
 }
