@@ -77,6 +77,14 @@ fn cross<T: Scalar>(a: (T, T), b: (T, T)) -> T {
     a.0 * b.1 - a.1 * b.0
 }
 
+/// A link's unit vector across it and its arms (see [`FourLink::arms`]).
+#[derive(Clone, Copy, Debug, Default)]
+struct Arms {
+    n: (f64, f64),
+    to_joint: (f64, f64),
+    to_child: (f64, f64),
+}
+
 impl FourLink {
     /// Inverse dynamics in chain order: the joint torques for `q, qd, qdd`, with gravity
     /// scaled by `g` (0 to get the mass matrix).
@@ -154,42 +162,50 @@ impl FourLink {
     /// The four columns' passes run side by side, lane `j` column `j`; a link below `j`
     /// passes its child's force down (the lanes compute both cases and keep one).
     fn mass_matrix_at(&self, trig: &[(f64, f64); 4]) -> [[f64; 4]; 4] {
-        type Lanes = [f64; 4];
-        // The unit vectors across (n) each link, and the arms from its centre of mass to
-        // its joint and to its child's joint.
-        let mut n = [(0.0, 0.0); 4];
-        let mut to_joint = [(0.0, 0.0); 4];
-        let mut to_child = [(0.0, 0.0); 4];
+        let arms = self.arms(trig);
+        // SAFETY: this build's target has AVX (the cfg), which the function needs.
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+        return unsafe { self.mass_columns_avx(&arms) };
+        #[cfg(not(all(target_arch = "x86_64", target_feature = "avx")))]
+        return self.mass_columns(&arms);
+    }
+
+    /// Per link, for the mass matrix's passes: the unit vector across it (n), and the arms
+    /// from its centre of mass to its joint and to its child's joint.
+    fn arms(&self, trig: &[(f64, f64); 4]) -> [Arms; 4] {
+        let mut out = [Arms::default(); 4];
         for i in 0..4 {
             let (s, c) = trig[i];
             let l = &self.links[i];
             let e = (-s, c);
-            n[i] = (-c, -s);
-            to_joint[i] = (e.0 * -l.com, e.1 * -l.com);
             let child_at = if i < 3 { l.length - l.com } else { 0.0 };
-            to_child[i] = (e.0 * child_at, e.1 * child_at);
+            out[i] = Arms {
+                n: (-c, -s),
+                to_joint: (e.0 * -l.com, e.1 * -l.com),
+                to_child: (e.0 * child_at, e.1 * child_at),
+            };
         }
+        out
+    }
+
+    /// The mass matrix's four column passes side by side, lane `j` column `j`, on plain
+    /// arrays (what [`Self::mass_columns_avx`] does in vector registers).
+    #[cfg_attr(all(target_arch = "x86_64", target_feature = "avx"), allow(dead_code))]
+    fn mass_columns(&self, arms: &[Arms; 4]) -> [[f64; 4]; 4] {
+        type Lanes = [f64; 4];
         // Links j.. accelerate at unit angular acceleration: α n, α = 1; the joint
         // acceleration is 0 up to link j.
         let (mut pa0, mut pa1): (Lanes, Lanes) = ([0.0; 4], [0.0; 4]);
         let mut ac = [([0.0; 4], [0.0; 4]); 4];
         for i in 0..4 {
-            let l = &self.links[i];
+            let (l, n) = (&self.links[i], arms[i].n);
             for j in 0..4 {
-                ac[i].0[j] = pa0[j] + n[i].0 * l.com;
-                ac[i].1[j] = pa1[j] + n[i].1 * l.com;
+                ac[i].0[j] = pa0[j] + n.0 * l.com;
+                ac[i].1[j] = pa1[j] + n.1 * l.com;
                 if i < 3 {
                     let moves = i >= j;
-                    pa0[j] = if moves {
-                        pa0[j] + n[i].0 * l.length
-                    } else {
-                        0.0
-                    };
-                    pa1[j] = if moves {
-                        pa1[j] + n[i].1 * l.length
-                    } else {
-                        0.0
-                    };
+                    pa0[j] = if moves { pa0[j] + n.0 * l.length } else { 0.0 };
+                    pa1[j] = if moves { pa1[j] + n.1 * l.length } else { 0.0 };
                 }
             }
         }
@@ -197,7 +213,7 @@ impl FourLink {
         let mut m = [[0.0; 4]; 4];
         for i in (0..4).rev() {
             let l = &self.links[i];
-            let (tj, tc) = (to_joint[i], to_child[i]);
+            let (tj, tc) = (arms[i].to_joint, arms[i].to_child);
             for j in 0..4 {
                 let (c0, c1) = (f0[j], f1[j]);
                 let at_child = tc.0 * c1 - tc.1 * c0;
@@ -214,6 +230,71 @@ impl FourLink {
                 f1[j] = if moves { g1 } else { c1 };
                 tau_child[j] = tau;
             }
+        }
+        m
+    }
+
+    /// [`Self::mass_columns`] with each lane array in one AVX register: the same
+    /// operations lane by lane (IEEE arithmetic, no fused multiply-adds), so the same bits.
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+    #[target_feature(enable = "avx")]
+    fn mass_columns_avx(&self, arms: &[Arms; 4]) -> [[f64; 4]; 4] {
+        use std::arch::x86_64::{
+            _mm256_add_pd, _mm256_blend_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
+            _mm256_storeu_pd, _mm256_sub_pd,
+        };
+        macro_rules! b {
+            ($v:expr) => {
+                _mm256_set1_pd($v)
+            };
+        }
+        // Lanes j <= i: the columns whose pass moves link i.
+        macro_rules! moves {
+            ($i:expr, $still:expr, $moving:expr) => {
+                match $i {
+                    0 => _mm256_blend_pd::<0b0001>($still, $moving),
+                    1 => _mm256_blend_pd::<0b0011>($still, $moving),
+                    2 => _mm256_blend_pd::<0b0111>($still, $moving),
+                    _ => $moving,
+                }
+            };
+        }
+        let zero = _mm256_setzero_pd();
+        let (mut pa0, mut pa1) = (zero, zero);
+        let mut ac = [(zero, zero); 4];
+        for i in 0..4 {
+            let (l, n) = (&self.links[i], arms[i].n);
+            ac[i] = (
+                _mm256_add_pd(pa0, b!(n.0 * l.com)),
+                _mm256_add_pd(pa1, b!(n.1 * l.com)),
+            );
+            if i < 3 {
+                pa0 = moves!(i, zero, _mm256_add_pd(pa0, b!(n.0 * l.length)));
+                pa1 = moves!(i, zero, _mm256_add_pd(pa1, b!(n.1 * l.length)));
+            }
+        }
+        let (mut f0, mut f1, mut tau_child) = (zero, zero, zero);
+        let mut m = [[0.0; 4]; 4];
+        for i in (0..4).rev() {
+            let l = &self.links[i];
+            let (tj, tc) = (arms[i].to_joint, arms[i].to_child);
+            let (c0, c1) = (f0, f1);
+            let at_child = _mm256_sub_pd(_mm256_mul_pd(b!(tc.0), c1), _mm256_mul_pd(b!(tc.1), c0));
+            let g0 = _mm256_add_pd(_mm256_mul_pd(ac[i].0, b!(l.mass)), c0);
+            let g1 = _mm256_add_pd(_mm256_mul_pd(ac[i].1, b!(l.mass)), c1);
+            let cross_g = _mm256_sub_pd(_mm256_mul_pd(b!(tj.0), g1), _mm256_mul_pd(b!(tj.1), g0));
+            let moving = _mm256_add_pd(
+                _mm256_sub_pd(_mm256_add_pd(b!(l.inertia), tau_child), cross_g),
+                at_child,
+            );
+            let cross_c = _mm256_sub_pd(_mm256_mul_pd(b!(tj.0), c1), _mm256_mul_pd(b!(tj.1), c0));
+            let still = _mm256_add_pd(_mm256_sub_pd(tau_child, cross_c), at_child);
+            let tau = moves!(i, still, moving);
+            // SAFETY: `m[i]` holds four f64, the store's width; unaligned stores allowed.
+            unsafe { _mm256_storeu_pd(m[i].as_mut_ptr(), tau) };
+            f0 = moves!(i, c0, g0);
+            f1 = moves!(i, c1, g1);
+            tau_child = tau;
         }
         m
     }
@@ -445,6 +526,11 @@ mod tests {
         for q in postures {
             let trig = FourLink::trig(&q);
             let fast = robot.mass_matrix_at(&trig);
+            let lanes = robot.mass_columns(&robot.arms(&trig));
+            assert_eq!(
+                fast.map(|r| r.map(f64::to_bits)),
+                lanes.map(|r| r.map(f64::to_bits))
+            );
             let slow = robot.mass_matrix_by_rnea(&trig);
             for i in 0..4 {
                 for j in 0..4 {
