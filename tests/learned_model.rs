@@ -344,9 +344,11 @@ fn a_trust_region_run_saves_its_reference_and_bad_ones_are_refused() {
             "tracking must be two weights",
         ),
         (
-            "imitation = 0.0\nreference_window = 30\nplan_from = \"held\"",
-            "best-rollout",
+            "tracking = [0.0, 0.0]\nreference_window = 30\nplan_from = \"held\"",
+            "reference_window needs plan_from",
         ),
+        // The default trust region is on the states: the held start must turn it off.
+        ("plan_from = \"held\"", "tracking = [0, 0] plans without it"),
         (
             "reference_window = 2000000",
             "reference_window must be at most",

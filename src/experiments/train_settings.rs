@@ -320,7 +320,9 @@ impl TrainSettings {
                 );
             }
             if m.tracking.iter().any(|w| *w > 0.0) && !m.has_trust_region() {
-                bail!("model_learning tracking needs plan_from = \"best-rollout\" (its reference)");
+                bail!(
+                    "model_learning tracking (default [1e3, 1e1]) needs plan_from = \"best-rollout\" (its reference); tracking = [0, 0] plans without it"
+                );
             }
             if m.reference_window > 1_000_000 {
                 bail!(

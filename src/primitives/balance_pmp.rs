@@ -725,9 +725,11 @@ pub struct BalancePmpPrimitive {
 }
 
 /// How a PMP-M run learns its model and plans on it. The default is the loop measured to
-/// learn to balance (README, "PMP-M"): 10 demonstrations, plans inside a trust region
-/// around the run's best roll-out, 64 neighbours and a ridge of 1e-6; the paper's loop is
-/// `demonstrations = 0`, `imitation = 0`, `plan_from = "held"`
+/// learn to balance best (README, "PMP-M"): 10 demonstrations, plans inside a trust region
+/// on the states of the run's best roll-out, 64 neighbours and a ridge of 1e-6; the trust
+/// region on its torques instead is `imitation = 0.01`, `tracking = [0, 0]`
+/// (`experiments/balance_train_pmp_m_imitation.toml`); the paper's loop is
+/// `demonstrations = 0`, `tracking = [0, 0]`, `plan_from = "held"`
 /// (`experiments/balance_train_pmp_m.toml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -746,12 +748,13 @@ pub struct ModelLearning {
     pub demonstrations: usize,
     /// `λ_u` of [`planner::Imitating`]: each planned torque pays `λ_u ‖u_k − ū_k‖²` for
     /// leaving the torques of the plan's first guess ([`ModelLearning::plan_from`];
-    /// default 0.01; 0, as in the paper, none). Beyond the paper.
+    /// default 0, as in the paper: none). Beyond the paper.
     pub imitation: f64,
     /// `[w_q, w_q̇]` of [`planner::Tracking`]: each planned state pays `w_q` per squared
     /// radian of its angles and `w_q̇` per squared rad/s of its velocities for leaving the
-    /// reference roll-out's states (default `[0, 0]`: none). A trust region on where the
-    /// model has data instead of on the torques (README, "PMP-M"). Beyond the paper.
+    /// reference roll-out's states (default `[1e3, 1e1]`; `[0, 0]`: none). A trust region
+    /// on where the model has data instead of on the torques (README, "PMP-M"). Beyond
+    /// the paper.
     pub tracking: [f64; 2],
     /// How many of the latest episodes the reference is chosen from: their cheapest
     /// roll-out, so that the trust region's centre moves with the search (0, the default:
@@ -774,8 +777,8 @@ impl Default for ModelLearning {
             torques: TorqueSignal::Measured,
             babbling_rollouts: 10,
             demonstrations: 10,
-            imitation: 0.01,
-            tracking: [0.0, 0.0],
+            imitation: 0.0,
+            tracking: [1e3, 1e1],
             reference_window: 0,
             plan_from: PlanFrom::BestRollout,
         }
