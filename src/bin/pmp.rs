@@ -367,8 +367,8 @@ struct TrainArgs {
     replan_every: Option<usize>,
     /// Balance PMP: the model the planner plans with; `lwr` is PMP-M, each run learning
     /// its own by locally weighted regression, with 10 demonstrations and plans inside a
-    /// trust region around its best roll-out (a config's `[model_learning]` sets its
-    /// details; README, "PMP-M") [default: analytic].
+    /// trust region on the states of its best roll-out (a config's `[model_learning]` sets
+    /// its details; README, "PMP-M") [default: analytic].
     #[arg(long, value_enum, value_name = "MODEL")]
     model: Option<ModelChoice>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
