@@ -30,7 +30,7 @@ fn main() {
     let mut bands = vec![];
     for (dir, label) in [
         (&a[1], "PMP (analytic model)"),
-        (&a[2], "PMP-M (learned model, trust region)"),
+        (&a[2], "PMP-M (learned model, trust region on states)"),
         (&a[3], "DMP-CMA"),
     ] {
         let runs = best_so_far(dir);

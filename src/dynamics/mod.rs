@@ -193,6 +193,20 @@ fn second_order_mul<const NX: usize, const C: usize>(
     out
 }
 
+/// `a s` of an RK4 stage: [`second_order_mul`] where the plant is second order.
+#[inline]
+fn stage_mul<const NX: usize, const C: usize>(
+    second_order: bool,
+    a: &SMatrix<f64, NX, NX>,
+    s: &SMatrix<f64, NX, C>,
+) -> SMatrix<f64, NX, C> {
+    if second_order {
+        second_order_mul(a, s)
+    } else {
+        a * s
+    }
+}
+
 /// Explicit Euler with the control held over the step: `x_{t+1} = x_t + Δt F(x_t, u_t)`.
 ///
 /// This is the integrator that reproduces the paper's via-point figures (see
@@ -399,28 +413,14 @@ where
             // Stage derivatives with respect to the sub-step's start state and the control
             // (for a second-order plant, the products with its Jacobian's known half
             // skipped: the same numbers).
-            let mul_x = |a: &SMatrix<f64, NX, NX>, s: &SMatrix<f64, NX, NX>| {
-                if second_order {
-                    second_order_mul(a, s)
-                } else {
-                    a * s
-                }
-            };
-            let mul_u = |a: &SMatrix<f64, NX, NX>, s: &SMatrix<f64, NX, NU>| {
-                if second_order {
-                    second_order_mul(a, s)
-                } else {
-                    a * s
-                }
-            };
             let d1x = a1;
             let d1u = b1;
-            let d2x = mul_x(&a2, &(id + d1x * (0.5 * h)));
-            let d2u = mul_u(&a2, &d1u) * (0.5 * h) + b2;
-            let d3x = mul_x(&a3, &(id + d2x * (0.5 * h)));
-            let d3u = mul_u(&a3, &d2u) * (0.5 * h) + b3;
-            let d4x = mul_x(&a4, &(id + d3x * h));
-            let d4u = mul_u(&a4, &d3u) * h + b4;
+            let d2x = stage_mul(second_order, &a2, &(id + d1x * (0.5 * h)));
+            let d2u = stage_mul(second_order, &a2, &d1u) * (0.5 * h) + b2;
+            let d3x = stage_mul(second_order, &a3, &(id + d2x * (0.5 * h)));
+            let d3u = stage_mul(second_order, &a3, &d2u) * (0.5 * h) + b3;
+            let d4x = stage_mul(second_order, &a4, &(id + d3x * h));
+            let d4u = stage_mul(second_order, &a4, &d3u) * h + b4;
             let step_x = id + (d1x + d2x * 2.0 + d3x * 2.0 + d4x) * (h / 6.0);
             let step_u = (d1u + d2u * 2.0 + d3u * 2.0 + d4u) * (h / 6.0);
             // The first sub-step's derivatives are the step's (products with I and 0
