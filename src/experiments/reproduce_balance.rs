@@ -30,7 +30,7 @@ fn pv(p: f64) -> String {
 }
 
 /// The trainings of the study, by config name, with their labels in the figures.
-const TRAININGS: [(&str, &str); 18] = [
+const TRAININGS: [(&str, &str); 19] = [
     ("balance_train", "PMP-CMA"),
     ("balance_train_negative_push", "PMP-CMA"),
     (
@@ -62,12 +62,21 @@ const TRAININGS: [(&str, &str); 18] = [
     ),
     (
         "balance_train_pmp_m_imitation",
-        "PMP-M-CMA, demonstrations and a trust region",
+        "PMP-M-CMA, demonstrations, trust region on torques",
+    ),
+    (
+        "balance_train_pmp_m_tracking",
+        "PMP-M-CMA, demonstrations, trust region on states (default)",
     ),
 ];
 
-/// The index in [`TRAININGS`] of PMP-M with demonstrations and a trust region.
-const PMP_M_TRUST: usize = 17;
+/// The index in [`TRAININGS`] of PMP-M with demonstrations and a trust region on the
+/// reference roll-out's torques.
+const PMP_M_TORQUES: usize = 17;
+
+/// The index in [`TRAININGS`] of PMP-M as `--model lwr` runs it by default: demonstrations
+/// and a trust region on the reference roll-out's states.
+const PMP_M_STATES: usize = 18;
 
 /// The indices in [`TRAININGS`] of Figure 9's and Figure 13's PMP training with 20
 /// roll-outs per evaluation.
@@ -531,7 +540,7 @@ fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()
     OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
     let panel = [learning_panel(
         "Figure 12: PMP, PMP-M, DMP; F = 25 N s (mean ± std over runs)",
-        pick(&[0, 8, 9, PMP_M_TRUST, 4]),
+        pick(&[0, 8, 9, PMP_M_TORQUES, PMP_M_STATES, 4]),
     )];
     OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
     let panel = [learning_panel(
@@ -661,19 +670,29 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             learned(&trained[9]),
         ],
         [
-            "PMP-M with 10 demonstrations, each plan from the run's best roll-out paying to keep its torques, ridge 1e-6".into(),
+            "PMP-M with 10 demonstrations, each plan from the run's best roll-out paying to keep its torques (λ_u = 0.01), ridge 1e-6".into(),
             "(beyond the paper)".into(),
-            learned(&trained[PMP_M_TRUST]),
+            learned(&trained[PMP_M_TORQUES]),
         ],
         [
-            "PMP-M with demonstrations and a trust region against PMP (analytic model), F = 25".into(),
+            "PMP-M as `--model lwr` runs it: 10 demonstrations, each plan paying to keep the run's best roll-out's states (1e3 per rad², 10 per (rad/s)²), ridge 1e-6".into(),
+            "(beyond the paper)".into(),
+            learned(&trained[PMP_M_STATES]),
+        ],
+        [
+            "PMP-M, trust region on states, against PMP (analytic model), F = 25".into(),
             "the same final cost".into(),
-            compared(&trained[PMP_M_TRUST], &trained[0]),
+            compared(&trained[PMP_M_STATES], &trained[0]),
         ],
         [
-            "PMP-M with demonstrations and a trust region against DMP-CMA, F = 25".into(),
+            "PMP-M, trust region on states, against DMP-CMA, F = 25".into(),
             paper("balance/fig12/pmp-m-vs-dmp"),
-            compared(&trained[PMP_M_TRUST], &trained[4]),
+            compared(&trained[PMP_M_STATES], &trained[4]),
+        ],
+        [
+            "PMP-M, trust region on states, against the trust region on torques, F = 25".into(),
+            "(beyond the paper)".into(),
+            compared(&trained[PMP_M_STATES], &trained[PMP_M_TORQUES]),
         ],
         [
             "PMP-M against PMP (analytic model), F = 25".into(),
