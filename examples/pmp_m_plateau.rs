@@ -1,9 +1,10 @@
 //! Why PMP-M levels off above the PMP (README, "PMP-M"): one run's learned policy and a
 //! PMP's learned policy, each planned on {the run's learned model, the analytic robot} ×
-//! {the run's trust region on the reference roll-out's torques (as trained, 10 times
-//! weaker, the torques averaged over 11 or 31 steps), a trust region on its states
-//! instead, none}, each plan's controller over 100 fresh roll-outs of the pushed robot
-//! (F = 25, σ = 10), with the planner's settings in training (10 sweeps a stage).
+//! {the run's trust region (on the reference roll-out's torques: as trained, 10 times
+//! weaker, the torques averaged over 11 or 31 steps; on its states: as trained, 10 to
+//! 1000 times weaker, 10 and 100 times stronger), the other kind of trust region, none}, each plan's
+//! controller over 100 fresh roll-outs of the pushed robot (F = 25, σ = 10), with the
+//! planner's settings in training (10 sweeps a stage).
 //!
 //! `cargo run --release --example pmp_m_plateau -- PMP_M_RUN.json OTHER_RUN.json ...`
 //!
@@ -109,23 +110,56 @@ fn main() -> anyhow::Result<()> {
         rms(&raw, &s11),
         rms(&raw, &s31)
     );
-    // (label, reference torques and λ_u, state weights on angles and velocities)
+    // (label, reference torques and λ_u, state weights on angles and velocities): the
+    // run's own trust region as trained, weaker and stronger, its smoothed torques, the
+    // other kind of trust region, and none.
     let w = trust.weight;
-    let variants: Vec<Variant> = vec![
-        (format!("ū raw, λ_u {w}"), Some((&raw, w)), None),
+    let [w_q, w_v] = trust.tracking;
+    let on_states = w_q > 0.0 || w_v > 0.0;
+    let mut variants: Vec<Variant> = vec![];
+    if w > 0.0 {
+        variants.extend([
+            (format!("ū raw, λ_u {w}"), Some((&raw[..], w)), None),
+            (
+                format!("ū raw, λ_u {}", w / 10.0),
+                Some((&raw[..], w / 10.0)),
+                None,
+            ),
+            (
+                format!("ū over 11 steps, λ_u {w}"),
+                Some((&s11[..], w)),
+                None,
+            ),
+            (
+                format!("ū over 31 steps, λ_u {w}"),
+                Some((&s31[..], w)),
+                None,
+            ),
+        ]);
+    }
+    let (factors, w_q, w_v) = if on_states {
+        (vec![0.001, 0.01, 0.1, 1.0, 10.0, 100.0], w_q, w_v)
+    } else {
+        (vec![1.0, 10.0, 100.0], 1e3, 1e1)
+    };
+    for f in factors {
+        variants.push((
+            format!("x̄, {:e} / {:e}", f * w_q, f * w_v),
+            None,
+            Some((f * w_q, f * w_v)),
+        ));
+    }
+    if on_states {
+        variants.push(("ū raw, λ_u 0.01, no x̄".into(), Some((&raw[..], 0.01)), None));
+    }
+    variants.extend([
         (
-            format!("ū raw, λ_u {}", w / 10.0),
-            Some((&raw, w / 10.0)),
+            "none, from the reference".into(),
+            Some((&raw[..], 0.0)),
             None,
         ),
-        (format!("ū over 11 steps, λ_u {w}"), Some((&s11, w)), None),
-        (format!("ū over 31 steps, λ_u {w}"), Some((&s31, w)), None),
-        ("x̄, 1e3 / 1e1".into(), None, Some((1e3, 1e1))),
-        ("x̄, 1e4 / 1e2".into(), None, Some((1e4, 1e2))),
-        ("x̄, 1e5 / 1e3".into(), None, Some((1e5, 1e3))),
-        ("none, from the reference".into(), Some((&raw, 0.0)), None),
         ("none, from the held start".into(), None, None),
-    ];
+    ]);
     for (name, theta) in &thetas {
         let name = std::path::Path::new(name)
             .file_stem()
