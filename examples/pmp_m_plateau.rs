@@ -2,9 +2,9 @@
 //! PMP's learned policy, each planned on {the run's learned model, the analytic robot} ×
 //! {the run's trust region (on the reference roll-out's torques: as trained, 10 times
 //! weaker, the torques averaged over 11 or 31 steps; on its states: as trained, 10 to
-//! 1000 times weaker, 10 and 100 times stronger), the other kind of trust region, none}, each plan's
-//! controller over 100 fresh roll-outs of the pushed robot (F = 25, σ = 10), with the
-//! planner's settings in training (10 sweeps a stage).
+//! 1000 times weaker, 10 and 100 times stronger), the other kind of trust region, none},
+//! each plan's controller over 100 fresh roll-outs of the pushed robot (F = 25,
+//! σ = 10), with the planner's settings in training (10 sweeps a stage).
 //!
 //! `cargo run --release --example pmp_m_plateau -- PMP_M_RUN.json OTHER_RUN.json ...`
 //!
