@@ -2,9 +2,14 @@
 //! PMP's learned policy, each planned on {the run's learned model, the analytic robot} ×
 //! {the run's trust region (on the reference roll-out's torques: as trained, 10 times
 //! weaker, the torques averaged over 11 or 31 steps; on its states: as trained, 10 to
-//! 1000 times weaker, 10 and 100 times stronger), the other kind of trust region, none},
-//! each plan's controller over 100 fresh roll-outs of the pushed robot (F = 25,
-//! σ = 10), with the planner's settings in training (10 sweeps a stage).
+//! 1e5 times weaker, 10 and 100 times stronger), the other kind of trust region, none},
+//! {the cost of leaving the model's data instead (`planner::Supported`, flat inside the
+//! data), alone and beside a states' trust region 100 and 1000 times weaker}, each plan's
+//! controller over 100 fresh roll-outs of the pushed robot (F = 25, σ = 10), with the
+//! planner's settings in training (10 sweeps a stage). Each plan's lowest log data density
+//! `L` along its mean is printed beside it.
+//!
+//! `PMP_PLATEAU_ONLY=TEXT` plans only the trust regions whose label contains `TEXT`.
 //!
 //! `cargo run --release --example pmp_m_plateau -- PMP_M_RUN.json OTHER_RUN.json ...`
 //!
@@ -13,7 +18,7 @@
 //! PMP-M run with a trust region, whose model, reference and settings the plans use. Each
 //! run's learned policy (`final_mean`) is planned in every trust region.
 
-use pmp::dynamics::{Controller, Dynamics};
+use pmp::dynamics::{Controller, DataSupport, Dynamics};
 use pmp::experiments::model::{load_model, load_trust_region};
 use pmp::experiments::rollouts::{CostSummary, rollouts};
 use pmp::planner;
@@ -24,9 +29,15 @@ use pmp::tasks::balance::BalanceTask;
 
 type Torques = nalgebra::SVector<f64, 4>;
 
-/// A trust region to plan in: its label, the reference torques and `λ_u`, and the
-/// weights `[w_q, w_q̇]` on leaving the reference states.
-type Variant<'a> = (String, Option<(&'a [Torques], f64)>, Option<(f64, f64)>);
+/// A trust region to plan in: its label, the reference torques and `λ_u`, the weights
+/// `[w_q, w_q̇]` on leaving the reference states, and `(λ, L_0)` of the cost on leaving
+/// the model's data ([`planner::Supported`], flat where the data are dense).
+type Variant<'a> = (
+    String,
+    Option<(&'a [Torques], f64)>,
+    Option<(f64, f64)>,
+    Option<(f64, f64)>,
+);
 
 /// A store's run written as a training folder that `load_model` and `load_trust_region`
 /// read (in a temporary folder): the run's learned tables as `models/run_00_*.csv`, the
@@ -82,9 +93,9 @@ fn main() -> anyhow::Result<()> {
         .and_then(|k| k.as_f64())
         .ok_or_else(|| anyhow::anyhow!("no settings.kappa in the store's settings.json"))?;
     println!(
-        "| θ | model | trust region | sweeps | converged | RMS ‖u − ū‖ (N m) | mean over 100 roll-outs | median | falls |"
+        "| θ | model | trust region | sweeps | converged | lowest L | RMS ‖u − ū‖ (N m) | mean over 100 roll-outs | median | falls |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|");
     let smooth = |w: usize| -> Vec<Torques> {
         let n = trust.controls.len();
         (0..n)
@@ -119,26 +130,33 @@ fn main() -> anyhow::Result<()> {
     let mut variants: Vec<Variant> = vec![];
     if w > 0.0 {
         variants.extend([
-            (format!("ū raw, λ_u {w}"), Some((&raw[..], w)), None),
+            (format!("ū raw, λ_u {w}"), Some((&raw[..], w)), None, None),
             (
                 format!("ū raw, λ_u {}", w / 10.0),
                 Some((&raw[..], w / 10.0)),
+                None,
                 None,
             ),
             (
                 format!("ū over 11 steps, λ_u {w}"),
                 Some((&s11[..], w)),
                 None,
+                None,
             ),
             (
                 format!("ū over 31 steps, λ_u {w}"),
                 Some((&s31[..], w)),
                 None,
+                None,
             ),
         ]);
     }
     let (factors, w_q, w_v) = if on_states {
-        (vec![0.001, 0.01, 0.1, 1.0, 10.0, 100.0], w_q, w_v)
+        (
+            vec![1e-5, 1e-4, 0.001, 0.01, 0.1, 1.0, 10.0, 100.0],
+            w_q,
+            w_v,
+        )
     } else {
         (vec![1.0, 10.0, 100.0], 1e3, 1e1)
     };
@@ -147,19 +165,45 @@ fn main() -> anyhow::Result<()> {
             format!("x̄, {:e} / {:e}", f * w_q, f * w_v),
             None,
             Some((f * w_q, f * w_v)),
+            None,
         ));
     }
     if on_states {
-        variants.push(("ū raw, λ_u 0.01, no x̄".into(), Some((&raw[..], 0.01)), None));
+        variants.push((
+            "ū raw, λ_u 0.01, no x̄".into(),
+            Some((&raw[..], 0.01)),
+            None,
+            None,
+        ));
+    }
+    for (lambda, l0) in [(1.0, 2.0), (10.0, 2.0), (10.0, 3.0)] {
+        variants.push((
+            format!("data λ {lambda}, L_0 {l0}"),
+            Some((&raw[..], 0.0)),
+            None,
+            Some((lambda, l0)),
+        ));
+        for f in [0.001, 0.01] {
+            variants.push((
+                format!("data λ {lambda}, L_0 {l0}, x̄ {:e} / {:e}", f * w_q, f * w_v),
+                None,
+                Some((f * w_q, f * w_v)),
+                Some((lambda, l0)),
+            ));
+        }
     }
     variants.extend([
         (
             "none, from the reference".into(),
             Some((&raw[..], 0.0)),
             None,
+            None,
         ),
-        ("none, from the held start".into(), None, None),
+        ("none, from the held start".into(), None, None, None),
     ]);
+    if let Ok(only) = std::env::var("PMP_PLATEAU_ONLY") {
+        variants.retain(|v| v.0.contains(&only));
+    }
     for (name, theta) in &thetas {
         let name = std::path::Path::new(name)
             .file_stem()
@@ -168,7 +212,7 @@ fn main() -> anyhow::Result<()> {
             theta: theta.clone(),
         };
         for learned in [true, false] {
-            for (label, imitate, track) in &variants {
+            for (label, imitate, track, data) in &variants {
                 let inner = pmp.cost(&task, kappa);
                 let plan = match (imitate, track) {
                     (None, None) if learned => {
@@ -190,6 +234,13 @@ fn main() -> anyhow::Result<()> {
                             }),
                         };
                         let on: &dyn Dynamics<8, 4> = if learned { &model } else { &analytic };
+                        let (weight, log_min) = data.unwrap_or((0.0, f64::NEG_INFINITY));
+                        let cost = planner::Supported {
+                            inner: cost,
+                            support: &model,
+                            weight,
+                            log_min,
+                        };
                         plan_constrained_on(
                             on,
                             &task,
@@ -209,7 +260,7 @@ fn main() -> anyhow::Result<()> {
                 let plan = match plan {
                     Ok(p) => p,
                     Err(e) => {
-                        println!("{head} plan failed: {e} |||||");
+                        println!("{head} plan failed: {e} ||||||");
                         continue;
                     }
                 };
@@ -218,10 +269,16 @@ fn main() -> anyhow::Result<()> {
                 let s = CostSummary::of(&rs);
                 let mut costs: Vec<f64> = rs.iter().map(|r| r.cost.total()).collect();
                 costs.sort_by(f64::total_cmp);
+                let lowest = plan
+                    .mean
+                    .iter()
+                    .map(|x| model.log_support(x).0)
+                    .fold(f64::INFINITY, f64::min);
                 println!(
-                    "{head} {} | {} | {:.1} | {:.1} | {:.1} | {} |",
+                    "{head} {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} |",
                     plan.sweeps,
                     plan.converged,
+                    lowest,
                     rms(&plan.controls, &raw),
                     s.cost_mean,
                     0.5 * (costs[49] + costs[50]),
