@@ -3,10 +3,18 @@
 //! and DMP-CMA.
 //!
 //! `cargo run --release --example figure12_at_budget -- PMP_DIR PMP_M_DIR DMP_DIR OUT.png`
+//!
+//! Each of the three may instead be a CSV kept in `docs/data` with the columns `run,
+//! episode, best_so_far`, one row where a run's best fell (`pmp_m_states_2000_best_so_far.csv`):
+//! that step function is read out to 2000 episodes.
 
 use pmp::output::plot::{Axes, Band, lines};
+
 /// Each run's best cost so far, per episode, from a training's `learning_curve.csv`.
 fn best_so_far(dir: &str) -> Vec<Vec<f64>> {
+    if dir.ends_with(".csv") {
+        return best_so_far_steps(dir, 2000);
+    }
     let mut r = csv::Reader::from_path(format!("{dir}/learning_curve.csv")).unwrap();
     let mut runs: Vec<Vec<f64>> = vec![];
     for rec in r.records() {
@@ -20,6 +28,41 @@ fn best_so_far(dir: &str) -> Vec<Vec<f64>> {
         runs[run].push(b);
     }
     runs
+}
+
+/// The best cost so far of each run over `episodes`, from rows `run, episode, best_so_far`
+/// at the episodes where it fell (runs in the order they first appear).
+fn best_so_far_steps(file: &str, episodes: usize) -> Vec<Vec<f64>> {
+    let mut r = csv::Reader::from_path(file).unwrap();
+    let mut steps: Vec<(usize, Vec<(usize, f64)>)> = vec![];
+    for rec in r.records() {
+        let rec = rec.unwrap();
+        let run: usize = rec[0].parse().unwrap();
+        let (e, b): (usize, f64) = (rec[1].parse().unwrap(), rec[2].parse().unwrap());
+        match steps.last_mut() {
+            Some((r, s)) if *r == run => s.push((e, b)),
+            _ => steps.push((run, vec![(e, b)])),
+        }
+    }
+    steps
+        .iter()
+        .map(|(_, s)| {
+            let mut cur = f64::INFINITY;
+            let mut next = s.iter().peekable();
+            (1..=episodes)
+                .map(|e| {
+                    while let Some(&&(at, b)) = next.peek() {
+                        if at > e {
+                            break;
+                        }
+                        cur = b;
+                        next.next();
+                    }
+                    cur
+                })
+                .collect()
+        })
+        .collect()
 }
 fn main() {
     let a: Vec<String> = std::env::args().collect();
