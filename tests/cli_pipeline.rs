@@ -325,3 +325,44 @@ fn balance_dmp_results_do_not_depend_on_the_thread_count() {
         assert_eq!(curves[0], curves[1], "{alg}");
     }
 }
+
+/// `pmp compare` reads a training's folder and the runs table it writes alike: each run's
+/// best so far at the last episode is the run's best cost, a training against itself ties
+/// (U is half the pairs, p = 1), and the tables read back give the same comparison.
+#[test]
+fn compare_reads_trainings_and_its_own_tables_alike() {
+    let dir = scratch("compare");
+    let o = train_dmp(&dir, "cma", "3", "20", "2", Some("a"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let compare = |args: &[&str]| -> serde_json::Value {
+        let mut all = vec!["compare", "--budgets", "10,20", "--json"];
+        all.extend(args);
+        let o = pmp_in(&dir, &all);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice(&o.stdout).unwrap()
+    };
+    let c = compare(&["A=a", "B=a", "--out", "c"]);
+    let s = json(&dir.join("a/summary.json"));
+    for r in 0..3 {
+        assert_eq!(
+            c["studies"][0]["runs"][r]["best_at"][1],
+            s["runs"][r]["best_cost"]
+        );
+    }
+    let at20 = &c["measures"][1]["tests"][0];
+    assert_eq!(
+        (at20["first_lower"].as_f64(), at20["pairs"].as_u64()),
+        (Some(4.5), Some(9))
+    );
+    // z = 0; the normal tail is accurate to about 1e-7.
+    assert_eq!(at20["z"].as_f64(), Some(0.0));
+    assert!((at20["p"].as_f64().unwrap() - 1.0).abs() < 1e-6);
+    let back = compare(&["A=c/a_runs.csv", "B=c/b_runs.csv", "--out", "d"]);
+    assert_eq!(back["measures"], c["measures"]);
+    assert!(dir.join("c/best_so_far.png").is_file() && dir.join("d/best_so_far.png").is_file());
+    // Not a training: named, non-zero exit, nothing written.
+    let o = pmp_in(&dir, &["compare", "c/compare.md", "--out", "e"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not a runs table"));
+    assert!(!dir.join("e").exists());
+}

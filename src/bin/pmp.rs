@@ -62,6 +62,11 @@ enum Command {
     /// Balancing task: check the learned (LWR) model against the analytic robot, its
     /// q̈ and Jacobians on held-out roll-outs as the buffer grows, and a PMP planned on it.
     Model(ModelArgs),
+    /// Compare trainings run by run: each run's best cost so far at budgets of episodes,
+    /// its learned policy and its late falls; mean ± std, median and range over runs, and
+    /// the Mann-Whitney test of the first training against each other. Example: pmp
+    /// compare cap10=results/a cap20=results/b
+    Compare(CompareArgs),
     /// Run a `train` or `reproduce` on a SLURM cluster: a job array of shards of its
     /// learning runs and a merge job after them, with the results of a run on one machine.
     /// Example: pmp slurm --shards 10 --partition short -- reproduce --task balance
@@ -186,6 +191,23 @@ struct ModelArgs {
     /// The seed of the data's noise and pushes [default: 1].
     #[arg(long, value_name = "SEED")]
     seed: Option<u64>,
+    #[command(flatten)]
+    common: Common,
+}
+
+#[derive(Args, Debug)]
+struct CompareArgs {
+    /// The trainings, each `LABEL=PATH` or `PATH` (labelled by its name): a training's
+    /// results folder, or a `*_runs.csv` table that `pmp compare` wrote (as in docs/data).
+    /// The first is tested against each other.
+    #[arg(required = true, value_name = "[LABEL=]PATH")]
+    trainings: Vec<String>,
+    /// The budgets of episodes at which each run's best cost so far is read.
+    #[arg(long, value_name = "N,N,...", value_delimiter = ',', default_values_t = [100, 300, 1000, 2000])]
+    budgets: Vec<usize>,
+    /// The title of best_so_far.png [default: Best cost so far over <largest budget> episodes].
+    #[arg(long, value_name = "TEXT")]
+    title: Option<String>,
     #[command(flatten)]
     common: Common,
 }
@@ -1061,6 +1083,53 @@ fn model_cmd(a: ModelArgs) -> Result<()> {
     finish(&check, &a.common, dir)
 }
 
+fn compare_cmd(a: CompareArgs) -> Result<()> {
+    use pmp::experiments::compare::{self, Input};
+    let inputs: Vec<Input> = a
+        .trainings
+        .iter()
+        .map(|t| match t.split_once('=') {
+            Some((label, path)) if !label.is_empty() => Input {
+                label: label.into(),
+                path: path.into(),
+            },
+            _ => {
+                let path = PathBuf::from(t);
+                let name = path.file_name().map_or_else(
+                    || t.clone(),
+                    |n| {
+                        n.to_string_lossy()
+                            .trim_end_matches("_runs.csv")
+                            .to_string()
+                    },
+                );
+                Input { label: name, path }
+            }
+        })
+        .collect();
+    let c = compare::compare(&inputs, &a.budgets)?;
+    let dir = OutDir::staged(
+        a.common
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("results/compare")),
+    )?;
+    compare::write(
+        &c,
+        &dir,
+        a.title.as_deref(),
+        &experiments::Provenance::new("compare", 0),
+    )?;
+    let path = dir.commit()?;
+    if a.common.json {
+        print_json(&c)
+    } else {
+        say_out(&compare::markdown(&c))?;
+        say(&format!("wrote {}", path.display()));
+        Ok(())
+    }
+}
+
 fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     use pmp::experiments::simulate::{self, SimulateSettings};
     use pmp::tasks::BalanceTask;
@@ -1199,6 +1268,7 @@ fn main() -> ExitCode {
         Command::Reproduce(a) => reproduce_cmd(a),
         Command::Simulate(a) => simulate_cmd(a),
         Command::Model(a) => model_cmd(a),
+        Command::Compare(a) => compare_cmd(a),
         Command::Compose(a) => compose_cmd(a),
         Command::Replan(a) => replan_cmd(a),
         Command::Slurm(a) => slurm_cmd(a),

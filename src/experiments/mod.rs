@@ -4,6 +4,7 @@
 
 pub mod balance;
 pub mod checkpoint;
+pub mod compare;
 pub mod compose;
 pub mod evaluate;
 pub mod generalize;
