@@ -2,7 +2,7 @@
 
 use pmp::experiments::MethodKind;
 use pmp::experiments::optimal;
-use pmp::experiments::reproduce::paired;
+use pmp::experiments::stats::paired;
 use pmp::experiments::train::{self, Algorithm, TrainSettings, best_so_far, episodes_to_within};
 use pmp::output::mean_std;
 use pmp::primitives::{ViaPointPmp, ViaPointPolicy};

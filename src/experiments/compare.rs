@@ -8,7 +8,7 @@
 //! from a per-run table this command wrote (`*_runs.csv`, as kept in `docs/data`), with the
 //! step function of its best cost so far beside it (`*_best_so_far.csv`) for the figure.
 
-use super::reproduce::{mann_whitney, p_value};
+use super::stats::{mann_whitney, p_value};
 use super::train::TrainSummary;
 use crate::output::{OutDir, mean_std, median, num};
 use anyhow::{Context, Result, bail};

@@ -22,6 +22,7 @@ pub mod reproduce;
 pub mod reproduce_balance;
 pub mod rollouts;
 pub mod simulate;
+pub mod stats;
 pub mod train;
 pub mod train_settings;
 

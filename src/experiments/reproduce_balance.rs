@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 /// A p-value as the report prints it (`= 3.1e-4`, `< 1e-300`).
 fn pv(p: f64) -> String {
-    let s = super::reproduce::p_value(p);
+    let s = super::stats::p_value(p);
     if s.starts_with('<') {
         s
     } else {
@@ -443,8 +443,8 @@ fn learned(v: &TrainSummary) -> String {
 /// best cost.
 fn compared(pmp: &TrainSummary, dmp: &TrainSummary) -> String {
     let (a, b) = (pmp.assessed_costs(), dmp.assessed_costs());
-    let (t, p) = super::reproduce::welch(&a, &b);
-    let (z, pu) = super::reproduce::mann_whitney(&a, &b);
+    let (t, p) = super::stats::welch(&a, &b);
+    let (z, pu) = super::stats::mann_whitney(&a, &b);
     let med = |x: &[f64]| crate::output::median(x).unwrap_or(f64::NAN);
     let e5 = |v: &TrainSummary| v.episodes_to_5pct_of_final_median.unwrap_or(f64::NAN);
     format!(
@@ -616,8 +616,8 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         .collect::<Vec<_>>()
         .join(", ");
     // The same evaluation noise for both: a paired comparison.
-    let (tp, pp) = super::reproduce::paired(&best_costs, &best_dmp_costs);
-    let (zb, pzb) = super::reproduce::mann_whitney(&best_costs, &best_dmp_costs);
+    let (tp, pp) = super::stats::paired(&best_costs, &best_dmp_costs);
+    let (zb, pzb) = super::stats::mann_whitney(&best_costs, &best_dmp_costs);
     let id = balance::inverse_dynamics_check(&settings(s, "balance_evaluate_dmp")?.0, 10)?;
     let targets_dmp = generalization(s, "balance_generalize_targets_dmp")?;
     let starts_dmp = generalization(s, "balance_generalize_starts_dmp")?;
