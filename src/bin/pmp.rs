@@ -64,8 +64,8 @@ enum Command {
     Model(ModelArgs),
     /// Compare trainings run by run: each run's best cost so far at budgets of episodes,
     /// its learned policy and its late falls; mean ± std, median and range over runs, and
-    /// the Mann-Whitney test of the first training against each other. Example: pmp
-    /// compare cap10=results/a cap20=results/b
+    /// the Mann-Whitney test of the first training against each other (into
+    /// results/compare unless --out). Example: pmp compare cap10=results/a cap20=results/b
     Compare(CompareArgs),
     /// Run a `train` or `reproduce` on a SLURM cluster: a job array of shards of its
     /// learning runs and a merge job after them, with the results of a run on one machine.
@@ -203,7 +203,12 @@ struct CompareArgs {
     #[arg(required = true, value_name = "[LABEL=]PATH")]
     trainings: Vec<String>,
     /// The budgets of episodes at which each run's best cost so far is read.
-    #[arg(long, value_name = "N,N,...", value_delimiter = ',', default_values_t = [100, 300, 1000, 2000])]
+    #[arg(
+        long,
+        value_name = "N,N,...",
+        value_delimiter = ',',
+        default_value = "100,300,1000,2000"
+    )]
     budgets: Vec<usize>,
     /// The title of best_so_far.png [default: Best cost so far over <largest budget> episodes].
     #[arg(long, value_name = "TEXT")]
