@@ -419,7 +419,7 @@ fn cost(x: f64) -> String {
     let a = x.abs();
     if a >= 1e5 {
         format!("{x:.2e}")
-    } else if a == 0.0 || !a.is_finite() {
+    } else if a == 0.0 || !a.is_finite() || x.fract() == 0.0 {
         format!("{x}")
     } else {
         let decimals = (3 - a.log10().floor() as i32).clamp(0, 6) as usize;
