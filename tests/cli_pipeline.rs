@@ -360,6 +360,26 @@ fn compare_reads_trainings_and_its_own_tables_alike() {
     let back = compare(&["A=c/a_runs.csv", "B=c/b_runs.csv", "--out", "d"]);
     assert_eq!(back["measures"], c["measures"]);
     assert!(dir.join("c/best_so_far.png").is_file() && dir.join("d/best_so_far.png").is_file());
+    // Falls are the robot's: a via-point training's costs of about 1000 are none.
+    let o = pmp_in(
+        &dir,
+        &[
+            "train",
+            "--task",
+            "via-point",
+            "--runs",
+            "2",
+            "--episodes",
+            "150",
+            "--out",
+            "v",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v = compare(&["v", "--out", "f"]);
+    let row = &v["studies"][0]["runs"][0];
+    assert!(row["late_falls"].is_null() && row["policy_mean"].is_null());
+    assert!(row["best_at"][1].as_f64().unwrap() > 0.0);
     // Not a training: named, non-zero exit, nothing written.
     let o = pmp_in(&dir, &["compare", "c/compare.md", "--out", "e"]);
     assert!(!o.status.success());

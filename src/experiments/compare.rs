@@ -46,7 +46,8 @@ pub struct RunRow {
     pub policy_mean: Option<f64>,
     /// In how many of those roll-outs it fell.
     pub policy_falls: Option<usize>,
-    /// How many of its last [`LATE_EPISODES`] episodes cost more than [`FALL_COST`].
+    /// How many of its last [`LATE_EPISODES`] episodes cost more than [`FALL_COST`]
+    /// (the balancing task only).
     pub late_falls: Option<usize>,
 }
 
@@ -205,6 +206,8 @@ fn load_folder(input: &Input, budgets: &[usize]) -> Result<Study> {
         };
         c.push(cost);
     }
+    // Falls are the balancing task's; a via-point cost above FALL_COST is no fall.
+    let balance = summary.task == super::TaskKind::Balance;
     let mut steps = vec![];
     let runs = summary
         .runs
@@ -227,7 +230,7 @@ fn load_folder(input: &Input, budgets: &[usize]) -> Result<Study> {
                 best_episode,
                 policy_mean: r.assessed.as_ref().map(|a| a.cost_mean),
                 policy_falls: r.assessed.as_ref().map(|a| a.falls),
-                late_falls: (c.len() >= LATE_EPISODES).then(|| {
+                late_falls: (balance && c.len() >= LATE_EPISODES).then(|| {
                     c[c.len() - LATE_EPISODES..]
                         .iter()
                         .filter(|&&x| x > FALL_COST || x.is_nan())
