@@ -1123,6 +1123,7 @@ fn compare_cmd(a: CompareArgs) -> Result<()> {
         &c,
         &dir,
         a.title.as_deref(),
+        // A comparison draws nothing at random: its seed is 0.
         &experiments::Provenance::new("compare", 0),
     )?;
     let path = dir.commit()?;

@@ -8,7 +8,7 @@
 //! from a per-run table this command wrote (`*_runs.csv`, as kept in `docs/data`), with the
 //! step function of its best cost so far beside it (`*_best_so_far.csv`) for the figure.
 
-use super::stats::{mann_whitney, p_value};
+use super::stats::{mann_whitney_u, p_value};
 use super::train::TrainSummary;
 use crate::output::{OutDir, mean_std, median, num};
 use anyhow::{Context, Result, bail};
@@ -120,16 +120,7 @@ impl Test {
         if first.is_empty() || other.is_empty() {
             return None;
         }
-        let first_lower = first
-            .iter()
-            .flat_map(|a| other.iter().map(move |b| (a, b)))
-            .map(|(a, b)| match a.total_cmp(b) {
-                std::cmp::Ordering::Less => 1.0,
-                std::cmp::Ordering::Equal => 0.5,
-                std::cmp::Ordering::Greater => 0.0,
-            })
-            .sum();
-        let (z, p) = mann_whitney(first, other);
+        let (first_lower, z, p) = mann_whitney_u(first, other);
         Some(Self {
             first_lower,
             pairs: first.len() * other.len(),
@@ -260,6 +251,15 @@ fn column_with(header: &csv::StringRecord, prefix: &str) -> Option<(usize, Optio
     })
 }
 
+/// A table cell (none where blank), naming `what` it should be when it is not.
+fn parse<T: std::str::FromStr>(s: Option<&str>, what: &str) -> Result<Option<T>>
+where
+    T::Err: std::error::Error + Send + Sync + 'static,
+{
+    s.map(|s| s.parse().with_context(|| format!("{what} `{s}`")))
+        .transpose()
+}
+
 fn load_table(input: &Input, budgets: &[usize]) -> Result<Study> {
     let file = &input.path;
     let mut reader =
@@ -293,13 +293,6 @@ fn load_table(input: &Input, budgets: &[usize]) -> Result<Study> {
                 Some(i) => Some(rec.get(i).with_context(bad)?).filter(|s| !s.is_empty()),
             })
         };
-        fn parse<T: std::str::FromStr>(s: Option<&str>, what: &str) -> Result<Option<T>>
-        where
-            T::Err: std::error::Error + Send + Sync + 'static,
-        {
-            s.map(|s| s.parse().with_context(|| format!("{what} `{s}`")))
-                .transpose()
-        }
         let run: usize = parse(get(Some(0))?, "run")
             .with_context(bad)?
             .with_context(|| format!("{}: no run index", bad()))?;
@@ -430,22 +423,33 @@ fn cost(x: f64) -> String {
     }
 }
 
+/// A Markdown table: a `measure` column, then one column per name.
+fn table<'a>(
+    names: impl Iterator<Item = &'a str>,
+    rows: impl Iterator<Item = (String, Vec<String>)>,
+) -> String {
+    let names: Vec<&str> = names.collect();
+    let mut out = format!(
+        "| measure | {} |\n|---|{}\n",
+        names.join(" | "),
+        "---|".repeat(names.len())
+    );
+    for (name, cells) in rows {
+        out += &format!("| {name} | {} |\n", cells.join(" | "));
+    }
+    out
+}
+
 /// The comparison as Markdown: one table of statistics, one of tests against the first.
 pub fn markdown(c: &Comparison) -> String {
-    let mut out = String::from("| measure |");
-    for s in &c.studies {
-        out += &format!(" {} |", s.label);
-    }
-    out += "\n|---|";
-    out += &"---|".repeat(c.studies.len());
-    out += "\n";
-    for m in &c.measures {
-        out += &format!("| {} |", m.name);
-        for s in &m.stats {
-            out += &match s {
-                None => " |".into(),
+    let labels = || c.studies.iter().map(|s| s.label.as_str());
+    let mut out = table(
+        labels(),
+        c.measures.iter().map(|m| {
+            let cells = m.stats.iter().map(|s| match s {
+                None => String::new(),
                 Some(s) => format!(
-                    " {} ± {} (median {}, {}-{}; {} runs) |",
+                    "{} ± {} (median {}, {}-{}; {} runs)",
                     cost(s.mean),
                     cost(s.std),
                     cost(s.median),
@@ -453,37 +457,31 @@ pub fn markdown(c: &Comparison) -> String {
                     cost(s.max),
                     s.n
                 ),
-            };
-        }
-        out += "\n";
-    }
+            });
+            (m.name.clone(), cells.collect())
+        }),
+    );
     if c.studies.len() > 1 {
+        let first = &c.studies[0].label;
         out += &format!(
-            "\nMann-Whitney, {} against each other training (U: pairs of runs in which {} is lower, ties half; two-sided p by the normal approximation):\n\n| measure |",
-            c.studies[0].label, c.studies[0].label
+            "\nMann-Whitney, {first} against each other training (U: pairs of runs in which {first} is lower, ties half; two-sided p by the normal approximation):\n\n"
         );
-        for s in &c.studies[1..] {
-            out += &format!(" {} |", s.label);
-        }
-        out += "\n|---|";
-        out += &"---|".repeat(c.studies.len() - 1);
-        out += "\n";
-        for m in &c.measures {
-            out += &format!("| {} |", m.name);
-            for t in &m.tests {
-                out += &match t {
-                    None => " |".into(),
+        out += &table(
+            labels().skip(1),
+            c.measures.iter().map(|m| {
+                let cells = m.tests.iter().map(|t| match t {
+                    None => String::new(),
                     Some(t) => format!(
-                        " U = {} of {}, z = {:.2}, p = {} |",
+                        "U = {} of {}, z = {:.2}, p = {}",
                         t.first_lower,
                         t.pairs,
                         t.z,
                         p_value(t.p)
                     ),
-                };
-            }
-            out += "\n";
-        }
+                });
+                (m.name.clone(), cells.collect())
+            }),
+        );
     }
     out += "\nRead from:\n";
     for s in &c.studies {

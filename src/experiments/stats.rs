@@ -41,6 +41,13 @@ pub fn welch(a: &[f64], b: &[f64]) -> (f64, f64) {
 /// approximation with the tie correction. It suits a few runs of heavy-tailed costs (a
 /// fall costs up to 5e6), where a t-test is dominated by the falls.
 pub fn mann_whitney(a: &[f64], b: &[f64]) -> (f64, f64) {
+    let (_, z, p) = mann_whitney_u(a, b);
+    (z, p)
+}
+
+/// [`mann_whitney`] with its U statistic first: the pairs `(a_i, b_j)` in which `a_i` is
+/// the lower, ties counted half.
+pub fn mann_whitney_u(a: &[f64], b: &[f64]) -> (f64, f64, f64) {
     let mut all: Vec<(f64, bool)> = a
         .iter()
         .map(|&x| (x, false))
@@ -66,7 +73,7 @@ pub fn mann_whitney(a: &[f64], b: &[f64]) -> (f64, f64) {
     let nn = na + nb;
     let var = na * nb / 12.0 * ((nn + 1.0) - ties / (nn * (nn - 1.0)));
     let z = (u - na * nb / 2.0) / var.sqrt();
-    (z, 2.0 * normal_tail(z.abs()))
+    (u, z, 2.0 * normal_tail(z.abs()))
 }
 
 /// A p-value for a report: `< 1e-300` where it underflows.
@@ -101,6 +108,10 @@ mod tests {
         assert!((p - 0.00902).abs() < 1e-4, "{p}");
         let (z2, _) = mann_whitney(&b, &a);
         assert!((z2 + z).abs() < 1e-12);
+        // U counts the pairs in which the first sample is lower, ties half.
+        assert_eq!(mann_whitney_u(&a, &b).0, 25.0);
+        assert_eq!(mann_whitney_u(&b, &a).0, 0.0);
+        assert_eq!(mann_whitney_u(&[1.0, 2.0], &[2.0, 0.5]).0, 1.5);
     }
 
     #[test]
