@@ -164,9 +164,171 @@ impl<const N: usize> Scalar for Dual<N> {
     }
 }
 
+/// A [`Dual<8>`] whose derivatives with respect to its last four inputs are exactly zero:
+/// only the first four are carried (the robot's angles' sines and cosines).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Head(pub Dual<4>);
+
+/// A [`Dual<8>`] whose derivatives with respect to its first four inputs are exactly zero:
+/// only the last four are carried (the robot's angular velocities).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tail(pub Dual<4>);
+
+// The mixed operations below compute every carried component with the same operations
+// as the full 8-component ones, whose terms with a known-zero factor are left out: the
+// same numbers, up to the sign of a zero (test `halves_are_full_duals_to_the_bit`).
+
+impl Default for Tail {
+    fn default() -> Self {
+        Tail(Dual::cst(0.0))
+    }
+}
+
+impl<const N: usize> Default for Dual<N> {
+    fn default() -> Self {
+        Dual::cst(0.0)
+    }
+}
+
+impl Neg for Head {
+    type Output = Head;
+    #[inline]
+    fn neg(self) -> Head {
+        Head(-self.0)
+    }
+}
+
+impl Mul<f64> for Head {
+    type Output = Head;
+    #[inline]
+    fn mul(self, o: f64) -> Head {
+        Head(self.0 * o)
+    }
+}
+
+impl Add for Tail {
+    type Output = Tail;
+    #[inline]
+    fn add(self, o: Tail) -> Tail {
+        Tail(self.0 + o.0)
+    }
+}
+
+impl Mul for Tail {
+    type Output = Tail;
+    #[inline]
+    fn mul(self, o: Tail) -> Tail {
+        Tail(self.0 * o.0)
+    }
+}
+
+impl Mul<Head> for Tail {
+    type Output = Dual<8>;
+    #[inline]
+    fn mul(self, o: Head) -> Dual<8> {
+        let (a, b) = (self.0, o.0);
+        let mut d = [0.0; 8];
+        for i in 0..4 {
+            d[i] = a.v * b.d[i];
+            d[4 + i] = a.d[i] * b.v;
+        }
+        Dual { v: a.v * b.v, d }
+    }
+}
+
+impl Mul<Dual<8>> for Head {
+    type Output = Dual<8>;
+    #[inline]
+    fn mul(self, o: Dual<8>) -> Dual<8> {
+        let a = self.0;
+        let mut d = [0.0; 8];
+        for i in 0..4 {
+            d[i] = a.d[i] * o.v + a.v * o.d[i];
+            d[4 + i] = a.v * o.d[4 + i];
+        }
+        Dual { v: a.v * o.v, d }
+    }
+}
+
+impl Sub<Dual<8>> for Head {
+    type Output = Dual<8>;
+    #[inline]
+    fn sub(self, o: Dual<8>) -> Dual<8> {
+        let a = self.0;
+        let mut d = [0.0; 8];
+        for i in 0..4 {
+            d[i] = a.d[i] - o.d[i];
+            d[4 + i] = -o.d[4 + i];
+        }
+        Dual { v: a.v - o.v, d }
+    }
+}
+
+impl<const N: usize> Add<f64> for Dual<N> {
+    type Output = Self;
+    #[inline]
+    fn add(self, o: f64) -> Self {
+        Self {
+            v: self.v + o,
+            d: self.d,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `Head` and `Tail` as the full dual numbers they stand for.
+    fn full(front: Option<Dual<4>>, back: Option<Dual<4>>) -> Dual<8> {
+        let mut d = [0.0; 8];
+        let v = front.or(back).expect("one half").v;
+        if let Some(h) = front {
+            d[..4].copy_from_slice(&h.d);
+        }
+        if let Some(t) = back {
+            d[4..].copy_from_slice(&t.d);
+        }
+        Dual { v, d }
+    }
+
+    /// Every mixed operation gives the full 8-component operation's numbers (`==`: the
+    /// same bits, but for the sign of a zero).
+    #[test]
+    fn halves_are_full_duals_to_the_bit() {
+        let mut r = crate::rng::stream(11, &[]);
+        let half = |r: &mut crate::rng::Rng| Dual::<4> {
+            v: r.normal(),
+            d: [0; 4].map(|_| if r.uniform() < 0.2 { 0.0 } else { r.normal() }),
+        };
+        for _ in 0..2000 {
+            let (h, t, t2) = (Head(half(&mut r)), Tail(half(&mut r)), Tail(half(&mut r)));
+            let x = Dual::<8> {
+                v: r.normal(),
+                d: [0; 8].map(|_| r.normal()),
+            };
+            let (fh, ft, ft2) = (
+                full(Some(h.0), None),
+                full(None, Some(t.0)),
+                full(None, Some(t2.0)),
+            );
+            let c = r.normal();
+            let same = |a: Dual<8>, b: Dual<8>| {
+                assert!(
+                    a.v == b.v && a.d.iter().zip(b.d).all(|(x, y)| *x == y),
+                    "{a:?} {b:?}"
+                )
+            };
+            same(full(Some((-h).0), None), -fh);
+            same(full(Some((h * c).0), None), fh * c);
+            same(full(None, Some((t + t2).0)), ft + ft2);
+            same(full(None, Some((t * t2).0)), ft * ft2);
+            same(t * h, ft * fh);
+            same(h * x, fh * x);
+            same(h - x, fh - x);
+            same(x + c, x + Dual::cst(c));
+        }
+    }
 
     #[test]
     fn derivatives_of_a_composite_function() {

@@ -9,17 +9,18 @@
 //!
 //! The dynamics are computed by the recursive Newton-Euler algorithm (inverse dynamics;
 //! its four passes at unit accelerations, with their zero terms left out, give the mass
-//! matrix), generic over [`Scalar`] so that evaluating them on
+//! matrix), generic over the numbers of a pass (`Pass`), so that evaluating them on
 //! dual numbers gives their exact Jacobians.
 
 // Index loops over joints read as the recursions they implement.
 #![allow(clippy::needless_range_loop)]
 
 use super::ContinuousDynamics;
-use super::dual::{Dual, Scalar};
+use super::dual::{Dual, Head, Scalar, Tail};
 use crate::linalg::Cholesky;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
+use std::ops::{Add, Mul, Neg, Sub};
 
 /// One link: its proximal joint is where it hangs from its parent.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -73,7 +74,7 @@ fn chain<T: Copy>(v: [T; 4]) -> [T; 4] {
 }
 
 #[inline]
-fn cross<T: Scalar>(a: (T, T), b: (T, T)) -> T {
+fn cross<Q: Mul<T, Output = T>, T: Sub<Output = T>>(a: (Q, Q), b: (T, T)) -> T {
     a.0 * b.1 - a.1 * b.0
 }
 
@@ -85,11 +86,53 @@ struct Arms {
     to_child: (f64, f64),
 }
 
+/// The number types of one Newton-Euler pass: `Q` for what depends on the angles alone
+/// (the links' sines and cosines), `V` for what depends on the velocities alone (ω), `T`
+/// for the rest; accelerations are constants. On [`Values`] all three are `f64`; on
+/// [`Derivatives`] they are dual numbers over `(q, q̇)` that do not carry their known-zero
+/// halves (the same numbers as a pass on 8-component duals).
+trait Pass {
+    type Q: Copy
+        + Neg<Output = Self::Q>
+        + Mul<f64, Output = Self::Q>
+        + Sub<Self::T, Output = Self::T>
+        + Mul<Self::T, Output = Self::T>;
+    type V: Copy
+        + Default
+        + Add<Output = Self::V>
+        + Mul<Output = Self::V>
+        + Mul<Self::Q, Output = Self::T>;
+    type T: Copy
+        + Default
+        + Add<Output = Self::T>
+        + Sub<Output = Self::T>
+        + Mul<f64, Output = Self::T>
+        + Add<f64, Output = Self::T>;
+}
+
+/// A pass on plain numbers.
+struct Values;
+
+impl Pass for Values {
+    type Q = f64;
+    type V = f64;
+    type T = f64;
+}
+
+/// A pass that also carries the derivatives with respect to `(q, q̇)`.
+struct Derivatives;
+
+impl Pass for Derivatives {
+    type Q = Head;
+    type V = Tail;
+    type T = Dual<8>;
+}
+
 impl FourLink {
     /// Inverse dynamics in chain order: the joint torques for `q, qd, qdd`, with gravity
     /// scaled by `g` (0 to get the mass matrix).
-    fn rnea<T: Scalar>(&self, q: &[T; 4], qd: &[T; 4], qdd: &[T; 4], g: f64) -> [T; 4] {
-        self.rnea_at(&Self::trig(q), qd, qdd, g)
+    fn rnea(&self, q: &[f64; 4], qd: &[f64; 4], qdd: &[f64; 4], g: f64) -> [f64; 4] {
+        self.rnea_at::<Values>(&Self::trig(q), qd, qdd, g)
     }
 
     /// The sines and cosines of the links' absolute angles (chain order), which every
@@ -104,27 +147,32 @@ impl FourLink {
         out
     }
 
-    /// [`Self::rnea`] at a posture given by [`Self::trig`].
-    fn rnea_at<T: Scalar>(&self, trig: &[(T, T); 4], qd: &[T; 4], qdd: &[T; 4], g: f64) -> [T; 4] {
-        let zero = T::cst(0.0);
-        let mut om = zero;
-        let mut al = zero;
+    /// [`Self::rnea`] at a posture given by [`Self::trig`], on the numbers of `P`.
+    fn rnea_at<P: Pass>(
+        &self,
+        trig: &[(P::Q, P::Q); 4],
+        qd: &[P::V; 4],
+        qdd: &[f64; 4],
+        g: f64,
+    ) -> [P::T; 4] {
+        let zero = P::T::default();
+        let mut om = P::V::default();
+        let mut al = 0.0;
         let mut pa = (zero, zero); // joint acceleration
-        let mut e = [(zero, zero); 4];
+        let e = trig.map(|(s, c)| (-s, c));
         let mut ac = [(zero, zero); 4];
-        let mut acc = [zero; 4];
+        let mut acc = [0.0; 4];
         for i in 0..4 {
             om = om + qd[i];
-            al = al + qdd[i];
+            al += qdd[i];
             let (s, c) = trig[i];
-            let ei = (-s, c);
+            let ei = e[i];
             let ni = (-c, -s);
             let l = &self.links[i];
             // (α n - ω² e): the acceleration of a point at unit distance along the link.
             let w2 = om * om;
-            let rel = (al * ni.0 - w2 * ei.0, al * ni.1 - w2 * ei.1);
+            let rel = (ni.0 * al - w2 * ei.0, ni.1 * al - w2 * ei.1);
             ac[i] = (pa.0 + rel.0 * l.com, pa.1 + rel.1 * l.com);
-            e[i] = ei;
             acc[i] = al;
             if i < 3 {
                 pa = (pa.0 + rel.0 * l.length, pa.1 + rel.1 * l.length);
@@ -137,13 +185,13 @@ impl FourLink {
             let l = &self.links[i];
             let f = (
                 ac[i].0 * l.mass + f_child.0,
-                (ac[i].1 + T::cst(g)) * l.mass + f_child.1,
+                (ac[i].1 + g) * l.mass + f_child.1,
             );
             // Arms from the centre of mass to the joint and to the child's joint.
             let to_joint = (e[i].0 * -l.com, e[i].1 * -l.com);
             let child_at = if i < 3 { l.length - l.com } else { 0.0 };
             let to_child = (e[i].0 * child_at, e[i].1 * child_at);
-            tau[i] = acc[i] * l.inertia + tau_child - cross(to_joint, f) + cross(to_child, f_child);
+            tau[i] = tau_child + acc[i] * l.inertia - cross(to_joint, f) + cross(to_child, f_child);
             f_child = f;
             tau_child = tau[i];
         }
@@ -307,7 +355,7 @@ impl FourLink {
         for j in 0..4 {
             let mut e = [0.0; 4];
             e[j] = 1.0;
-            let col = self.rnea_at(trig, &[0.0; 4], &e, 0.0);
+            let col = self.rnea_at::<Values>(trig, &[0.0; 4], &e, 0.0);
             for i in 0..4 {
                 m[i][j] = col[i];
             }
@@ -320,7 +368,7 @@ impl FourLink {
         let (q, qd, tau) = (chain(q), chain(qd), chain(tau));
         let zero = 0.0;
         let trig = Self::trig(&q);
-        let bias = self.rnea_at(&trig, &qd, &[zero; 4], self.gravity);
+        let bias = self.rnea_at::<Values>(&trig, &qd, &[zero; 4], self.gravity);
         let mut m = self.mass_matrix_at(&trig);
         let mut b = [zero; 4];
         for i in 0..4 {
@@ -468,18 +516,18 @@ impl ContinuousDynamics<8, 4> for FourLink {
 
     /// From the inverse dynamics `τ = ID(q, q̇, q̈) = M(q) q̈ + b(q, q̇)`: at the forward
     /// dynamics' `q̈`, `∂q̈/∂(q, q̇) = -M⁻¹ ∂ID/∂(q, q̇)` (q̈ held) and `∂q̈/∂τ = M⁻¹`. One
-    /// Newton-Euler pass on 8-component dual numbers instead of the forward dynamics on 12.
+    /// Newton-Euler pass on dual numbers over `(q, q̇)` that leave out their known-zero
+    /// halves, instead of the forward dynamics on 12-component ones.
     fn xdot_and_jacobians(
         &self,
         x: &SVector<f64, 8>,
         u: &SVector<f64, 4>,
     ) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
-        type D = Dual<8>;
         let qc = chain([x[0], x[1], x[2], x[3]]);
         let trig = Self::trig(&qc);
         let mc = self.mass_matrix_at(&trig);
         let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
-        let bias = chain(self.rnea_at(
+        let bias = chain(self.rnea_at::<Values>(
             &trig,
             &chain([x[4], x[5], x[6], x[7]]),
             &[0.0; 4],
@@ -489,11 +537,13 @@ impl ContinuousDynamics<8, 4> for FourLink {
             .map(|c| c.inverse())
             .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
         let qdd = minv * (u - SVector::<f64, 4>::from(bias));
-        let v = |i: usize, val: f64| D::var(val, i);
+        // Angles are inputs 0-3, velocities 4-7: `Head` and `Tail` carry only their own.
+        let v = |i: usize, val: f64| Dual::<4>::var(val, i);
         let q = chain([v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])]);
-        let qd = chain([v(4, x[4]), v(5, x[5]), v(6, x[6]), v(7, x[7])]);
-        let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]].map(D::cst));
-        let id = chain(self.rnea(&q, &qd, &acc, self.gravity));
+        let qd = chain([v(0, x[4]), v(1, x[5]), v(2, x[6]), v(3, x[7])].map(Tail));
+        let trig_d = Self::trig(&q).map(|(s, c)| (Head(s), Head(c)));
+        let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
+        let id = chain(self.rnea_at::<Derivatives>(&trig_d, &qd, &acc, self.gravity));
         let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| id[i].d[j]);
         let d_qdd = -(minv * d_id);
         let mut fx = SMatrix::<f64, 8, 8>::zeros();
@@ -512,6 +562,41 @@ impl ContinuousDynamics<8, 4> for FourLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The pass on all eight derivative components, none left out.
+    struct FullDuals;
+
+    impl Pass for FullDuals {
+        type Q = Dual<8>;
+        type V = Dual<8>;
+        type T = Dual<8>;
+    }
+
+    /// The Jacobian pass on `Head` and `Tail` gives the numbers of the pass on full
+    /// 8-component duals (`==`: the same bits but for the sign of a zero), at random states
+    /// and at upright and still (where sines and velocities are exactly 0).
+    #[test]
+    fn jacobian_pass_is_the_full_duals() {
+        let robot = FourLink::default();
+        let mut r = crate::rng::stream(8, &[]);
+        let mut states = vec![[0.0; 8]];
+        for _ in 0..2000 {
+            states.push([0; 8].map(|_| 3.0 * (2.0 * r.uniform() - 1.0)));
+        }
+        for x in states {
+            let qdd = [0; 4].map(|_| 5.0 * r.normal());
+            let q = [0, 1, 2, 3].map(|i| Dual::<4>::var(x[i], i));
+            let qd = [0, 1, 2, 3].map(|i| Tail(Dual::<4>::var(x[4 + i], i)));
+            let trig = FourLink::trig(&q).map(|(s, c)| (Head(s), Head(c)));
+            let fast = robot.rnea_at::<Derivatives>(&trig, &qd, &qdd, robot.gravity);
+            let q8 = [0, 1, 2, 3].map(|i| Dual::<8>::var(x[i], i));
+            let qd8 = [0, 1, 2, 3].map(|i| Dual::<8>::var(x[4 + i], 4 + i));
+            let slow = robot.rnea_at::<FullDuals>(&FourLink::trig(&q8), &qd8, &qdd, robot.gravity);
+            for (a, b) in fast.iter().zip(&slow) {
+                assert!(a.v == b.v && a.d == b.d, "{x:?}: {a:?} against {b:?}");
+            }
+        }
+    }
 
     /// The specialised mass matrix is the Newton-Euler pass's, bit for bit, at random
     /// postures and at upright (where sines are exactly 0).

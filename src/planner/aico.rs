@@ -514,8 +514,10 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             d2 += 0.5 * kff.dot(&(quu * kff));
             let kt_quu = gain.transpose() * quu;
             self.v_info[k] = qx + kt_quu * kff + gain.transpose() * qu + qux.transpose() * kff;
-            self.v_prec[k] =
-                sym(qxx + kt_quu * gain + gain.transpose() * qux + qux.transpose() * gain);
+            // `qux' K` is `K' qux` transposed, term for term in the same order: the same
+            // numbers as the product.
+            let kt_qux = gain.transpose() * qux;
+            self.v_prec[k] = sym(qxx + kt_quu * gain + kt_qux + kt_qux.transpose());
             self.kff[k] = kff;
             self.controller.gains[k] = gain;
         }
