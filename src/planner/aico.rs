@@ -383,9 +383,15 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let mut sweeps = 0;
         let mut converged = false;
         let mut expected = f64::NAN;
+        // A sweep after a failed line search or backward pass is at the same point: its
+        // linearisation is the one already made (only `mu` changed).
+        let mut moved = true;
         while sweeps < self.settings.max_sweeps {
             sweeps += 1;
-            self.linearise(model, cost, false)?;
+            if moved {
+                self.linearise(model, cost, false)?;
+                moved = false;
+            }
             let Some(Expected(e)) = self.riccati(mu) else {
                 mu = (mu * 10.0).max(1e-6);
                 if mu > MU_MAX {
@@ -411,6 +417,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 Some(j) => {
                     j_now = j;
                     feasible = true;
+                    moved = true;
                     mu = if mu <= 1e-6 { 0.0 } else { mu / 10.0 };
                 }
                 None if !feasible => return Err(diverged(sweeps)),
