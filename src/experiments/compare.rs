@@ -576,17 +576,10 @@ pub fn write(
         dir.write_png("best_so_far.png", |p| {
             lines(
                 p,
-                &Axes {
-                    title: title.map_or_else(
-                        || format!("Best cost so far over {last} episodes"),
-                        str::to_string,
-                    ),
-                    x_label: "episode".into(),
-                    y_label: "cost (log scale)".into(),
-                    log_y: true,
-                    log_x: false,
-                    y_range: None,
-                },
+                &Axes::learning(title.map_or_else(
+                    || format!("Best cost so far over {last} episodes"),
+                    str::to_string,
+                )),
                 &bands,
                 &[],
                 &[],

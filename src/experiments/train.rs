@@ -935,20 +935,13 @@ pub fn write(result: &TrainResult, dir: &OutDir) -> Result<TrainSummary> {
     dir.write_png("learning_curve.png", |p| {
         plot::lines(
             p,
-            &plot::Axes {
-                title: format!(
-                    "{} {}: learning curve (σ = {}, {} roll-outs per evaluation)",
-                    s.task,
-                    s.method,
-                    s.noise(),
-                    s.rollouts()
-                ),
-                x_label: "episode".into(),
-                y_label: "cost (log scale)".into(),
-                log_y: true,
-                log_x: false,
-                y_range: None,
-            },
+            &plot::Axes::learning(format!(
+                "{} {}: learning curve (σ = {}, {} roll-outs per evaluation)",
+                s.task,
+                s.method,
+                s.noise(),
+                s.rollouts()
+            )),
             &bands,
             &[],
             &[],

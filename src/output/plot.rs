@@ -113,6 +113,20 @@ pub struct Axes {
     pub y_range: Option<(f64, f64)>,
 }
 
+impl Axes {
+    /// A learning curve's axes: the cost on a log scale over episodes.
+    pub fn learning(title: String) -> Self {
+        Self {
+            title,
+            x_label: "episode".into(),
+            y_label: "cost (log scale)".into(),
+            log_y: true,
+            log_x: false,
+            y_range: None,
+        }
+    }
+}
+
 /// Tick positions on a log axis over `[lo, hi]`: the decades, with 2 and 5 times them
 /// where the axis spans fewer than three decades (so that a narrow range still has
 /// labelled ticks).
