@@ -171,18 +171,12 @@ pub struct Head(pub Dual<4>);
 
 /// A [`Dual<8>`] whose derivatives with respect to its first four inputs are exactly zero:
 /// only the last four are carried (the robot's angular velocities).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Tail(pub Dual<4>);
 
 // The mixed operations below compute every carried component with the same operations
 // as the full 8-component ones, whose terms with a known-zero factor are left out: the
 // same numbers, up to the sign of a zero (test `halves_are_full_duals_to_the_bit`).
-
-impl Default for Tail {
-    fn default() -> Self {
-        Tail(Dual::cst(0.0))
-    }
-}
 
 impl<const N: usize> Default for Dual<N> {
     fn default() -> Self {
