@@ -18,7 +18,8 @@ use std::time::Instant;
 type Solve<'a> = dyn Fn(&pmp::planner::AicoSettings) -> Result<pmp::planner::Plan<8, 4>, pmp::planner::PlanError>
     + 'a;
 
-fn median_time(label: &str, reps: usize, mut f: impl FnMut()) {
+/// Times `f` `reps` times after a warm-up, prints the median and returns it (s).
+fn median_time(label: &str, reps: usize, mut f: impl FnMut()) -> f64 {
     for _ in 0..reps / 10 + 1 {
         f();
     }
@@ -37,6 +38,7 @@ fn median_time(label: &str, reps: usize, mut f: impl FnMut()) {
         (m * 1e3, "ms")
     };
     println!("{label:<48} {v:>10.2} {unit}  (median of {reps})");
+    m
 }
 
 fn main() {
@@ -119,6 +121,46 @@ fn main() {
                 }
             }
         }
+        // What plan b cannot go below with exact step Jacobians (issue 9's 10 ms): each
+        // sweep linearises the 10 ms RK4 step at all T states, and each linearisation
+        // needs the robot's Jacobians at the step's four stages. Timed along plan b's
+        // own trajectory, the count its sweeps make.
+        {
+            use pmp::dynamics::{ContinuousDynamics, Dynamics};
+            let model = btask.planning_model();
+            let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &quiet).unwrap();
+            let steps = p.controls.len();
+            let mut k = 0;
+            let reps = 2_000;
+            let mut per_call = Vec::new();
+            let mut per_step = Vec::new();
+            for _ in 0..5 {
+                let t = Instant::now();
+                for _ in 0..reps {
+                    k = (k + 1) % steps;
+                    black_box(model.plant.xdot_and_jacobians(&p.mean[k], &p.controls[k]));
+                }
+                per_call.push(t.elapsed().as_secs_f64() / reps as f64);
+                let t = Instant::now();
+                for _ in 0..reps {
+                    k = (k + 1) % steps;
+                    black_box(model.linearise(&p.mean[k], &p.controls[k]));
+                }
+                per_step.push(t.elapsed().as_secs_f64() / reps as f64);
+            }
+            per_call.sort_by(f64::total_cmp);
+            per_step.sort_by(f64::total_cmp);
+            let linearisations = (p.sweeps * steps) as f64;
+            println!(
+                "plan b's floor: {} sweeps x {steps} step Jacobians = {:.1} ms of the robot's Jacobians \
+                 alone ({:.2} µs x 4 stages), {:.1} ms with RK4's chain ({:.2} µs a step); goal 10 ms",
+                p.sweeps,
+                linearisations * 4.0 * per_call[2] * 1e3,
+                per_call[2] * 1e6,
+                linearisations * per_step[2] * 1e3,
+                per_step[2] * 1e6,
+            );
+        }
         // A warm start from the plan of a nearby parameter vector (every parameter moved
         // by 0.02 of its range), as inside a learning run.
         let prim = pmp::primitives::BalancePmpPrimitive::new(0.1);
@@ -179,9 +221,17 @@ fn main() {
         });
     }
     let mut br = rng::stream(2, &[]);
-    median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
+    let rollout = median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
         black_box(btask.rollout(&bplan.controller, &mut br).cost.total());
     });
+    // The balancing study's floor (issue 9's 30 minutes): Figures 9 and 13 at the paper's
+    // 20 runs x 2000 episodes are six trainings (PMP, DMP-CMA, DMP-PI2 at F = +-25), each
+    // episode 10 roll-outs of the simulator, on 2 cores.
+    println!(
+        "the study's floor: 6 x 20 x 2000 episodes x 10 roll-outs = {:.1} min on 2 cores \
+         for the roll-outs alone; goal 30 min with the plans",
+        6.0 * 20.0 * 2000.0 * 10.0 * rollout / 2.0 / 60.0
+    );
     median_time(
         "balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)",
         20,
