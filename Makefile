@@ -57,8 +57,8 @@ figures-quick: build
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
 # ours, PMP-M (Figure 12) and the check of its learned model, and beyond the paper the
-# composition, re-planning and phase studies. Long: about 6 hours on 2 cores (measured,
-# one training at a time: PMP 20 runs x 1000 episodes 17 min, F = -25 10 x 1000 8.5 min,
+# composition, re-planning and phase studies. Long: about 6.5 hours on 2 cores (measured,
+# one training at a time: PMP 20 runs x 2000 episodes 25 min at each push (2026-12-22),
 # DMP-CMA and DMP-PI2 20 x 4000 12-18 min each, the two PMP variants 2-3 min each, PMP-M
 # 2 x 200 twice, 10 min each, PMP-M with a trust region on torques 10 x 100 about 10 min
 # and on states (the default) 4 x 1000 about 35 min, the phases N = 1..5 10 x 1000 each 10-15 min, the PMP

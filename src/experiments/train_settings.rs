@@ -440,7 +440,7 @@ pub struct TrainDefaults {
 ///   evaluation (1 without noise), exploration 0.1 for PMPs and 0.05 for DMPs
 ///   (appendix B.1).
 /// - Balance (section 4.2): 10 runs of 1000 episodes (`experiments/balance_train.toml`
-///   runs the paper's 20; the README's "Speed" says how long each takes), σ = 10 N m
+///   runs the paper's 20 × 2000; the README's "Speed" says how long each takes), σ = 10 N m
 ///   with 10 roll-outs per evaluation (with 1, CMA-ES learns policies on the edge of
 ///   falling), exploration 0.1 for both primitives (appendix B.2).
 pub fn train_defaults(task: TaskKind, method: MethodKind) -> TrainDefaults {
