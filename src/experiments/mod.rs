@@ -75,6 +75,14 @@ impl fmt::Display for MethodKind {
 pub struct Provenance {
     /// The `pmp` version.
     pub pmp_version: String,
+    /// The build's source: a hash of `src/`, `Cargo.toml` and `Cargo.lock` (the same
+    /// hash, the same numbers for the same settings and seed).
+    #[serde(default)]
+    pub source: String,
+    /// The git commit the build was made at (`git describe --always --dirty`; empty when
+    /// built outside a git checkout).
+    #[serde(default)]
+    pub git_commit: String,
     /// The subcommand.
     pub command: String,
     /// The seed.
@@ -86,6 +94,8 @@ impl Provenance {
     pub fn new(command: &str, seed: u64) -> Self {
         Self {
             pmp_version: env!("CARGO_PKG_VERSION").to_string(),
+            source: env!("PMP_SOURCE_HASH").to_string(),
+            git_commit: env!("PMP_GIT_COMMIT").to_string(),
             command: command.to_string(),
             seed,
         }

@@ -155,20 +155,23 @@ pub fn log_ticks(lo: f64, hi: f64) -> Vec<f64> {
     ticks.into_iter().step_by(n).collect()
 }
 
-/// A tick label: plain for moderate values (`200`, `0.5`), powers of ten for large and
-/// small ones (`2e5`); never "200.0" or "-0.0".
+/// A tick label: plain for moderate values (`200`, `0.5`, `0.0035`), powers of ten for
+/// large and small ones (`2e5`, `2.5e-5`), to four significant digits so that ticks a
+/// half-step apart keep apart; never "200.0" or "-0.0".
 pub fn tick_label(v: f64) -> String {
     let a = v.abs();
     // A linear axis's key points land a rounding error off zero (-2e-16).
     if a < 1e-12 {
         return "0".into();
     }
-    if !(1e-3..1e4).contains(&a) {
-        let s = format!("{v:.0e}");
-        return s.replace("e0", "").replace("e-0", "e-");
+    let trim = |s: &str| s.trim_end_matches('0').trim_end_matches('.').to_string();
+    if !(1e-4..1e4).contains(&a) {
+        let s = format!("{v:.3e}");
+        let (mantissa, exponent) = s.split_once('e').unwrap_or((&s, "0"));
+        return format!("{}e{exponent}", trim(mantissa));
     }
-    let s = format!("{v:.3}");
-    let s = s.trim_end_matches('0').trim_end_matches('.').to_string();
+    let decimals = (3 - a.log10().floor() as i32).max(1) as usize;
+    let s = trim(&format!("{v:.decimals$}"));
     if s == "-0" { "0".into() } else { s }
 }
 
@@ -538,6 +541,17 @@ mod band_tests {
         assert_eq!(tick_label(0.25), "0.25");
         assert_eq!(tick_label(-1e-9), "-1e-9");
         assert_eq!(tick_label(-2.2e-16), "0");
+        // Ticks half a step apart stay apart (a variance axis in steps of 5e-4).
+        let half_steps: Vec<String> = [0.0025, 0.003, 0.0035, 0.0005 * 8.0]
+            .iter()
+            .map(|v| tick_label(*v))
+            .collect();
+        assert_eq!(half_steps, ["0.0025", "0.003", "0.0035", "0.004"]);
+        assert_eq!(tick_label(5e-4), "0.0005");
+        assert_eq!(tick_label(2.5e-5), "2.5e-5");
+        assert_eq!(tick_label(1.5e5), "1.5e5");
+        assert_eq!(tick_label(2000.0), "2000");
+        assert_eq!(tick_label(0.30000000000000004), "0.3");
     }
 
     #[test]
