@@ -62,7 +62,7 @@ figures-quick: build
 # DMP-CMA and DMP-PI2 20 x 4000 12-18 min each, the two PMP variants 2-3 min each, PMP-M
 # 2 x 200 twice, 10 min each, PMP-M with a trust region on torques 10 x 100 about 10 min
 # and on states (the default) 4 x 1000 about 35 min, the phases N = 1..5 10 x 1000 each 10-15 min, the PMP
-# with 20 roll-outs per evaluation 20 x 1000 at F = 25 and -25 about 25 min each, the
+# with 20 roll-outs per evaluation 20 x 2000 at F = 25 and -25 about 45 min each, the
 # re-planning study about 30 min on one core and re-planning at every step 27 min (both
 # now run their settings in parallel over the cores),
 # evaluations, generalisation, compositions and
