@@ -17,7 +17,7 @@ endif
 endif
 endif
 
-.PHONY: all build run test test-slurm lint figures figures-quick figures-balance bench docs-images clean
+.PHONY: all build run test test-slurm lint figures figures-quick figures-balance figure9 bench docs-images clean
 
 all: build
 
@@ -70,6 +70,14 @@ figures-quick: build
 # re-planning studies) already done, and an interrupted training resumes.
 figures-balance: build
 	$(PMP) reproduce --task balance --experiments experiments --out results
+
+# Figures 9 and 13 alone (results/figure9.png, their rows in results/REPORT-figure9.md):
+# the eight trainings they draw, into the folders the whole study uses, keeping those
+# already there (--reuse), so `make figures-balance` keeps them too. About 2 hours on
+# 2 cores from nothing (PMP 2 x 25 min, DMP-CMA and DMP-PI2 4 x 12-18 min, the variants
+# 1 min each); minutes when the trainings are there.
+figure9: build
+	$(PMP) reproduce --task balance --figure figure9 --reuse --experiments experiments --out results
 
 bench:
 	$(CARGO) bench --bench engine

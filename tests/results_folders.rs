@@ -330,3 +330,82 @@ fn reproduce_checks_every_config_first() {
         .collect();
     assert_eq!(written.len(), 1, "{written:?}");
 }
+
+/// `pmp reproduce --task balance --figure figure9` trains only what Figures 9 and 13 draw,
+/// into the folders the whole study uses; run again with `--reuse` it draws the same
+/// figure and rows from them without training again.
+#[test]
+fn a_figure_alone_makes_only_its_trainings_and_reuses_them() {
+    let dir = scratch("figure");
+    let exp = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments");
+    let exp = exp.to_str().unwrap();
+    let wrong = pmp_in(
+        &dir,
+        &["reproduce", "--figure", "figure9", "--out", "results"],
+    );
+    assert!(!wrong.status.success());
+    let err = String::from_utf8_lossy(&wrong.stderr);
+    assert!(err.contains("--task balance"), "{err}");
+    assert!(!dir.join("results").exists());
+
+    let args = [
+        "reproduce",
+        "--task",
+        "balance",
+        "--quick",
+        "--figure",
+        "figure9",
+        "--experiments",
+        exp,
+        "--out",
+        "results",
+    ];
+    ok(&pmp_in(&dir, &args));
+    let res = dir.join("results");
+    let mut made: Vec<String> = std::fs::read_dir(&res)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().to_string())
+        .collect();
+    made.sort();
+    assert_eq!(
+        made,
+        [
+            "train-balance-dmp-cma",
+            "train-balance-dmp-cma-negative-push",
+            "train-balance-dmp-pi2",
+            "train-balance-dmp-pi2-negative-push",
+            "train-balance-pmp-cma",
+            "train-balance-pmp-cma-fixed-via-velocities",
+            "train-balance-pmp-cma-kappa",
+            "train-balance-pmp-cma-negative-push",
+        ]
+    );
+    let stamp = |d: &str| {
+        let f = res.join(d).join("summary.json");
+        (
+            std::fs::metadata(&f).unwrap().modified().unwrap(),
+            std::fs::read(&f).unwrap(),
+        )
+    };
+    let before: Vec<_> = made.iter().map(|d| stamp(d)).collect();
+    let png = std::fs::read(res.join("figure9.png")).unwrap();
+    let report = std::fs::read_to_string(res.join("REPORT-figure9.md")).unwrap();
+    // One row for each of the three methods at each push, two comparisons, two variants.
+    assert_eq!(
+        report.lines().filter(|l| l.starts_with("| ")).count(),
+        1 + 10
+    );
+
+    let mut again = args.to_vec();
+    again.push("--reuse");
+    ok(&pmp_in(&dir, &again));
+    let after: Vec<_> = made.iter().map(|d| stamp(d)).collect();
+    assert!(before == after, "--reuse trained again");
+    assert_eq!(std::fs::read(res.join("figure9.png")).unwrap(), png);
+    assert_eq!(
+        std::fs::read_to_string(res.join("REPORT-figure9.md")).unwrap(),
+        report
+    );
+}

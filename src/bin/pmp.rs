@@ -260,6 +260,11 @@ struct ReproduceArgs {
     /// in the results folder (made with the same settings).
     #[arg(long)]
     reuse: bool,
+    /// Balance: only this learning-curve figure (figure9 is Figures 9 and 13), from the
+    /// trainings its panels draw (with --reuse, those already in the results folder are
+    /// kept), with their rows of the report in REPORT-<figure>.md.
+    #[arg(long, value_enum, value_name = "FIGURE")]
+    figure: Option<pmp::experiments::reproduce_balance::LearningFigure>,
     /// Print the report as JSON on standard output.
     #[arg(long)]
     json: bool,
@@ -1000,11 +1005,20 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
         progress: std::io::stderr().is_terminal(),
         split: a.split.split()?,
     };
-    let (report, file) = match a.task {
-        TaskKind::ViaPoint => (experiments::reproduce::via_point(&s)?, "REPORT.md"),
-        TaskKind::Balance => (
-            experiments::reproduce_balance::balance_study(&s, a.reuse)?,
-            "REPORT-balance.md",
+    use experiments::reproduce_balance::{balance_figure, balance_study};
+    let (report, file) = match (a.task, a.figure) {
+        (TaskKind::ViaPoint, Some(f)) => anyhow::bail!(
+            "--figure {} is a figure of the balancing study: add --task balance",
+            f.name()
+        ),
+        (TaskKind::ViaPoint, None) => (
+            experiments::reproduce::via_point(&s)?,
+            "REPORT.md".to_string(),
+        ),
+        (TaskKind::Balance, None) => (balance_study(&s, a.reuse)?, "REPORT-balance.md".to_string()),
+        (TaskKind::Balance, Some(f)) => (
+            balance_figure(&s, f, a.reuse)?,
+            format!("REPORT-{}.md and {}", f.name(), f.file()),
         ),
     };
     if a.json {
@@ -1017,7 +1031,7 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
             k.count
         ));
     } else {
-        say(&format!("wrote {}", a.out.join(file).display()));
+        say(&format!("wrote {} in {}", file, a.out.display()));
     }
     Ok(())
 }

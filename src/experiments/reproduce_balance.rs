@@ -516,38 +516,110 @@ fn curve(dir: &Path, label: &str) -> Result<plot::Band> {
     })
 }
 
-/// Figures 9, 13 and 12 side by side: PMP-CMA, DMP-CMA and DMP-PI², with the spec's two
-/// PMP variants on Figure 9; PMP on the analytic and on its learned model against the DMP
-/// on Figure 12.
-fn learning_figure(s: &ReproduceSettings, trained: &[TrainSummary]) -> Result<()> {
-    let mut bands = vec![];
-    for ((name, label), summary) in TRAININGS.iter().zip(trained) {
-        let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
-        let label = format!("{label} ({} runs)", summary.runs.len());
-        bands.push(curve(&retarget(&t.out_dir(), s), &label)?);
+/// A learning-curve figure of the study: its file, its panels and the trainings they draw.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LearningFigure {
+    /// Figures 9 and 13 side by side: PMP-CMA, DMP-CMA and DMP-PI² at F = 25 N s (with the
+    /// spec's two PMP variants) and at F = −25 N s.
+    Figure9,
+    /// Figure 12: the PMP on the analytic and on its learned model against the DMP.
+    Figure12,
+    /// The phase study, N = 1 .. 5 (beyond the paper).
+    Phases,
+}
+
+impl LearningFigure {
+    /// Every learning-curve figure, in the order the whole study draws them.
+    pub const ALL: [Self; 3] = [Self::Figure9, Self::Figure12, Self::Phases];
+
+    /// Its name on the command line and in its report's file name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Figure9 => "figure9",
+            Self::Figure12 => "figure12",
+            Self::Phases => "phases",
+        }
     }
-    let pick = |is: &[usize]| is.iter().map(|&i| bands[i].clone()).collect::<Vec<_>>();
-    let panels = [
-        learning_panel(
-            "Figure 9: F = 25 N s (mean ± std over runs)",
-            pick(&[0, 4, 6, 2, 3]),
-        ),
-        learning_panel(
-            "Figure 13: F = -25 N s (mean ± std over runs)",
-            pick(&[1, 5, 7]),
-        ),
-    ];
-    OutDir::new(&s.out).write_png("figure9.png", |p| plot::grid(p, 2, &panels))?;
-    let panel = [learning_panel(
-        "Figure 12: PMP, PMP-M, DMP; F = 25 N s (mean ± std over runs)",
-        pick(&[0, 8, 9, PMP_M_TORQUES, PMP_M_STATES, 4]),
-    )];
-    OutDir::new(&s.out).write_png("figure12.png", |p| plot::grid(p, 1, &panel))?;
-    let panel = [learning_panel(
-        "PMP-CMA with N = 1 .. 5 phases, F = 25 N s (mean ± std)",
-        pick(&PHASES),
-    )];
-    OutDir::new(&s.out).write_png("figure_phases.png", |p| plot::grid(p, 1, &panel))?;
+
+    /// Its PNG in the results folder.
+    pub fn file(self) -> &'static str {
+        match self {
+            Self::Figure9 => "figure9.png",
+            Self::Figure12 => "figure12.png",
+            Self::Phases => "figure_phases.png",
+        }
+    }
+
+    /// Its panels, side by side: each a title and indices into [`TRAININGS`].
+    fn panels(self) -> Vec<(&'static str, Vec<usize>)> {
+        match self {
+            Self::Figure9 => vec![
+                (
+                    "Figure 9: F = 25 N s (mean ± std over runs)",
+                    vec![0, 4, 6, 2, 3],
+                ),
+                (
+                    "Figure 13: F = -25 N s (mean ± std over runs)",
+                    vec![1, 5, 7],
+                ),
+            ],
+            Self::Figure12 => vec![(
+                "Figure 12: PMP, PMP-M, DMP; F = 25 N s (mean ± std over runs)",
+                vec![0, 8, 9, PMP_M_TORQUES, PMP_M_STATES, 4],
+            )],
+            Self::Phases => vec![(
+                "PMP-CMA with N = 1 .. 5 phases, F = 25 N s (mean ± std)",
+                PHASES.to_vec(),
+            )],
+        }
+    }
+
+    /// The indices into [`TRAININGS`] its panels draw, in order, each once.
+    pub fn trainings(self) -> Vec<usize> {
+        let mut is: Vec<usize> = self.panels().into_iter().flat_map(|(_, p)| p).collect();
+        is.sort_unstable();
+        is.dedup();
+        is
+    }
+
+    /// Its rows of the report, the paper's figures beside ours.
+    fn rows(self, trained: &Trained) -> Vec<[String; 3]> {
+        match self {
+            Self::Figure9 => figure9_rows(trained),
+            Self::Figure12 => figure12_rows(trained),
+            Self::Phases => phase_rows(trained),
+        }
+    }
+}
+
+/// The study's training summaries by index into [`TRAININGS`], for the trainings made
+/// (all of them in the whole study, a figure's own with `--figure`).
+struct Trained(Vec<Option<TrainSummary>>);
+
+impl Trained {
+    /// Training `i`'s summary. Every caller asks only for trainings its figure or the
+    /// whole study made, so a missing one is a bug here, not bad input.
+    fn get(&self, i: usize) -> &TrainSummary {
+        self.0[i]
+            .as_ref()
+            .unwrap_or_else(|| panic!("training {} was not made", TRAININGS[i].0))
+    }
+}
+
+/// Draws one learning-curve figure into the results folder from its trainings' curves.
+fn draw(s: &ReproduceSettings, figure: LearningFigure, trained: &Trained) -> Result<()> {
+    let mut panels = vec![];
+    for (title, is) in figure.panels() {
+        let mut bands = vec![];
+        for i in is {
+            let (name, label) = TRAININGS[i];
+            let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
+            let label = format!("{label} ({} runs)", trained.get(i).runs.len());
+            bands.push(curve(&retarget(&t.out_dir(), s), &label)?);
+        }
+        panels.push(learning_panel(title, bands));
+    }
+    OutDir::new(&s.out).write_png(figure.file(), |p| plot::grid(p, panels.len(), &panels))?;
     Ok(())
 }
 
@@ -569,30 +641,212 @@ fn model_check(s: &ReproduceSettings) -> Result<super::model::ModelCheck> {
     Ok(check)
 }
 
+/// Figures 9 and 13's rows: each method's learned policies at both pushes, the PMP
+/// against DMP-CMA, and the spec's two variants.
+fn figure9_rows(trained: &Trained) -> Vec<[String; 3]> {
+    vec![
+        [
+            "PMP-CMA, F = 25 N s, σ = 10 N m (Fig. 9)".into(),
+            paper("balance/fig9/pmp-cma"),
+            learned(trained.get(0)),
+        ],
+        [
+            "DMP-CMA, F = 25 N s (Fig. 9)".into(),
+            paper("balance/fig9/dmp-cma"),
+            learned(trained.get(4)),
+        ],
+        [
+            "DMP-PI², F = 25 N s (Fig. 9)".into(),
+            paper("balance/fig9/dmp-pi2"),
+            learned(trained.get(6)),
+        ],
+        [
+            "PMP against DMP-CMA, F = 25: learned policies' costs over runs".into(),
+            paper("balance/fig9/speed"),
+            compared(trained.get(0), trained.get(4)),
+        ],
+        [
+            "PMP-CMA, F = −25 N s (Fig. 13)".into(),
+            paper("balance/fig13/pmp-cma"),
+            learned(trained.get(1)),
+        ],
+        [
+            "DMP-CMA, F = −25 N s (Fig. 13)".into(),
+            paper("balance/fig13/dmp-cma"),
+            learned(trained.get(5)),
+        ],
+        [
+            "DMP-PI², F = −25 N s (Fig. 13)".into(),
+            paper("balance/fig13/dmp-pi2"),
+            learned(trained.get(7)),
+        ],
+        [
+            "PMP against DMP-CMA, F = −25".into(),
+            "PMP better".into(),
+            compared(trained.get(1), trained.get(5)),
+        ],
+        [
+            "variant: first via-point's velocities fixed at 0".into(),
+            "(the spec asks which is better)".into(),
+            learned(trained.get(2)),
+        ],
+        [
+            "variant: within-phase weight κ = 0.01".into(),
+            "(the spec asks)".into(),
+            learned(trained.get(3)),
+        ],
+    ]
+}
+
+/// Figure 12's rows: PMP-M in its four settings against the PMP and the DMP.
+fn figure12_rows(trained: &Trained) -> Vec<[String; 3]> {
+    vec![
+        [
+            "PMP-M-CMA: the PMP on a model its run learns, F = 25 (Fig. 12)".into(),
+            paper("balance/fig12/pmp-m"),
+            learned(trained.get(8)),
+        ],
+        [
+            "PMP-M from an empty buffer (no babbling)".into(),
+            "(the paper does not say how learning starts)".into(),
+            learned(trained.get(9)),
+        ],
+        [
+            "PMP-M with 10 demonstrations, each plan from the run's best roll-out paying to keep its torques (λ_u = 0.01), ridge 1e-6".into(),
+            "(beyond the paper)".into(),
+            learned(trained.get(PMP_M_TORQUES)),
+        ],
+        [
+            "PMP-M as `--model lwr` runs it: 10 demonstrations, each plan paying to keep the run's best roll-out's states (1e3 per rad², 10 per (rad/s)²), ridge 1e-6".into(),
+            "(beyond the paper)".into(),
+            learned(trained.get(PMP_M_STATES)),
+        ],
+        [
+            "PMP-M, trust region on states, against PMP (analytic model), F = 25".into(),
+            "the same final cost".into(),
+            compared(trained.get(PMP_M_STATES), trained.get(0)),
+        ],
+        [
+            "PMP-M, trust region on states, against DMP-CMA, F = 25".into(),
+            paper("balance/fig12/pmp-m-vs-dmp"),
+            compared(trained.get(PMP_M_STATES), trained.get(4)),
+        ],
+        [
+            "PMP-M, trust region on states, against the trust region on torques, F = 25".into(),
+            "(beyond the paper)".into(),
+            compared(trained.get(PMP_M_STATES), trained.get(PMP_M_TORQUES)),
+        ],
+        [
+            "PMP-M against PMP (analytic model), F = 25".into(),
+            "the same final cost".into(),
+            compared(trained.get(8), trained.get(0)),
+        ],
+        [
+            "PMP-M against DMP-CMA, F = 25".into(),
+            paper("balance/fig12/pmp-m-vs-dmp"),
+            compared(trained.get(8), trained.get(4)),
+        ],
+    ]
+}
+
+/// The phase study's rows: each N, and each against the paper's N = 2.
+fn phase_rows(trained: &Trained) -> Vec<[String; 3]> {
+    let mut rows = vec![];
+    for (n, &i) in PHASES.iter().enumerate() {
+        rows.push([
+            format!("phases: N = {} ({} parameters)", n + 1, 21 * (n + 1) - 9),
+            if n == 1 {
+                "the paper's N".into()
+            } else if n == 0 {
+                "not sufficient".into()
+            } else {
+                "no better than N = 2".into()
+            },
+            learned(trained.get(i)),
+        ]);
+        if n != 1 {
+            rows.push([
+                format!("phases: N = {} against N = 2", n + 1),
+                "-".into(),
+                compared(trained.get(i), trained.get(PHASES[1])),
+            ]);
+        }
+    }
+    rows
+}
+
+/// A split study's trainings `only` (those not kept by `reuse`): with `--shard`, computes
+/// this shard's runs and returns what it did (the study stops there); with
+/// `--merge-shards`, checks and gathers every shard's runs first.
+fn split(s: &ReproduceSettings, only: &[usize], reuse: bool) -> Result<Option<Value>> {
+    if s.split == Split::Whole {
+        return Ok(None);
+    }
+    let all = trainings(s)?;
+    let mut some = vec![];
+    for (i, ((name, _), t)) in TRAININGS.iter().zip(&all).enumerate() {
+        let needed = only.contains(&i) && reused(name, t, reuse)?.is_none();
+        some.push(needed.then(|| t.clone()));
+    }
+    match s.split {
+        Split::Shard(shard) => Ok(Some(super::reproduce::study_shard(
+            &some, &all, shard, s.progress,
+        )?)),
+        Split::Merge(count) => {
+            super::reproduce::gather_study(&some, &all, count)?;
+            Ok(None)
+        }
+        Split::Whole => Ok(None),
+    }
+}
+
+/// One learning-curve figure with its rows of the report (`--figure`): only the trainings
+/// its panels draw are run (or, with `reuse`, read), into the folders the whole study
+/// uses, so that the whole study run later with `--reuse` keeps them. Writes the figure
+/// and `REPORT-<figure>.md`.
+pub fn balance_figure(s: &ReproduceSettings, figure: LearningFigure, reuse: bool) -> Result<Value> {
+    check_configs(s)?;
+    let only = figure.trainings();
+    if let Some(shard) = split(s, &only, reuse)? {
+        return Ok(shard);
+    }
+    let mut trained = Trained(vec![None; TRAININGS.len()]);
+    for &i in &only {
+        trained.0[i] = Some(training(s, i, reuse)?);
+    }
+    draw(s, figure, &trained)?;
+    write_report(
+        &OutDir::new(&s.out),
+        &format!("REPORT-{}.md", figure.name()),
+        &format!(
+            "# pmp: the balancing robot (paper section 4.2), `{}` alone",
+            figure.file()
+        ),
+        s.quick.then_some("2 runs of 30 episodes, 5 roll-outs"),
+        &format!("pmp reproduce --task balance --figure {}", figure.name()),
+        &figure.rows(&trained),
+        "These rows are the whole study's (`pmp reproduce --task balance`, `REPORT-balance.md`) for the trainings this figure draws.",
+        json!({}),
+    )
+}
+
 /// The whole study; `reuse` keeps trainings already done.
 pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     check_configs(s)?;
-    if s.split != Split::Whole {
-        let all = trainings(s)?;
-        let mut some = vec![];
-        for ((name, _), t) in TRAININGS.iter().zip(&all) {
-            some.push(reused(name, t, reuse)?.is_none().then(|| t.clone()));
-        }
-        match s.split {
-            Split::Shard(shard) => {
-                return super::reproduce::study_shard(&some, &all, shard, s.progress);
-            }
-            Split::Merge(count) => super::reproduce::gather_study(&some, &all, count)?,
-            Split::Whole => {}
-        }
+    let every: Vec<usize> = (0..TRAININGS.len()).collect();
+    if let Some(shard) = split(s, &every, reuse)? {
+        return Ok(shard);
     }
     let (linear, _) = evaluation(s, "balance_baseline_linear")?;
     let (extrinsic, _) = evaluation(s, "balance_baseline_extrinsic")?;
     let mut trained = vec![];
     for i in 0..TRAININGS.len() {
-        trained.push(training(s, i, reuse)?);
+        trained.push(Some(training(s, i, reuse)?));
     }
-    learning_figure(s, &trained)?;
+    let trained = Trained(trained);
+    for figure in LearningFigure::ALL {
+        draw(s, figure, &trained)?;
+    }
     let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
     let replans = replanning(s, REPLANNING[0].0, reuse)?;
@@ -628,7 +882,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
         .map(|(k, v)| format!("{k} {v:.3}"))
         .collect::<Vec<_>>()
         .join(", ");
-    let rows: Vec<[String; 3]> = vec![
+    let mut rows: Vec<[String; 3]> = vec![
         [
             "linear balance controller (LQR about upright)".into(),
             paper("balance/baseline/linear"),
@@ -639,71 +893,22 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             paper("balance/baseline/extrinsic"),
             evaluated(&extrinsic),
         ],
+    ];
+    rows.extend(LearningFigure::Figure9.rows(&trained));
+    rows.extend([
         [
-            "PMP-CMA, F = 25 N s, σ = 10 N m (Fig. 9)".into(),
-            paper("balance/fig9/pmp-cma"),
-            learned(&trained[0]),
+            "PMP-CMA, F = 25 N s, 20 runs × 2000, 20 roll-outs per evaluation (10 above), each run's policy chosen on selection roll-outs of its own".into(),
+            "451 ± 212 (20 runs), all balance".into(),
+            learned(trained.get(ROLLOUTS_20[0])),
         ],
         [
-            "DMP-CMA, F = 25 N s (Fig. 9)".into(),
-            paper("balance/fig9/dmp-cma"),
-            learned(&trained[4]),
+            "PMP-CMA, F = −25 N s, 20 runs × 2000, the same".into(),
+            paper("balance/fig13/pmp-cma"),
+            learned(trained.get(ROLLOUTS_20[1])),
         ],
-        [
-            "DMP-PI², F = 25 N s (Fig. 9)".into(),
-            paper("balance/fig9/dmp-pi2"),
-            learned(&trained[6]),
-        ],
-        [
-            "PMP against DMP-CMA, F = 25: learned policies' costs over runs".into(),
-            paper("balance/fig9/speed"),
-            compared(&trained[0], &trained[4]),
-        ],
-        [
-            "PMP-M-CMA: the PMP on a model its run learns, F = 25 (Fig. 12)".into(),
-            paper("balance/fig12/pmp-m"),
-            learned(&trained[8]),
-        ],
-        [
-            "PMP-M from an empty buffer (no babbling)".into(),
-            "(the paper does not say how learning starts)".into(),
-            learned(&trained[9]),
-        ],
-        [
-            "PMP-M with 10 demonstrations, each plan from the run's best roll-out paying to keep its torques (λ_u = 0.01), ridge 1e-6".into(),
-            "(beyond the paper)".into(),
-            learned(&trained[PMP_M_TORQUES]),
-        ],
-        [
-            "PMP-M as `--model lwr` runs it: 10 demonstrations, each plan paying to keep the run's best roll-out's states (1e3 per rad², 10 per (rad/s)²), ridge 1e-6".into(),
-            "(beyond the paper)".into(),
-            learned(&trained[PMP_M_STATES]),
-        ],
-        [
-            "PMP-M, trust region on states, against PMP (analytic model), F = 25".into(),
-            "the same final cost".into(),
-            compared(&trained[PMP_M_STATES], &trained[0]),
-        ],
-        [
-            "PMP-M, trust region on states, against DMP-CMA, F = 25".into(),
-            paper("balance/fig12/pmp-m-vs-dmp"),
-            compared(&trained[PMP_M_STATES], &trained[4]),
-        ],
-        [
-            "PMP-M, trust region on states, against the trust region on torques, F = 25".into(),
-            "(beyond the paper)".into(),
-            compared(&trained[PMP_M_STATES], &trained[PMP_M_TORQUES]),
-        ],
-        [
-            "PMP-M against PMP (analytic model), F = 25".into(),
-            "the same final cost".into(),
-            compared(&trained[8], &trained[0]),
-        ],
-        [
-            "PMP-M against DMP-CMA, F = 25".into(),
-            paper("balance/fig12/pmp-m-vs-dmp"),
-            compared(&trained[8], &trained[4]),
-        ],
+    ]);
+    rows.extend(LearningFigure::Figure12.rows(&trained));
+    rows.extend([
         [
             "PMP-M's model: one-step error against the simulator on held-out roll-outs (q̈, ∂q̈/∂x, ∂q̈/∂u, relative)".into(),
             "converges to the analytic model's as data grow (spec)".into(),
@@ -747,46 +952,6 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
                 })
                 .collect::<Vec<_>>()
                 .join("; "),
-        ],
-        [
-            "PMP-CMA, F = −25 N s (Fig. 13)".into(),
-            paper("balance/fig13/pmp-cma"),
-            learned(&trained[1]),
-        ],
-        [
-            "DMP-CMA, F = −25 N s (Fig. 13)".into(),
-            paper("balance/fig13/dmp-cma"),
-            learned(&trained[5]),
-        ],
-        [
-            "DMP-PI², F = −25 N s (Fig. 13)".into(),
-            paper("balance/fig13/dmp-pi2"),
-            learned(&trained[7]),
-        ],
-        [
-            "PMP against DMP-CMA, F = −25".into(),
-            "PMP better".into(),
-            compared(&trained[1], &trained[5]),
-        ],
-        [
-            "variant: first via-point's velocities fixed at 0".into(),
-            "(the spec asks which is better)".into(),
-            learned(&trained[2]),
-        ],
-        [
-            "variant: within-phase weight κ = 0.01".into(),
-            "(the spec asks)".into(),
-            learned(&trained[3]),
-        ],
-        [
-            "PMP-CMA, F = 25 N s, 20 runs × 2000, 20 roll-outs per evaluation (10 above), each run's policy chosen on selection roll-outs of its own".into(),
-            "451 ± 212 (20 runs), all balance".into(),
-            learned(&trained[ROLLOUTS_20[0]]),
-        ],
-        [
-            "PMP-CMA, F = −25 N s, 20 runs × 2000, the same".into(),
-            paper("balance/fig13/pmp-cma"),
-            learned(&trained[ROLLOUTS_20[1]]),
         ],
         [
             "best learned PMP (Fig. 7, 8)".into(),
@@ -877,8 +1042,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             "-".into(),
             composed(&compositions[1]),
         ],
-    ];
-    let mut rows = rows;
+    ]);
     for (setting, what, paper_says) in [
         (
             "arm_start",
@@ -915,26 +1079,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
             replanned(&every_step, setting),
         ]);
     }
-    for (n, &i) in PHASES.iter().enumerate() {
-        rows.push([
-            format!("phases: N = {} ({} parameters)", n + 1, 21 * (n + 1) - 9),
-            if n == 1 {
-                "the paper's N".into()
-            } else if n == 0 {
-                "not sufficient".into()
-            } else {
-                "no better than N = 2".into()
-            },
-            learned(&trained[i]),
-        ]);
-        if n != 1 {
-            rows.push([
-                format!("phases: N = {} against N = 2", n + 1),
-                "-".into(),
-                compared(&trained[i], &trained[PHASES[1]]),
-            ]);
-        }
-    }
+    rows.extend(LearningFigure::Phases.rows(&trained));
     write_report(
         &OutDir::new(&s.out),
         "REPORT-balance.md",
