@@ -57,25 +57,27 @@ figures-quick: build
 # the baselines that fail, learning with both pushes and the spec's two variants,
 # evaluation, generalisation; results/REPORT-balance.md puts the paper's numbers beside
 # ours, PMP-M (Figure 12) and the check of its learned model, and beyond the paper the
-# composition, re-planning and phase studies. Long: about 6.5 hours on 2 cores (measured,
-# one training at a time: PMP 20 runs x 2000 episodes 25 min at each push (2026-12-22),
-# DMP-CMA and DMP-PI2 20 x 4000 12-18 min each, the two PMP variants 2-3 min each, PMP-M
-# 2 x 200 twice, 10 min each, PMP-M with a trust region on torques 10 x 100 about 10 min
-# and on states (the default) 4 x 1000 about 35 min, the phases N = 1..5 10 x 1000 each 10-15 min, the PMP
-# with 20 roll-outs per evaluation 20 x 2000 at F = 25 and -25 about 45 min each, the
-# re-planning study about 30 min on one core and re-planning at every step 27 min (both
-# now run their settings in parallel over the cores),
-# evaluations, generalisation, compositions and
-# the model check a few). `pmp reproduce --task balance --reuse` keeps trainings (and the
-# re-planning studies) already done, and an interrupted training resumes.
+# composition, re-planning and phase studies. Long: about 6.5 hours on 2 cores on
+# 2026-12-22's machine, and 2-3 times faster on 2026-12-24's (measured one training at a
+# time, 2026-12-22 / 2026-12-24: the PMP 20 runs x 2000 episodes at each push 25 / 7.5 min,
+# DMP-CMA and DMP-PI2 20 x 4000 12-18 / 4-7 min each, the two PMP variants 2-3 / 1 min each,
+# PMP-M 2 x 200 twice 10 / 3 min each, PMP-M with a trust region on torques 10 x 100 10 /
+# 5 min and on states (the default) 4 x 1000 35 / 4 min, the phases N = 1..5 10 x 1000
+# 10-15 / 3-4 min each; the PMP with 20 roll-outs per evaluation 20 x 2000 at F = 25 and
+# -25 about 45 min each, the re-planning study about 30 min on one core and re-planning at
+# every step 27 min (both run their settings in parallel over the cores), evaluations,
+# generalisation, compositions and the model check a few, all on 2026-12-22's).
+# `pmp reproduce --task balance --reuse` keeps trainings (and the re-planning studies)
+# already done, and an interrupted training resumes.
 figures-balance: build
 	$(PMP) reproduce --task balance --experiments experiments --out results
 
 # Figures 9 and 13 alone (results/figure9.png, their rows in results/REPORT-figure9.md):
 # the eight trainings they draw, into the folders the whole study uses, keeping those
-# already there (--reuse), so `make figures-balance` keeps them too. About 2 hours on
-# 2 cores from nothing (PMP 2 x 25 min, DMP-CMA and DMP-PI2 4 x 12-18 min, the variants
-# 1 min each); minutes when the trainings are there.
+# already there (--reuse), so `make figures-balance` keeps them too. From nothing about
+# 40 min on 2026-12-24's 2 cores (the PMP 2 x 7.5 min, DMP-CMA and DMP-PI2 4 x 4-7 min, the
+# variants 1 min each), about 2 hours on 2026-12-22's; seconds when the trainings are there.
+# `--figure figure12` and `--figure phases` likewise.
 figure9: build
 	$(PMP) reproduce --task balance --figure figure9 --reuse --experiments experiments --out results
 
