@@ -360,9 +360,13 @@ fn trainings(s: &ReproduceSettings) -> Result<Vec<TrainSettings>> {
 }
 
 /// Runs (or, with `reuse`, reads) training `i` of [`TRAININGS`]; returns its summary.
-fn training(s: &ReproduceSettings, i: usize, reuse: bool) -> Result<TrainSummary> {
+fn training(
+    s: &ReproduceSettings,
+    all: &[TrainSettings],
+    i: usize,
+    reuse: bool,
+) -> Result<TrainSummary> {
     let name = TRAININGS[i].0;
-    let all = trainings(s)?;
     let t = &all[i];
     if let Some(kept) = reused(name, t, reuse)? {
         return Ok(kept);
@@ -370,7 +374,7 @@ fn training(s: &ReproduceSettings, i: usize, reuse: bool) -> Result<TrainSummary
     if s.progress {
         crate::note!("{name}: {} runs x {} episodes", t.runs, t.episodes);
     }
-    let offset = super::reproduce::offsets(&all)[i];
+    let offset = super::reproduce::offsets(all)[i];
     Ok(super::reproduce::study_training(t, s.split, offset, s.progress)?.1)
 }
 
@@ -607,15 +611,18 @@ impl Trained {
 }
 
 /// Draws one learning-curve figure into the results folder from its trainings' curves.
-fn draw(s: &ReproduceSettings, figure: LearningFigure, trained: &Trained) -> Result<()> {
+fn draw(
+    s: &ReproduceSettings,
+    all: &[TrainSettings],
+    figure: LearningFigure,
+    trained: &Trained,
+) -> Result<()> {
     let mut panels = vec![];
     for (title, is) in figure.panels() {
         let mut bands = vec![];
         for i in is {
-            let (name, label) = TRAININGS[i];
-            let t = TrainSettings::from_config(&s.experiments.join(format!("{name}.toml")), None)?;
-            let label = format!("{label} ({} runs)", trained.get(i).runs.len());
-            bands.push(curve(&retarget(&t.out_dir(), s), &label)?);
+            let label = format!("{} ({} runs)", TRAININGS[i].1, trained.get(i).runs.len());
+            bands.push(curve(&all[i].out_dir(), &label)?);
         }
         panels.push(learning_panel(title, bands));
     }
@@ -779,24 +786,27 @@ fn phase_rows(trained: &Trained) -> Vec<[String; 3]> {
 /// this shard's runs and returns what it did (the study stops there); with
 /// `--merge-shards`, checks and gathers every shard's runs first.
 fn split(s: &ReproduceSettings, only: &[usize], reuse: bool) -> Result<Option<Value>> {
-    if s.split == Split::Whole {
-        return Ok(None);
-    }
-    let all = trainings(s)?;
-    let mut some = vec![];
-    for (i, ((name, _), t)) in TRAININGS.iter().zip(&all).enumerate() {
-        let needed = only.contains(&i) && reused(name, t, reuse)?.is_none();
-        some.push(needed.then(|| t.clone()));
-    }
+    // The trainings this split computes: those asked for and not kept.
+    let pending = || -> Result<(Vec<Option<TrainSettings>>, Vec<TrainSettings>)> {
+        let all = trainings(s)?;
+        let mut some = vec![];
+        for (i, ((name, _), t)) in TRAININGS.iter().zip(&all).enumerate() {
+            let needed = only.contains(&i) && reused(name, t, reuse)?.is_none();
+            some.push(needed.then(|| t.clone()));
+        }
+        Ok((some, all))
+    };
     match s.split {
-        Split::Shard(shard) => Ok(Some(super::reproduce::study_shard(
-            &some, &all, shard, s.progress,
-        )?)),
+        Split::Whole => Ok(None),
+        Split::Shard(shard) => {
+            let (some, all) = pending()?;
+            super::reproduce::study_shard(&some, &all, shard, s.progress).map(Some)
+        }
         Split::Merge(count) => {
+            let (some, all) = pending()?;
             super::reproduce::gather_study(&some, &all, count)?;
             Ok(None)
         }
-        Split::Whole => Ok(None),
     }
 }
 
@@ -810,11 +820,12 @@ pub fn balance_figure(s: &ReproduceSettings, figure: LearningFigure, reuse: bool
     if let Some(shard) = split(s, &only, reuse)? {
         return Ok(shard);
     }
+    let all = trainings(s)?;
     let mut trained = Trained(vec![None; TRAININGS.len()]);
     for &i in &only {
-        trained.0[i] = Some(training(s, i, reuse)?);
+        trained.0[i] = Some(training(s, &all, i, reuse)?);
     }
-    draw(s, figure, &trained)?;
+    draw(s, &all, figure, &trained)?;
     write_report(
         &OutDir::new(&s.out),
         &format!("REPORT-{}.md", figure.name()),
@@ -839,13 +850,14 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     }
     let (linear, _) = evaluation(s, "balance_baseline_linear")?;
     let (extrinsic, _) = evaluation(s, "balance_baseline_extrinsic")?;
+    let all = trainings(s)?;
     let mut trained = vec![];
     for i in 0..TRAININGS.len() {
-        trained.push(Some(training(s, i, reuse)?));
+        trained.push(Some(training(s, &all, i, reuse)?));
     }
     let trained = Trained(trained);
     for figure in LearningFigure::ALL {
-        draw(s, figure, &trained)?;
+        draw(s, &all, figure, &trained)?;
     }
     let model = model_check(s)?;
     let (best, best_e) = evaluation(s, "balance_evaluate")?;
