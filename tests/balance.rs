@@ -56,6 +56,86 @@ fn the_plan_reaches_the_optimum_inside_the_hard_torque_limits_and_the_model_foll
     assert!((soft.cost - plan.cost).abs() <= 1e-3 * plan.cost);
 }
 
+/// Every number a plan hands out, bit for bit (NaN compared by its bits too).
+fn plan_bits<const NX: usize, const NU: usize>(p: &pmp::planner::Plan<NX, NU>) -> Vec<u64> {
+    let mut v: Vec<u64> = vec![p.cost.to_bits(), p.sweeps as u64, u64::from(p.converged)];
+    let c = &p.controller;
+    let numbers = c
+        .gains
+        .iter()
+        .flat_map(|m| m.iter().copied().collect::<Vec<_>>());
+    let numbers = numbers
+        .chain(
+            c.offsets
+                .iter()
+                .flat_map(|o| o.iter().copied().collect::<Vec<_>>()),
+        )
+        .chain(
+            p.mean
+                .iter()
+                .flat_map(|x| x.iter().copied().collect::<Vec<_>>()),
+        )
+        .chain(
+            p.controls
+                .iter()
+                .flat_map(|u| u.iter().copied().collect::<Vec<_>>()),
+        )
+        .chain(
+            p.covariance
+                .iter()
+                .flat_map(|s| s.iter().copied().collect::<Vec<_>>()),
+        );
+    v.extend(numbers.map(f64::to_bits));
+    v.push(p.expected_decrease.to_bits());
+    v
+}
+
+#[test]
+fn a_plan_does_not_depend_on_what_its_thread_planned_before() {
+    // Solvers on a thread reuse the working memory of those dropped before them: a plan
+    // on a fresh thread and the same plan after others (other costs, horizons, modes)
+    // must be the same to the bit, or results would depend on the order of the work.
+    let task = BalanceTask::default();
+    let pmp = BalancePmp::upright_example(&task);
+    let via_task = pmp::tasks::ViaPointTask::default();
+    let via = pmp::primitives::ViaPointPmp::handset_optimal();
+    let s = settings();
+    let both = || {
+        (
+            plan_bits(&pmp.plan(&task, 0.1, TorqueLimits::Hard, &s).unwrap()),
+            plan_bits(&via.plan(&via_task, 0.0, &AicoSettings::default()).unwrap()),
+        )
+    };
+    let fresh = std::thread::scope(|sc| sc.spawn(both).join().unwrap());
+    let after = std::thread::scope(|sc| {
+        sc.spawn(|| {
+            // Other plans first, of both kinds and two horizons, left in the pool.
+            let mut other = pmp.clone();
+            other.theta[0] += 0.2;
+            other
+                .plan(&task, 1.0, TorqueLimits::Soft(10.0), &s)
+                .unwrap();
+            let (init, controls) = pmp::primitives::held_start(&task);
+            let short = pmp::primitives::balance_pmp::plan_constrained(
+                &task,
+                pmp.cost(&task, 0.1),
+                TorqueLimits::Hard,
+                &s,
+                &init[..120],
+                &controls[..119],
+                false,
+            );
+            assert!(short.is_ok());
+            via.plan(&via_task, 0.5, &AicoSettings::default()).unwrap();
+            both()
+        })
+        .join()
+        .unwrap()
+    });
+    assert!(fresh.0 == after.0, "the robot's plan changed");
+    assert!(fresh.1 == after.1, "the via-point plan changed");
+}
+
 #[test]
 fn a_warm_start_from_a_nearby_plan_reaches_the_cold_plan() {
     let task = BalanceTask::default();

@@ -141,14 +141,27 @@ pub enum Step {
     Stop(bool),
 }
 
-/// The AICO solver over a fixed horizon: it owns its working memory (allocated once, in
-/// [`Aico::new`], and reused by every sweep and every [`Aico::solve`]), and each stage of
+/// The AICO solver over a fixed horizon: it owns its working memory (made in
+/// [`Aico::new`], from a dropped solver's on the same thread where there is one, and
+/// reused by every sweep and every [`Aico::solve`]), and each stage of
 /// a sweep is a method: [`Self::linearise`], [`Self::forward`], [`Self::backward`],
 /// [`Self::beliefs`], then one of the two updates of the linearisation point
 /// (the roll-out mode's line search, `Aico::line_search`, or [`Self::belief_step`]).
 pub struct Aico<const NX: usize, const NU: usize> {
     settings: AicoSettings,
     horizon: usize,
+    /// The controls' box (roll-out mode).
+    bounds: Option<(SVector<f64, NU>, SVector<f64, NU>)>,
+    /// The step size of the belief update.
+    alpha: f64,
+    m: Memory<NX, NU>,
+}
+
+/// A solver's working memory for one horizon. A dropped solver leaves it to the next
+/// solver of the same shape on its thread ([`pool`]), cleared to zeros as if new, so that
+/// no solve can read an earlier one's numbers. (A plan of the robot needs about 3 MB;
+/// fresh allocations of it cost page faults on every plan.)
+struct Memory<const NX: usize, const NU: usize> {
     /// The linearisation point `x̂_t`, `û_t`.
     xhat: Vec<SVector<f64, NX>>,
     uhat: Vec<SVector<f64, NU>>,
@@ -177,13 +190,132 @@ pub struct Aico<const NX: usize, const NU: usize> {
     roll_u: Vec<SVector<f64, NU>>,
     controller: LinearFeedback<NX, NU>,
     /// Roll-out mode: the gaps `f(x̂_t, û_t) − x̂_{t+1}` of a first linearisation point
-    /// the model cannot follow, the feed-forward steps `k_t`, the controls' box.
+    /// the model cannot follow, and the feed-forward steps `k_t`.
     gaps: Vec<SVector<f64, NX>>,
     kff: Vec<SVector<f64, NU>>,
-    bounds: Option<(SVector<f64, NU>, SVector<f64, NU>)>,
-    /// The step size of the belief update.
-    alpha: f64,
     best: Best<NX, NU>,
+}
+
+impl<const NX: usize, const NU: usize> Memory<NX, NU> {
+    /// Zeros for `horizon` states, taken from the thread's pool when it holds some.
+    fn for_horizon(horizon: usize) -> Self {
+        let mut m = pool::take(|m: &Self| m.xhat.len() == horizon).unwrap_or_else(Self::empty);
+        m.resize(horizon);
+        m
+    }
+
+    fn empty() -> Self {
+        Self {
+            xhat: Vec::new(),
+            uhat: Vec::new(),
+            a_mats: Vec::new(),
+            b_mats: Vec::new(),
+            a_off: Vec::new(),
+            a_bar: Vec::new(),
+            q_mats: Vec::new(),
+            h_hat: Vec::new(),
+            h_lin: Vec::new(),
+            r_hat: Vec::new(),
+            r_lin: Vec::new(),
+            s_mean: Vec::new(),
+            s_cov: Vec::new(),
+            v_prec: Vec::new(),
+            v_info: Vec::new(),
+            b_mean: Vec::new(),
+            b_cov: Vec::new(),
+            b_u: Vec::new(),
+            roll_x: Vec::new(),
+            roll_u: Vec::new(),
+            controller: LinearFeedback {
+                gains: Vec::new(),
+                offsets: Vec::new(),
+            },
+            gaps: Vec::new(),
+            kff: Vec::new(),
+            best: Best::empty(),
+        }
+    }
+
+    /// Every buffer `horizon` (states) or `horizon − 1` (steps) long and all zeros, as a
+    /// new solver's: nothing of an earlier solve can be read.
+    fn resize(&mut self, horizon: usize) {
+        let steps = horizon - 1;
+        zeros(&mut self.xhat, horizon);
+        zeros(&mut self.uhat, steps);
+        zeros(&mut self.a_mats, steps);
+        zeros(&mut self.b_mats, steps);
+        zeros(&mut self.a_off, steps);
+        zeros(&mut self.a_bar, steps);
+        zeros(&mut self.q_mats, steps);
+        zeros(&mut self.h_hat, steps);
+        zeros(&mut self.h_lin, steps);
+        zeros(&mut self.r_hat, horizon);
+        zeros(&mut self.r_lin, horizon);
+        zeros(&mut self.s_mean, horizon);
+        zeros(&mut self.s_cov, horizon);
+        zeros(&mut self.v_prec, horizon);
+        zeros(&mut self.v_info, horizon);
+        zeros(&mut self.b_mean, horizon);
+        zeros(&mut self.b_cov, horizon);
+        zeros(&mut self.b_u, steps);
+        zeros(&mut self.roll_x, horizon);
+        zeros(&mut self.roll_u, steps);
+        zeros(&mut self.controller.gains, steps);
+        zeros(&mut self.controller.offsets, steps);
+        zeros(&mut self.gaps, steps);
+        zeros(&mut self.kff, steps);
+        self.best.resize(horizon);
+    }
+}
+
+/// `v` as `n` zero matrices, reusing its allocation.
+fn zeros<const R: usize, const C: usize>(v: &mut Vec<SMatrix<f64, R, C>>, n: usize) {
+    v.clear();
+    v.resize(n, SMatrix::zeros());
+}
+
+impl<const NX: usize, const NU: usize> Drop for Aico<NX, NU> {
+    fn drop(&mut self) {
+        pool::give(std::mem::replace(&mut self.m, Memory::empty()));
+    }
+}
+
+/// Each thread's working memory of dropped solvers, for the next solver of its shape.
+mod pool {
+    use std::any::Any;
+    use std::cell::RefCell;
+
+    /// At most this many memories are kept per thread (a plan of the robot holds two
+    /// solvers at once: the soft and the hard stage).
+    const KEEP: usize = 4;
+
+    thread_local! {
+        static FREE: RefCell<Vec<Box<dyn Any>>> = const { RefCell::new(Vec::new()) };
+    }
+
+    /// A kept memory of type `T` for which `fits` holds, if any.
+    pub(super) fn take<T: 'static>(fits: impl Fn(&T) -> bool) -> Option<T> {
+        FREE.try_with(|free| {
+            let mut free = free.borrow_mut();
+            let i = free
+                .iter()
+                .position(|b| b.downcast_ref::<T>().is_some_and(&fits))?;
+            free.swap_remove(i).downcast::<T>().ok().map(|b| *b)
+        })
+        .ok()
+        .flatten()
+    }
+
+    /// Keeps `memory` for a later [`take`] on this thread (the oldest goes when full).
+    pub(super) fn give<T: 'static>(memory: T) {
+        let _ = FREE.try_with(|free| {
+            let mut free = free.borrow_mut();
+            if free.len() == KEEP {
+                free.remove(0);
+            }
+            free.push(Box::new(memory));
+        });
+    }
 }
 
 /// What one Riccati pass returns: the decrease of the cost a full step is expected to
@@ -206,44 +338,12 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 "transition noise must be >= 0 and max_sweeps >= 1".into(),
             ));
         }
-        let steps = horizon - 1;
-        let (zx, zu, zxx) = (
-            SVector::<f64, NX>::zeros(),
-            SVector::<f64, NU>::zeros(),
-            SMatrix::<f64, NX, NX>::zeros(),
-        );
         Ok(Self {
             alpha: settings.step,
             settings,
             horizon,
-            xhat: vec![zx; horizon],
-            uhat: vec![zu; steps],
-            a_mats: vec![zxx; steps],
-            b_mats: vec![SMatrix::zeros(); steps],
-            a_off: vec![zx; steps],
-            a_bar: vec![zx; steps],
-            q_mats: vec![zxx; steps],
-            h_hat: vec![SMatrix::zeros(); steps],
-            h_lin: vec![zu; steps],
-            r_hat: vec![zxx; horizon],
-            r_lin: vec![zx; horizon],
-            s_mean: vec![zx; horizon],
-            s_cov: vec![zxx; horizon],
-            v_prec: vec![zxx; horizon],
-            v_info: vec![zx; horizon],
-            b_mean: vec![zx; horizon],
-            b_cov: vec![zxx; horizon],
-            b_u: vec![zu; steps],
-            roll_x: vec![zx; horizon],
-            roll_u: vec![zu; steps],
-            controller: LinearFeedback {
-                gains: vec![SMatrix::zeros(); steps],
-                offsets: vec![zu; steps],
-            },
-            gaps: vec![zx; steps],
-            kff: vec![zu; steps],
             bounds: None,
-            best: Best::new(horizon),
+            m: Memory::for_horizon(horizon),
         })
     }
 
@@ -311,10 +411,10 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 init_controls.len()
             )));
         }
-        self.xhat.copy_from_slice(init);
-        self.uhat.copy_from_slice(init_controls);
+        self.m.xhat.copy_from_slice(init);
+        self.m.uhat.copy_from_slice(init_controls);
         self.alpha = self.settings.step;
-        self.best.cost = f64::INFINITY;
+        self.m.best.cost = f64::INFINITY;
         let x1 = init[0];
         if self.settings.linearise_on == LinearisationPoint::Rollout && !model.is_linear() {
             return self.solve_rollout(model, cost, &x1);
@@ -334,10 +434,10 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 break;
             }
         }
-        if !self.best.cost.is_finite() {
+        if !self.m.best.cost.is_finite() {
             return Err(PlanError::Diverged { sweep: sweeps });
         }
-        let b = &self.best;
+        let b = &self.m.best;
         Ok(Plan {
             controller: b.controller.clone(),
             mean: b.mean.clone(),
@@ -367,15 +467,15 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         const MU_MAX: f64 = 1e8;
         let steps = self.steps();
         for k in 0..steps {
-            self.uhat[k] = self.clamp(self.uhat[k]);
+            self.m.uhat[k] = self.clamp(self.m.uhat[k]);
         }
         // A first point the model follows is a roll-out already: its cost is comparable.
         let mut feasible = (0..steps).all(|k| {
-            (model.step_at(k, &self.xhat[k], &self.uhat[k]) - self.xhat[k + 1]).amax()
-                <= 1e-12 * (1.0 + self.xhat[k + 1].amax())
+            (model.step_at(k, &self.m.xhat[k], &self.m.uhat[k]) - self.m.xhat[k + 1]).amax()
+                <= 1e-12 * (1.0 + self.m.xhat[k + 1].amax())
         });
         let mut j_now = if feasible {
-            total_cost(cost, &self.xhat, &self.uhat)
+            total_cost(cost, &self.m.xhat, &self.m.uhat)
         } else {
             f64::INFINITY
         };
@@ -449,8 +549,8 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         }
         // The controller around the final point: u_t = û_t + K_t (x_t − x̂_t).
         for k in 0..steps {
-            let gain = self.controller.gains[k];
-            self.controller.offsets[k] = self.uhat[k] - gain * self.xhat[k];
+            let gain = self.m.controller.gains[k];
+            self.m.controller.offsets[k] = self.m.uhat[k] - gain * self.m.xhat[k];
         }
         let covariance = if self.settings.covariance {
             self.covariances()
@@ -458,10 +558,10 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             vec![SMatrix::from_element(f64::NAN); self.horizon]
         };
         Ok(Plan {
-            controller: self.controller.clone(),
-            mean: self.xhat.clone(),
+            controller: self.m.controller.clone(),
+            mean: self.m.xhat.clone(),
             covariance,
-            controls: self.uhat.clone(),
+            controls: self.m.uhat.clone(),
             cost: j_now,
             sweeps,
             converged,
@@ -477,24 +577,24 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     fn riccati(&mut self, mu: f64) -> Option<Expected> {
         let steps = self.steps();
         let t = steps;
-        self.v_prec[t] = self.r_hat[t];
-        self.v_info[t] = self.r_hat[t] * self.xhat[t] - self.r_lin[t];
+        self.m.v_prec[t] = self.m.r_hat[t];
+        self.m.v_info[t] = self.m.r_hat[t] * self.m.xhat[t] - self.m.r_lin[t];
         let (mut d1, mut d2) = (0.0, 0.0);
         for k in (0..steps).rev() {
-            let (a, b) = (&self.a_mats[k], &self.b_mats[k]);
-            let vxx = &self.v_prec[k + 1];
+            let (a, b) = (&self.m.a_mats[k], &self.m.b_mats[k]);
+            let vxx = &self.m.v_prec[k + 1];
             // The cost-to-go's gradient where the model lands, across a gap.
-            let vx = self.v_info[k + 1] + vxx * self.gaps[k];
-            let qx = self.r_hat[k] * self.xhat[k] - self.r_lin[k] + a.transpose() * vx;
-            let qu = self.h_hat[k] * self.uhat[k] - self.h_lin[k] + b.transpose() * vx;
+            let vx = self.m.v_info[k + 1] + vxx * self.m.gaps[k];
+            let qx = self.m.r_hat[k] * self.m.xhat[k] - self.m.r_lin[k] + a.transpose() * vx;
+            let qu = self.m.h_hat[k] * self.m.uhat[k] - self.m.h_lin[k] + b.transpose() * vx;
             let vb = vxx * b;
             let va = vxx * a;
-            let mut quu = sym(self.h_hat[k] + b.transpose() * vb);
+            let mut quu = sym(self.m.h_hat[k] + b.transpose() * vb);
             for i in 0..NU {
                 quu[(i, i)] *= 1.0 + mu;
             }
             let qux = vb.transpose() * a;
-            let qxx = self.r_hat[k] + a.transpose() * va;
+            let qxx = self.m.r_hat[k] + a.transpose() * va;
             let (kff, gain) = match &self.bounds {
                 None => {
                     let chol = Cholesky::new(&quu)?;
@@ -504,9 +604,9 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                     let qp = super::box_qp::box_qp(
                         &quu,
                         &(-qu),
-                        &(lo - self.uhat[k]),
-                        &(hi - self.uhat[k]),
-                        &self.kff[k],
+                        &(lo - self.m.uhat[k]),
+                        &(hi - self.m.uhat[k]),
+                        &self.m.kff[k],
                     )?;
                     let mut rhs = qux;
                     for i in 0..NU {
@@ -520,13 +620,13 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             d1 += kff.dot(&qu);
             d2 += 0.5 * kff.dot(&(quu * kff));
             let kt_quu = gain.transpose() * quu;
-            self.v_info[k] = qx + kt_quu * kff + gain.transpose() * qu + qux.transpose() * kff;
+            self.m.v_info[k] = qx + kt_quu * kff + gain.transpose() * qu + qux.transpose() * kff;
             // `qux' K` is `K' qux` transposed, term for term in the same order: the same
             // numbers as the product.
             let kt_qux = gain.transpose() * qux;
-            self.v_prec[k] = sym(qxx + kt_quu * gain + kt_qux + kt_qux.transpose());
-            self.kff[k] = kff;
-            self.controller.gains[k] = gain;
+            self.m.v_prec[k] = sym(qxx + kt_quu * gain + kt_qux + kt_qux.transpose());
+            self.m.kff[k] = kff;
+            self.m.controller.gains[k] = gain;
         }
         Some(Expected(-(d1 + d2)))
     }
@@ -552,8 +652,8 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             let mut x = *x1;
             let mut c = 0.0;
             for k in 0..steps {
-                let du = self.kff[k] * a + self.controller.gains[k] * (x - self.xhat[k]);
-                let u = self.clamp(self.uhat[k] + du);
+                let du = self.m.kff[k] * a + self.m.controller.gains[k] * (x - self.m.xhat[k]);
+                let u = self.clamp(self.m.uhat[k] + du);
                 c += cost.cost(k, &x, Some(&u));
                 // Steps k + 1 ..= T − 1 cost at least `floor` each: stop a trial that
                 // can no longer be accepted.
@@ -562,15 +662,15 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                     a *= 0.5;
                     continue 'trials;
                 }
-                self.roll_u[k] = u;
-                self.roll_x[k] = x;
+                self.m.roll_u[k] = u;
+                self.m.roll_x[k] = x;
                 x = model.step_at(k, &x, &u);
             }
-            self.roll_x[steps] = x;
+            self.m.roll_x[steps] = x;
             c += cost.cost(steps, &x, None);
             if c.is_finite() && c < j_now {
-                self.xhat.copy_from_slice(&self.roll_x);
-                self.uhat.copy_from_slice(&self.roll_u);
+                self.m.xhat.copy_from_slice(&self.m.roll_x);
+                self.m.uhat.copy_from_slice(&self.m.roll_u);
                 return Some(c);
             }
             a *= 0.5;
@@ -587,23 +687,23 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let mut out = vec![SMatrix::from_element(f64::NAN); self.horizon];
         let mut s_cov = SMatrix::<f64, NX, NX>::zeros();
         for (k, out_k) in out.iter_mut().enumerate() {
-            let Some(lu) = Lu::new(&(id_x + s_cov * self.v_prec[k])) else {
+            let Some(lu) = Lu::new(&(id_x + s_cov * self.m.v_prec[k])) else {
                 break;
             };
             *out_k = sym(lu.solve(&s_cov));
             if k + 1 == self.horizon {
                 break;
             }
-            let Some(lu) = Lu::new(&(id_x + s_cov * self.r_hat[k])) else {
+            let Some(lu) = Lu::new(&(id_x + s_cov * self.m.r_hat[k])) else {
                 break;
             };
             let c = sym(lu.solve(&s_cov));
-            let Some(chol) = Cholesky::new(&self.h_hat[k]) else {
+            let Some(chol) = Cholesky::new(&self.m.h_hat[k]) else {
                 break;
             };
-            let b = &self.b_mats[k];
+            let b = &self.m.b_mats[k];
             let q = sym(w + b * chol.solve(&b.transpose()));
-            s_cov = sym(self.a_mats[k] * c * self.a_mats[k].transpose() + q);
+            s_cov = sym(self.m.a_mats[k] * c * self.m.a_mats[k].transpose() + q);
         }
         out
     }
@@ -619,15 +719,19 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let steps = self.steps();
         let w = self.w();
         for k in 0..self.horizon {
-            let u = if k < steps { Some(&self.uhat[k]) } else { None };
-            let quad = cost.quadratise(k, &self.xhat[k], u);
-            self.r_hat[k] = sym(quad.r_mat) * 2.0;
-            self.r_lin[k] = quad.r_vec * 2.0;
+            let u = if k < steps {
+                Some(&self.m.uhat[k])
+            } else {
+                None
+            };
+            let quad = cost.quadratise(k, &self.m.xhat[k], u);
+            self.m.r_hat[k] = sym(quad.r_mat) * 2.0;
+            self.m.r_lin[k] = quad.r_vec * 2.0;
             if k < steps {
-                let lin = model.linearise_at(k, &self.xhat[k], &self.uhat[k]);
+                let lin = model.linearise_at(k, &self.m.xhat[k], &self.m.uhat[k]);
                 let hh = sym(quad.h_mat) * 2.0;
-                self.a_off[k] = lin.offset(&self.xhat[k], &self.uhat[k]);
-                self.gaps[k] = lin.next - self.xhat[k + 1];
+                self.m.a_off[k] = lin.offset(&self.m.xhat[k], &self.m.uhat[k]);
+                self.m.gaps[k] = lin.next - self.m.xhat[k + 1];
                 if messages {
                     // The control prior integrated out: a_t + B ū and W + B Ĥ⁻¹ B'.
                     let chol = Cholesky::new(&hh).ok_or(PlanError::NotPositiveDefinite {
@@ -636,13 +740,13 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                     })?;
                     let u_bar = chol.solve(&(quad.h_vec * 2.0));
                     let hinv_bt = chol.solve(&lin.b_mat.transpose());
-                    self.a_bar[k] = self.a_off[k] + lin.b_mat * u_bar;
-                    self.q_mats[k] = sym(w + lin.b_mat * hinv_bt);
+                    self.m.a_bar[k] = self.m.a_off[k] + lin.b_mat * u_bar;
+                    self.m.q_mats[k] = sym(w + lin.b_mat * hinv_bt);
                 }
-                self.a_mats[k] = lin.a_mat;
-                self.b_mats[k] = lin.b_mat;
-                self.h_hat[k] = hh;
-                self.h_lin[k] = quad.h_vec * 2.0;
+                self.m.a_mats[k] = lin.a_mat;
+                self.m.b_mats[k] = lin.b_mat;
+                self.m.h_hat[k] = hh;
+                self.m.h_lin[k] = quad.h_vec * 2.0;
             }
         }
         Ok(())
@@ -653,17 +757,17 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     /// long horizon); only the belief-linearised variant needs them.
     pub fn forward(&mut self, x1: &SVector<f64, NX>) -> bool {
         let id_x = SMatrix::<f64, NX, NX>::identity();
-        self.s_mean[0] = *x1;
-        self.s_cov[0] = SMatrix::zeros();
+        self.m.s_mean[0] = *x1;
+        self.m.s_cov[0] = SMatrix::zeros();
         for k in 0..self.steps() {
-            let Some(lu) = Lu::new(&(id_x + self.s_cov[k] * self.r_hat[k])) else {
+            let Some(lu) = Lu::new(&(id_x + self.m.s_cov[k] * self.m.r_hat[k])) else {
                 return false;
             };
-            let m = lu.solve(&(self.s_mean[k] + self.s_cov[k] * self.r_lin[k]));
-            let c = sym(lu.solve(&self.s_cov[k]));
-            self.s_mean[k + 1] = self.a_mats[k] * m + self.a_bar[k];
-            self.s_cov[k + 1] =
-                sym(self.a_mats[k] * c * self.a_mats[k].transpose() + self.q_mats[k]);
+            let m = lu.solve(&(self.m.s_mean[k] + self.m.s_cov[k] * self.m.r_lin[k]));
+            let c = sym(lu.solve(&self.m.s_cov[k]));
+            self.m.s_mean[k + 1] = self.m.a_mats[k] * m + self.m.a_bar[k];
+            self.m.s_cov[k + 1] =
+                sym(self.m.a_mats[k] * c * self.m.a_mats[k].transpose() + self.m.q_mats[k]);
         }
         true
     }
@@ -674,17 +778,17 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let id_x = SMatrix::<f64, NX, NX>::identity();
         let w = self.w();
         let steps = self.steps();
-        self.v_prec[steps] = SMatrix::zeros();
-        self.v_info[steps] = SVector::zeros();
+        self.m.v_prec[steps] = SMatrix::zeros();
+        self.m.v_info[steps] = SVector::zeros();
         for k in (0..steps).rev() {
-            let p = self.v_prec[k + 1] + self.r_hat[k + 1];
-            let pv = self.v_info[k + 1] + self.r_lin[k + 1];
-            let lu = Lu::new(&(id_x + p * self.q_mats[k])).ok_or(diverged(sweep))?;
+            let p = self.m.v_prec[k + 1] + self.m.r_hat[k + 1];
+            let pv = self.m.v_info[k + 1] + self.m.r_lin[k + 1];
+            let lu = Lu::new(&(id_x + p * self.m.q_mats[k])).ok_or(diverged(sweep))?;
             let m_mat = sym(lu.solve(&p));
             let m_vec = lu.solve(&pv);
-            let (a, b) = (&self.a_mats[k], &self.b_mats[k]);
-            self.v_prec[k] = sym(a.transpose() * m_mat * a);
-            self.v_info[k] = a.transpose() * (m_vec - m_mat * self.a_bar[k]);
+            let (a, b) = (&self.m.a_mats[k], &self.m.b_mats[k]);
+            self.m.v_prec[k] = sym(a.transpose() * m_mat * a);
+            self.m.v_info[k] = a.transpose() * (m_vec - m_mat * self.m.a_bar[k]);
 
             // u_t = argmax of N(u | ū, Ĥ^-1) N(A x + a + B u | P^-1 p, W + P^-1).
             let (mw, mwv) = if self.settings.transition_noise == 0.0 {
@@ -694,14 +798,14 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 (sym(luw.solve(&p)), luw.solve(&pv))
             };
             let bt_mw = b.transpose() * mw;
-            let l = sym(self.h_hat[k] + bt_mw * b);
+            let l = sym(self.m.h_hat[k] + bt_mw * b);
             let chol = Cholesky::new(&l).ok_or(PlanError::NotPositiveDefinite {
                 what: "the control posterior precision",
                 step: k + 1,
             })?;
-            self.controller.gains[k] = -chol.solve(&(bt_mw * a));
-            self.controller.offsets[k] =
-                chol.solve(&(self.h_lin[k] + b.transpose() * mwv - bt_mw * self.a_off[k]));
+            self.m.controller.gains[k] = -chol.solve(&(bt_mw * a));
+            self.m.controller.offsets[k] =
+                chol.solve(&(self.m.h_lin[k] + b.transpose() * mwv - bt_mw * self.m.a_off[k]));
         }
         Ok(())
     }
@@ -714,27 +818,31 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let mut ok = forward_ok;
         for k in 0..self.horizon {
             if !ok {
-                self.b_mean[k] = SVector::from_element(f64::NAN);
-                self.b_cov[k] = SMatrix::from_element(f64::NAN);
+                self.m.b_mean[k] = SVector::from_element(f64::NAN);
+                self.m.b_cov[k] = SMatrix::from_element(f64::NAN);
                 continue;
             }
-            let lam = self.v_prec[k] + self.r_hat[k];
-            let info = self.v_info[k] + self.r_lin[k];
-            let Some(lu) = Lu::new(&(id_x + self.s_cov[k] * lam)) else {
+            let lam = self.m.v_prec[k] + self.m.r_hat[k];
+            let info = self.m.v_info[k] + self.m.r_lin[k];
+            let Some(lu) = Lu::new(&(id_x + self.m.s_cov[k] * lam)) else {
                 ok = false;
                 continue;
             };
-            self.b_mean[k] = lu.solve(&(self.s_mean[k] + self.s_cov[k] * info));
-            self.b_cov[k] = sym(lu.solve(&self.s_cov[k]));
+            self.m.b_mean[k] = lu.solve(&(self.m.s_mean[k] + self.m.s_cov[k] * info));
+            self.m.b_cov[k] = sym(lu.solve(&self.m.s_cov[k]));
             if k < steps {
-                self.b_u[k] = self.controller.control(k, &self.b_mean[k]);
+                self.m.b_u[k] = self.m.controller.control(k, &self.m.b_mean[k]);
             }
         }
-        ok && self.b_mean.iter().all(|v| v.iter().all(|x| x.is_finite()))
+        ok && self
+            .m
+            .b_mean
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()))
     }
 
     fn controller_is_finite(&self) -> bool {
-        let c = &self.controller;
+        let c = &self.m.controller;
         c.gains.iter().all(|g| g.iter().all(|x| x.is_finite()))
             && c.offsets.iter().all(|o| o.iter().all(|x| x.is_finite()))
     }
@@ -751,32 +859,33 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let horizon = self.horizon;
         rollout_model_into(
             model,
-            &self.controller,
+            &self.m.controller,
             x1,
-            &mut self.roll_x,
-            &mut self.roll_u,
+            &mut self.m.roll_x,
+            &mut self.m.roll_u,
         );
-        let mut cost_now = total_cost(cost, &self.roll_x, &self.roll_u);
+        let mut cost_now = total_cost(cost, &self.m.roll_x, &self.m.roll_u);
         if !cost_now.is_finite() {
             // The controller's roll-out on the model blew up: a bad sweep, not a failed
             // plan; damping takes a smaller step from here.
             cost_now = f64::INFINITY;
         }
         let delta = self
+            .m
             .b_mean
             .iter()
-            .zip(&self.xhat)
+            .zip(&self.m.xhat)
             .map(|(b, x)| (b - x).amax())
             .fold(0.0, f64::max);
-        let improved = cost_now < self.best.cost;
+        let improved = cost_now < self.m.best.cost;
         if improved {
-            self.best.keep(
-                &self.controller,
-                &self.b_mean,
-                &self.b_cov,
-                &self.b_u,
-                &self.xhat,
-                &self.uhat,
+            self.m.best.keep(
+                &self.m.controller,
+                &self.m.b_mean,
+                &self.m.b_cov,
+                &self.m.b_u,
+                &self.m.xhat,
+                &self.m.uhat,
                 cost_now,
             );
         }
@@ -790,21 +899,21 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             if self.alpha < self.settings.min_step {
                 return Step::Stop(false);
             }
-            self.xhat.copy_from_slice(&self.best.xhat);
-            self.uhat.copy_from_slice(&self.best.uhat);
+            self.m.xhat.copy_from_slice(&self.m.best.xhat);
+            self.m.uhat.copy_from_slice(&self.m.best.uhat);
         }
         let alpha = self.alpha;
         for k in 0..horizon {
             let (tx, tu) = if improved {
-                (self.b_mean[k], self.b_u.get(k).copied())
+                (self.m.b_mean[k], self.m.b_u.get(k).copied())
             } else {
-                (self.best.mean[k], self.best.controls.get(k).copied())
+                (self.m.best.mean[k], self.m.best.controls.get(k).copied())
             };
-            let dx = (tx - self.xhat[k]) * alpha;
-            self.xhat[k] += dx;
+            let dx = (tx - self.m.xhat[k]) * alpha;
+            self.m.xhat[k] += dx;
             if let Some(tu) = tu {
-                let du = (tu - self.uhat[k]) * alpha;
-                self.uhat[k] += du;
+                let du = (tu - self.m.uhat[k]) * alpha;
+                self.m.uhat[k] += du;
             }
         }
         Step::Again
@@ -823,20 +932,32 @@ struct Best<const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> Best<NX, NU> {
-    fn new(horizon: usize) -> Self {
-        let steps = horizon - 1;
+    fn empty() -> Self {
         Self {
             controller: LinearFeedback {
-                gains: vec![SMatrix::zeros(); steps],
-                offsets: vec![SVector::zeros(); steps],
+                gains: Vec::new(),
+                offsets: Vec::new(),
             },
-            mean: vec![SVector::zeros(); horizon],
-            covariance: vec![SMatrix::zeros(); horizon],
-            controls: vec![SVector::zeros(); steps],
-            xhat: vec![SVector::zeros(); horizon],
-            uhat: vec![SVector::zeros(); steps],
+            mean: Vec::new(),
+            covariance: Vec::new(),
+            controls: Vec::new(),
+            xhat: Vec::new(),
+            uhat: Vec::new(),
             cost: f64::INFINITY,
         }
+    }
+
+    /// Zeros for `horizon` states and no cost yet, as [`Memory::resize`].
+    fn resize(&mut self, horizon: usize) {
+        let steps = horizon - 1;
+        zeros(&mut self.controller.gains, steps);
+        zeros(&mut self.controller.offsets, steps);
+        zeros(&mut self.mean, horizon);
+        zeros(&mut self.covariance, horizon);
+        zeros(&mut self.controls, steps);
+        zeros(&mut self.xhat, horizon);
+        zeros(&mut self.uhat, steps);
+        self.cost = f64::INFINITY;
     }
 
     #[allow(clippy::too_many_arguments)]
