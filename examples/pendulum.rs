@@ -219,22 +219,16 @@ impl SwingPmp {
 
     /// The intrinsic cost of `theta` (eq. 3-4, two phases).
     pub fn cost(theta: &[f64], task: &SwingTask) -> ViaPointCost<2, 1> {
-        let p = |v: f64| 10f64.powf(v);
         let via = (theta[0] / task.dt).clamp(2.0, (task.horizon - 2) as f64);
         ViaPointCost {
             phases: vec![
-                Phase {
-                    end: via,
-                    target: Vector2::new(theta[1], 0.0),
-                    precision: Vector2::new(p(theta[2]), p(theta[3])),
-                    control: Vector1::new(p(theta[4])),
-                },
-                Phase {
-                    end: (task.horizon - 1) as f64,
-                    target: Vector2::new(task.target, 0.0),
-                    precision: Vector2::new(p(theta[5]), p(theta[6])),
-                    control: Vector1::new(p(theta[7])),
-                },
+                Phase::from_log10(via, Vector2::new(theta[1], 0.0), &theta[2..4], &theta[4..5]),
+                Phase::from_log10(
+                    (task.horizon - 1) as f64,
+                    Vector2::new(task.target, 0.0),
+                    &theta[5..7],
+                    &theta[7..8],
+                ),
             ],
             kappa: 0.0,
             boundary: PhaseBoundary::Blended,

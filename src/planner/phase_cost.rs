@@ -20,6 +20,23 @@ pub struct Phase<const NX: usize, const NU: usize> {
     pub control: SVector<f64, NU>,
 }
 
+impl<const NX: usize, const NU: usize> Phase<NX, NU> {
+    /// A phase from a PMP's parameters: the diagonals of `R^[i]` and `H^[i]` given as
+    /// their log10, `r^[i]` and `h^[i]` (the search's scale, paper Table A3).
+    pub fn from_log10(end: f64, target: SVector<f64, NX>, r: &[f64], h: &[f64]) -> Self {
+        assert!(
+            r.len() == NX && h.len() == NU,
+            "a phase needs {NX} log10 precisions and {NU} log10 control costs"
+        );
+        Self {
+            end,
+            target,
+            precision: SVector::from_fn(|i, _| 10f64.powf(r[i])),
+            control: SVector::from_fn(|i, _| 10f64.powf(h[i])),
+        }
+    }
+}
+
 /// Which phase a step between two phases' via-points belongs to, for its control cost
 /// and its running state term (the paper and the specs assume whole time indices).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

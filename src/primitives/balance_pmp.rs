@@ -203,9 +203,6 @@ impl BalancePmp {
     pub fn cost(&self, task: &BalanceTask, kappa: f64) -> ViaPointCost<8, 4> {
         let t = &self.theta;
         let n = self.phases();
-        let p = |x: f64| 10f64.powf(x);
-        let vec8 = |o: usize| SVector::<f64, 8>::from_fn(|i, _| p(t[o + i]));
-        let vec4 = |o: usize| Vector4::from_fn(|i, _| p(t[o + i]));
         let last = (task.horizon - 1) as f64;
         let mut time = 0.0;
         let mut phases = Vec::with_capacity(n);
@@ -220,12 +217,12 @@ impl BalancePmp {
             } else {
                 (last, task.rest_state())
             };
-            phases.push(Phase {
+            phases.push(Phase::from_log10(
                 end,
                 target,
-                precision: vec8(r),
-                control: vec4(r + 8),
-            });
+                &t[r..r + 8],
+                &t[r + 8..r + 12],
+            ));
         }
         // Rounded, not blended as on the via-point task: every balancing result so far
         // was made with it (README, via-point findings: "The PMP's cost jumped in `d`").

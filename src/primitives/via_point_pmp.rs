@@ -4,7 +4,7 @@ use crate::planner::{self, AicoSettings, Plan, PlanError};
 use crate::planner::{Phase, PhaseBoundary, ViaPointCost};
 use crate::search::ParamSpace;
 use crate::tasks::ViaPointTask;
-use nalgebra::{Vector1, Vector2};
+use nalgebra::Vector2;
 
 /// `θ = [d^[1], g^[1], r^[1] (2), h^[1], r^[2] (2), h^[2]]`, the paper's "8 = 2 + 3 + 3".
 ///
@@ -81,22 +81,21 @@ impl ViaPointPmp {
     /// (the specs are silent on fractional times; rounding makes the cost jump by about
     /// 0.4 % near the optimum each time `d^[1]` crosses half a step).
     pub fn cost(&self, task: &ViaPointTask, kappa: f64) -> ViaPointCost<2, 1> {
-        let p = |x: f64| 10f64.powf(x);
         let t = &self.theta;
         ViaPointCost {
             phases: vec![
-                Phase {
-                    end: self.via_index(task) - 1.0,
-                    target: Vector2::new(t[1], 0.0),
-                    precision: Vector2::new(p(t[2]), p(t[3])),
-                    control: Vector1::new(p(t[4])),
-                },
-                Phase {
-                    end: (task.horizon - 1) as f64,
-                    target: Vector2::new(task.target, 0.0),
-                    precision: Vector2::new(p(t[5]), p(t[6])),
-                    control: Vector1::new(p(t[7])),
-                },
+                Phase::from_log10(
+                    self.via_index(task) - 1.0,
+                    Vector2::new(t[1], 0.0),
+                    &t[2..4],
+                    &t[4..5],
+                ),
+                Phase::from_log10(
+                    (task.horizon - 1) as f64,
+                    Vector2::new(task.target, 0.0),
+                    &t[5..7],
+                    &t[7..8],
+                ),
             ],
             kappa,
             boundary: PhaseBoundary::Blended,
