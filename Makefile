@@ -60,7 +60,8 @@ figures-quick: build
 # composition, re-planning and phase studies. Long: about 6.5 hours on 2 cores on
 # 2026-12-22's machine, and 2-3 times faster on 2026-12-24's (measured one training at a
 # time, 2026-12-22 / 2026-12-24: the PMP 20 runs x 2000 episodes at each push 25 / 7.5 min,
-# DMP-CMA and DMP-PI2 20 x 4000 12-18 / 4-7 min each, the two PMP variants 2-3 / 1 min each,
+# DMP-CMA and DMP-PI2 20 x 4000 12-18 / 4-7 min each, the two PMP variants 2-3 / 1 min
+# each at 4 x 800 (at 20 x 2000 since: 7.5 and 6 min on 2026-12-24),
 # PMP-M 2 x 200 twice 10 / 3 min each, PMP-M with a trust region on torques 10 x 100 10 /
 # 5 min and on states (the default) 4 x 1000 35 / 4 min, the phases N = 1..5 10 x 1000
 # 10-15 / 3-4 min each; the PMP with 20 roll-outs per evaluation 20 x 2000 at F = 25 and
@@ -75,8 +76,9 @@ figures-balance: build
 # Figures 9 and 13 alone (results/figure9.png, their rows in results/REPORT-figure9.md):
 # the eight trainings they draw, into the folders the whole study uses, keeping those
 # already there (--reuse), so `make figures-balance` keeps them too. From nothing about
-# 40 min on 2026-12-24's 2 cores (the PMP 2 x 7.5 min, DMP-CMA and DMP-PI2 4 x 4-7 min, the
-# variants 1 min each), about 2 hours on 2026-12-22's; seconds when the trainings are there.
+# 50 min on 2026-12-24's 2 cores (the PMP 2 x 7.5 min, DMP-CMA and DMP-PI2 4 x 4-7 min at
+# their 4000 episodes, the variants 7.5 and 6 min at 20 x 2000), about 2.5 hours on
+# 2026-12-22's; seconds when the trainings are there.
 # `--figure figure12` and `--figure phases` likewise.
 figure9: build
 	$(PMP) reproduce --task balance --figure figure9 --reuse --experiments experiments --out results
