@@ -100,13 +100,28 @@ fn a_plan_does_not_depend_on_what_its_thread_planned_before() {
     let via_task = pmp::tasks::ViaPointTask::default();
     let via = pmp::primitives::ViaPointPmp::handset_optimal();
     let s = settings();
-    let both = || {
-        (
+    let (init, controls) = pmp::primitives::held_start(&task);
+    // The first 120 states of the horizon alone (as a re-plan's shorter horizon).
+    let short = || {
+        pmp::primitives::balance_pmp::plan_constrained(
+            &task,
+            pmp.cost(&task, 0.1),
+            TorqueLimits::Hard,
+            &s,
+            &init[..120],
+            &controls[..119],
+            false,
+        )
+        .unwrap()
+    };
+    let all = || {
+        [
             plan_bits(&pmp.plan(&task, 0.1, TorqueLimits::Hard, &s).unwrap()),
             plan_bits(&via.plan(&via_task, 0.0, &AicoSettings::default()).unwrap()),
-        )
+            plan_bits(&short()),
+        ]
     };
-    let fresh = std::thread::scope(|sc| sc.spawn(both).join().unwrap());
+    let fresh = std::thread::scope(|sc| sc.spawn(all).join().unwrap());
     let after = std::thread::scope(|sc| {
         sc.spawn(|| {
             // Other plans first, of both kinds and two horizons, left in the pool.
@@ -115,25 +130,19 @@ fn a_plan_does_not_depend_on_what_its_thread_planned_before() {
             other
                 .plan(&task, 1.0, TorqueLimits::Soft(10.0), &s)
                 .unwrap();
-            let (init, controls) = pmp::primitives::held_start(&task);
-            let short = pmp::primitives::balance_pmp::plan_constrained(
-                &task,
-                pmp.cost(&task, 0.1),
-                TorqueLimits::Hard,
-                &s,
-                &init[..120],
-                &controls[..119],
-                false,
-            );
-            assert!(short.is_ok());
+            short();
             via.plan(&via_task, 0.5, &AicoSettings::default()).unwrap();
-            both()
+            all()
         })
         .join()
         .unwrap()
     });
-    assert!(fresh.0 == after.0, "the robot's plan changed");
-    assert!(fresh.1 == after.1, "the via-point plan changed");
+    for (what, (a, b)) in ["the robot's plan", "the via-point plan", "the short plan"]
+        .iter()
+        .zip(fresh.iter().zip(&after))
+    {
+        assert!(a == b, "{what} changed");
+    }
 }
 
 #[test]

@@ -197,9 +197,12 @@ struct Memory<const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> Memory<NX, NU> {
-    /// Zeros for `horizon` states, taken from the thread's pool when it holds some.
+    /// Zeros for `horizon` states, in a kept memory of the thread's where there is one
+    /// (one large enough first: re-planning shortens the horizon plan by plan).
     fn for_horizon(horizon: usize) -> Self {
-        let mut m = pool::take(|m: &Self| m.xhat.len() == horizon).unwrap_or_else(Self::empty);
+        let mut m = pool::take(|m: &Self| m.xhat.capacity() >= horizon)
+            .or_else(|| pool::take(|_: &Self| true))
+            .unwrap_or_else(Self::empty);
         m.resize(horizon);
         m
     }
