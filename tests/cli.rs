@@ -218,6 +218,33 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     refuses(&["train", "--runs", "0"], "--runs");
     refuses(&["train", "--noise", "-1"], "--noise");
     refuses(
+        &["train", "--task", "balance", "--planner-sweeps", "0"],
+        "--planner-sweeps",
+    );
+    refuses(
+        &[
+            "train",
+            "--task",
+            "balance",
+            "--planner-sweeps",
+            "99999999999999999999999",
+        ],
+        "--planner-sweeps",
+    );
+    refuses(&["train", "--planner-sweeps", "5"], "--planner-sweeps");
+    refuses(
+        &[
+            "train",
+            "--task",
+            "balance",
+            "--method",
+            "dmp",
+            "--planner-sweeps",
+            "5",
+        ],
+        "--planner-sweeps",
+    );
+    refuses(
         &["train", "--config", bad_config.to_str().unwrap()],
         "episods",
     );
@@ -397,4 +424,40 @@ fn dmp_bad_input_is_refused() {
     );
     refuses(&["generalize", "--method", "dmp"], "--target");
     refuses(&["train", "--method", "pmp", "--algorithm", "pi2"], "pi2");
+}
+
+#[test]
+fn the_planner_sweeps_flag_is_the_configs_setting() {
+    // `--planner-sweeps N` learns as a config with `planner_sweeps = N` does, and a cap
+    // other than the default's changes the plans, so the flag is not ignored.
+    let dir = scratch("sweeps");
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("sweeps.toml");
+    std::fs::write(
+        &config,
+        "task = \"balance\"\nruns = 1\nepisodes = 4\nplanner_sweeps = 2\n",
+    )
+    .unwrap();
+    let curve = |args: &[&str], name: &str| {
+        let out = dir.join(name);
+        let mut all = args.to_vec();
+        all.extend(["--out", out.to_str().unwrap()]);
+        let o = pmp(&all);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        std::fs::read_to_string(out.join("learning_curve.csv")).unwrap()
+    };
+    let short = [
+        "train",
+        "--task",
+        "balance",
+        "--runs",
+        "1",
+        "--episodes",
+        "4",
+    ];
+    let by_flag = curve(&[&short[..], &["--planner-sweeps", "2"]].concat(), "flag");
+    let by_config = curve(&["train", "--config", config.to_str().unwrap()], "config");
+    let by_default = curve(&short, "default");
+    assert_eq!(by_flag, by_config);
+    assert_ne!(by_flag, by_default);
 }

@@ -410,7 +410,8 @@ struct TrainArgs {
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     runs: Option<usize>,
     /// Episodes (evaluated parameter vectors) per run [default: via-point 2000, balance
-    /// 1000; a balance PMP episode takes about 60 ms, so 10 x 1000 about 5 min on 2 cores].
+    /// 1000; a balance PMP episode takes 20-60 ms of one core by the machine, so 10 x 1000
+    /// takes 2-5 min on 2 cores].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     episodes: Option<usize>,
     /// Roll-outs averaged per evaluation [default: via-point 20 with noise, 1 without; balance 10].
@@ -428,6 +429,10 @@ struct TrainArgs {
     /// CMA-ES exploration rate, relative to the parameter box [default: 0.1 PMP, 0.05 DMP].
     #[arg(long, value_name = "RATE", allow_hyphen_values = true)]
     exploration: Option<f64>,
+    /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits) in the
+    /// training's plans, 1..=10000 [default: 10; `pmp evaluate`, `generalize` and `plan` use 20].
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    planner_sweeps: Option<usize>,
     #[command(flatten)]
     common: Common,
     #[command(flatten)]
@@ -620,6 +625,9 @@ fn train_settings(a: &TrainArgs) -> Result<train::TrainSettings> {
     }
     if a.exploration.is_some() {
         s.exploration = a.exploration;
+    }
+    if a.planner_sweeps.is_some() {
+        s.planner_sweeps = a.planner_sweeps;
     }
     if a.fix_via_velocities {
         s.via_velocities = false;

@@ -296,7 +296,7 @@ impl TrainSettings {
         if let Some(n) = self.planner_sweeps
             && !(1..=10_000).contains(&n)
         {
-            bail!("planner_sweeps must be in 1..=10000, not {n}");
+            bail!("--planner-sweeps (planner_sweeps) must be in 1..=10000, not {n}");
         }
         if let Some(m) = &self.model_learning {
             m.lwr.validate().map_err(anyhow::Error::msg)?;
@@ -481,7 +481,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
                 "joint_limit_stiffness",
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
             ),
-            ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("--planner-sweeps", s.planner_sweeps.is_some()),
             ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
             ("[selection]", s.selection != d.selection),
@@ -504,7 +504,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--fix-via-velocities", !s.via_velocities),
             ("--phases", s.phases != 2),
             ("--replan-every", s.replan_every.is_some()),
-            ("planner_sweeps", s.planner_sweeps.is_some()),
+            ("--planner-sweeps", s.planner_sweeps.is_some()),
             ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
         ],
