@@ -58,35 +58,16 @@ fn the_plan_reaches_the_optimum_inside_the_hard_torque_limits_and_the_model_foll
 
 /// Every number a plan hands out, bit for bit (NaN compared by its bits too).
 fn plan_bits<const NX: usize, const NU: usize>(p: &pmp::planner::Plan<NX, NU>) -> Vec<u64> {
-    let mut v: Vec<u64> = vec![p.cost.to_bits(), p.sweeps as u64, u64::from(p.converged)];
     let c = &p.controller;
-    let numbers = c
-        .gains
-        .iter()
-        .flat_map(|m| m.iter().copied().collect::<Vec<_>>());
-    let numbers = numbers
-        .chain(
-            c.offsets
-                .iter()
-                .flat_map(|o| o.iter().copied().collect::<Vec<_>>()),
-        )
-        .chain(
-            p.mean
-                .iter()
-                .flat_map(|x| x.iter().copied().collect::<Vec<_>>()),
-        )
-        .chain(
-            p.controls
-                .iter()
-                .flat_map(|u| u.iter().copied().collect::<Vec<_>>()),
-        )
-        .chain(
-            p.covariance
-                .iter()
-                .flat_map(|s| s.iter().copied().collect::<Vec<_>>()),
-        );
-    v.extend(numbers.map(f64::to_bits));
-    v.push(p.expected_decrease.to_bits());
+    let numbers = (c.gains.iter().map(|m| m.as_slice()))
+        .chain(c.offsets.iter().map(|o| o.as_slice()))
+        .chain(p.mean.iter().map(|x| x.as_slice()))
+        .chain(p.controls.iter().map(|u| u.as_slice()))
+        .chain(p.covariance.iter().map(|s| s.as_slice()))
+        .flatten()
+        .chain([&p.cost, &p.expected_decrease]);
+    let mut v: Vec<u64> = numbers.map(|x| x.to_bits()).collect();
+    v.extend([p.sweeps as u64, u64::from(p.converged)]);
     v
 }
 
