@@ -98,8 +98,9 @@ where
     }
 }
 
-/// A time-varying linear feedback controller `u_t = O_t x_t + o_t` (paper eq. 5).
-#[derive(Clone, Debug, PartialEq)]
+/// A time-varying linear feedback controller `u_t = O_t x_t + o_t` (paper eq. 5); its
+/// default has no steps.
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct LinearFeedback<const NX: usize, const NU: usize> {
     /// `O_t` for t = 1 .. T-1.
     pub gains: Vec<SMatrix<f64, NU, NX>>,

@@ -160,7 +160,8 @@ pub struct Aico<const NX: usize, const NU: usize> {
 /// A solver's working memory for one horizon. A dropped solver leaves it to the next
 /// solver of the same shape on its thread ([`pool`]), cleared to zeros as if new, so that
 /// no solve can read an earlier one's numbers. (A plan of the robot needs about 3 MB;
-/// fresh allocations of it cost page faults on every plan.)
+/// fresh allocations of it cost page faults on every plan.) Its default holds nothing.
+#[derive(Default)]
 struct Memory<const NX: usize, const NU: usize> {
     /// The linearisation point `x̂_t`, `û_t`.
     xhat: Vec<SVector<f64, NX>>,
@@ -202,41 +203,9 @@ impl<const NX: usize, const NU: usize> Memory<NX, NU> {
     fn for_horizon(horizon: usize) -> Self {
         let mut m = pool::take(|m: &Self| m.xhat.capacity() >= horizon)
             .or_else(|| pool::take(|_: &Self| true))
-            .unwrap_or_else(Self::empty);
+            .unwrap_or_default();
         m.resize(horizon);
         m
-    }
-
-    fn empty() -> Self {
-        Self {
-            xhat: Vec::new(),
-            uhat: Vec::new(),
-            a_mats: Vec::new(),
-            b_mats: Vec::new(),
-            a_off: Vec::new(),
-            a_bar: Vec::new(),
-            q_mats: Vec::new(),
-            h_hat: Vec::new(),
-            h_lin: Vec::new(),
-            r_hat: Vec::new(),
-            r_lin: Vec::new(),
-            s_mean: Vec::new(),
-            s_cov: Vec::new(),
-            v_prec: Vec::new(),
-            v_info: Vec::new(),
-            b_mean: Vec::new(),
-            b_cov: Vec::new(),
-            b_u: Vec::new(),
-            roll_x: Vec::new(),
-            roll_u: Vec::new(),
-            controller: LinearFeedback {
-                gains: Vec::new(),
-                offsets: Vec::new(),
-            },
-            gaps: Vec::new(),
-            kff: Vec::new(),
-            best: Best::empty(),
-        }
     }
 
     /// Every buffer `horizon` (states) or `horizon − 1` (steps) long and all zeros, as a
@@ -279,7 +248,7 @@ fn zeros<const R: usize, const C: usize>(v: &mut Vec<SMatrix<f64, R, C>>, n: usi
 
 impl<const NX: usize, const NU: usize> Drop for Aico<NX, NU> {
     fn drop(&mut self) {
-        pool::give(std::mem::replace(&mut self.m, Memory::empty()));
+        pool::give(std::mem::take(&mut self.m));
     }
 }
 
@@ -923,7 +892,9 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     }
 }
 
-/// The best sweep so far: its outputs and the linearisation point that produced them.
+/// The best sweep so far: its outputs and the linearisation point that produced them
+/// (made by [`Best::resize`]).
+#[derive(Default)]
 struct Best<const NX: usize, const NU: usize> {
     controller: LinearFeedback<NX, NU>,
     mean: Vec<SVector<f64, NX>>,
@@ -935,21 +906,6 @@ struct Best<const NX: usize, const NU: usize> {
 }
 
 impl<const NX: usize, const NU: usize> Best<NX, NU> {
-    fn empty() -> Self {
-        Self {
-            controller: LinearFeedback {
-                gains: Vec::new(),
-                offsets: Vec::new(),
-            },
-            mean: Vec::new(),
-            covariance: Vec::new(),
-            controls: Vec::new(),
-            xhat: Vec::new(),
-            uhat: Vec::new(),
-            cost: f64::INFINITY,
-        }
-    }
-
     /// Zeros for `horizon` states and no cost yet, as [`Memory::resize`].
     fn resize(&mut self, horizon: usize) {
         let steps = horizon - 1;
