@@ -221,9 +221,19 @@ fn main() {
         });
     }
     let mut br = rng::stream(2, &[]);
-    let rollout = median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
+    median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
         black_box(btask.rollout(&bplan.controller, &mut br).cost.total());
     });
+    // As learning runs them: an episode's roll-outs side by side on the simulator's lanes.
+    let noise = |i: usize| rng::stream(2, &[i as u64]);
+    let rollout = median_time(
+        "balance roll-outs, 10 side by side (Task::rollouts), per roll-out",
+        50,
+        || {
+            black_box(btask.rollouts(&bplan.controller, 10, &noise).len());
+        },
+    ) / 10.0;
+    println!("  = {:.3} ms a roll-out", rollout * 1e3);
     // The balancing study's floor (issue 9's 30 minutes): Figures 9 and 13 at the paper's
     // 20 runs x 2000 episodes are six trainings (PMP, DMP-CMA, DMP-PI2 at F = +-25), each
     // episode 10 roll-outs of the simulator, on 2 cores.
@@ -237,9 +247,7 @@ fn main() {
         20,
         || {
             let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap();
-            for _ in 0..10 {
-                black_box(btask.rollout(&p.controller, &mut br).cost.total());
-            }
+            black_box(btask.rollouts(&p.controller, 10, &noise).len());
         },
     );
     // The balancing DMP: a learning episode is 10 roll-outs of the tracked trajectory
@@ -250,9 +258,7 @@ fn main() {
         let theta = dmp.initial(&btask);
         median_time("balance DMP learning episode (10 roll-outs)", 20, || {
             let c = dmp.controller(&theta, &btask).unwrap();
-            for _ in 0..10 {
-                black_box(btask.rollout(&*c, &mut br).cost.total());
-            }
+            black_box(btask.rollouts(&*c, 10, &noise).len());
         });
     }
     // PMP-M's model: one LWR fit (64 nearest points) on the robot's data, by search and

@@ -633,3 +633,48 @@ fn a_line_search_that_stops_hopeless_trials_accepts_the_same_steps() {
         assert_eq!(fast.controller, full.controller);
     }
 }
+
+/// Roll-outs run side by side on the simulator's lanes (`Task::rollouts`, as learning
+/// runs them) are the roll-outs one at a time, bit for bit: a lane whose roll-out falls
+/// takes the next one, so lanes run roll-outs of different lengths at once. Checked with
+/// noise strong enough that some fall at different times and some do not, and with a
+/// second push.
+#[test]
+fn roll_outs_side_by_side_are_the_roll_outs_one_at_a_time() {
+    let base = BalanceTask::default();
+    let plan = BalancePmp::upright_example(&base)
+        .plan(&base, 0.1, TorqueLimits::Hard, &settings())
+        .unwrap();
+    let bits = |r: &pmp::tasks::Rollout<8, 4>| {
+        let mut v: Vec<u64> = r
+            .states
+            .iter()
+            .flat_map(|x| x.iter().map(|a| a.to_bits()))
+            .collect();
+        for u in r.controls.iter().chain(&r.commands) {
+            v.extend(u.iter().map(|a| a.to_bits()));
+        }
+        v.extend(r.cost.values.iter().map(|a| a.to_bits()));
+        v.extend([r.t_s as u64, r.fallen as u64]);
+        v
+    };
+    for (noise, second_push) in [(40.0, None), (10.0, Some([1.0, -30.0]))] {
+        let task = BalanceTask {
+            noise,
+            second_push,
+            ..base.clone()
+        };
+        let stream = |i: usize| rng::stream(5, &[i as u64]);
+        let side = task.rollouts(&plan.controller, 11, &stream);
+        assert_eq!(side.len(), 11);
+        let falls: Vec<usize> = side.iter().filter(|r| r.fallen).map(|r| r.t_s).collect();
+        for (i, r) in side.iter().enumerate() {
+            let one = task.rollout(&plan.controller, &mut stream(i));
+            assert_eq!(bits(r), bits(&one), "roll-out {i} at noise {noise}");
+        }
+        if second_push.is_none() {
+            assert!(falls.len() >= 2 && falls.len() < 11, "falls at {falls:?}");
+            assert!(falls.iter().any(|&t| t != falls[0]), "falls at {falls:?}");
+        }
+    }
+}

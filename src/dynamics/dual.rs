@@ -21,8 +21,6 @@ pub trait Scalar:
 {
     /// A constant.
     fn cst(v: f64) -> Self;
-    /// The value (the real part).
-    fn value(self) -> f64;
     /// Sine.
     fn sin(self) -> Self;
     /// Cosine.
@@ -33,10 +31,6 @@ impl Scalar for f64 {
     #[inline]
     fn cst(v: f64) -> Self {
         v
-    }
-    #[inline]
-    fn value(self) -> f64 {
-        self
     }
     #[inline]
     fn sin(self) -> Self {
@@ -139,10 +133,6 @@ impl<const N: usize> Scalar for Dual<N> {
     #[inline]
     fn cst(v: f64) -> Self {
         Self { v, d: [0.0; N] }
-    }
-    #[inline]
-    fn value(self) -> f64 {
-        self.v
     }
     #[inline]
     fn sin(self) -> Self {

@@ -17,10 +17,12 @@
 
 use super::ContinuousDynamics;
 use super::dual::{Dual, Head, Scalar, Tail};
+use super::lanes::{LANES, Lanes};
 use crate::linalg::Cholesky;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
-use std::ops::{Add, Mul, Neg, Sub};
+use std::marker::PhantomData;
+use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// One link: its proximal joint is where it hangs from its parent.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -80,17 +82,18 @@ fn cross<Q: Mul<T, Output = T>, T: Sub<Output = T>>(a: (Q, Q), b: (T, T)) -> T {
 
 /// A link's unit vector across it and its arms (see [`FourLink::arms`]).
 #[derive(Clone, Copy, Debug, Default)]
-struct Arms {
-    n: (f64, f64),
-    to_joint: (f64, f64),
-    to_child: (f64, f64),
+struct Arms<E = f64> {
+    n: (E, E),
+    to_joint: (E, E),
+    to_child: (E, E),
 }
 
 /// The number types of one Newton-Euler pass: `Q` for what depends on the angles alone
 /// (the links' sines and cosines), `V` for what depends on the velocities alone (ω), `T`
-/// for the rest; accelerations are constants. On [`Values`] all three are `f64`; on
-/// [`Derivatives`] they are dual numbers over `(q, q̇)` that do not carry their known-zero
-/// halves (the same numbers as a pass on 8-component duals).
+/// for the rest; accelerations are constants. On [`Values`] all three are `f64` (or
+/// [`Lanes`] of them, on [`Plain`]); on [`Derivatives`] they are dual numbers over
+/// `(q, q̇)` that do not carry their known-zero halves (the same numbers as a pass on
+/// 8-component duals).
 trait Pass {
     type Q: Copy
         + Neg<Output = Self::Q>
@@ -110,13 +113,38 @@ trait Pass {
         + Add<f64, Output = Self::T>;
 }
 
-/// A pass on plain numbers.
-struct Values;
+/// A pass on plain numbers: `f64`, or [`Lanes`] of several postures at once.
+struct Plain<L>(PhantomData<L>);
 
-impl Pass for Values {
-    type Q = f64;
-    type V = f64;
-    type T = f64;
+/// A pass on `f64`.
+type Values = Plain<f64>;
+
+impl<L: PlainNumber> Pass for Plain<L> {
+    type Q = L;
+    type V = L;
+    type T = L;
+}
+
+/// The numbers the forward dynamics runs on ([`FourLink::accelerations_of`]): `f64`, or
+/// [`Lanes`] of several states, each lane the same operations as on `f64`.
+trait PlainNumber: Scalar + Default + Add<f64, Output = Self> + Div<Output = Self> {
+    /// The mass matrix (chain order) at the posture given by [`FourLink::trig`].
+    fn mass_matrix(robot: &FourLink, trig: &[(Self, Self); 4]) -> [[Self; 4]; 4];
+}
+
+impl PlainNumber for f64 {
+    #[inline]
+    fn mass_matrix(robot: &FourLink, trig: &[(f64, f64); 4]) -> [[f64; 4]; 4] {
+        robot.mass_matrix_at(trig)
+    }
+}
+
+impl PlainNumber for Lanes {
+    /// Column by column, each posture in its lane.
+    #[inline]
+    fn mass_matrix(robot: &FourLink, trig: &[(Lanes, Lanes); 4]) -> [[Lanes; 4]; 4] {
+        robot.mass_columns(&robot.arms(trig))
+    }
 }
 
 /// A pass that also carries the derivatives with respect to `(q, q̇)`.
@@ -220,7 +248,7 @@ impl FourLink {
 
     /// Per link, for the mass matrix's passes: the unit vector across it (n), and the arms
     /// from its centre of mass to its joint and to its child's joint.
-    fn arms(&self, trig: &[(f64, f64); 4]) -> [Arms; 4] {
+    fn arms<E: PlainNumber>(&self, trig: &[(E, E); 4]) -> [Arms<E>; 4] {
         let mut out = [Arms::default(); 4];
         for i in 0..4 {
             let (s, c) = trig[i];
@@ -236,15 +264,15 @@ impl FourLink {
         out
     }
 
-    /// The mass matrix's four column passes side by side, lane `j` column `j`, on plain
-    /// arrays (what [`Self::mass_columns_avx`] does in vector registers).
-    #[cfg_attr(all(target_arch = "x86_64", target_feature = "avx"), allow(dead_code))]
-    fn mass_columns(&self, arms: &[Arms; 4]) -> [[f64; 4]; 4] {
-        type Lanes = [f64; 4];
+    /// The mass matrix's four column passes, column `j` by column (what
+    /// [`Self::mass_columns_avx`] does side by side in vector registers), on `f64` or on
+    /// [`Lanes`] of several postures.
+    fn mass_columns<E: PlainNumber>(&self, arms: &[Arms<E>; 4]) -> [[E; 4]; 4] {
+        let zero = E::default();
         // Links j.. accelerate at unit angular acceleration: α n, α = 1; the joint
         // acceleration is 0 up to link j.
-        let (mut pa0, mut pa1): (Lanes, Lanes) = ([0.0; 4], [0.0; 4]);
-        let mut ac = [([0.0; 4], [0.0; 4]); 4];
+        let (mut pa0, mut pa1) = ([zero; 4], [zero; 4]);
+        let mut ac = [([zero; 4], [zero; 4]); 4];
         for i in 0..4 {
             let (l, n) = (&self.links[i], arms[i].n);
             for j in 0..4 {
@@ -252,30 +280,31 @@ impl FourLink {
                 ac[i].1[j] = pa1[j] + n.1 * l.com;
                 if i < 3 {
                     let moves = i >= j;
-                    pa0[j] = if moves { pa0[j] + n.0 * l.length } else { 0.0 };
-                    pa1[j] = if moves { pa1[j] + n.1 * l.length } else { 0.0 };
+                    pa0[j] = if moves { pa0[j] + n.0 * l.length } else { zero };
+                    pa1[j] = if moves { pa1[j] + n.1 * l.length } else { zero };
                 }
             }
         }
-        let (mut f0, mut f1, mut tau_child): (Lanes, Lanes, Lanes) = ([0.0; 4], [0.0; 4], [0.0; 4]);
-        let mut m = [[0.0; 4]; 4];
+        let (mut f0, mut f1, mut tau_child) = ([zero; 4], [zero; 4], [zero; 4]);
+        let mut m = [[zero; 4]; 4];
         for i in (0..4).rev() {
             let l = &self.links[i];
             let (tj, tc) = (arms[i].to_joint, arms[i].to_child);
             for j in 0..4 {
                 let (c0, c1) = (f0[j], f1[j]);
                 let at_child = tc.0 * c1 - tc.1 * c0;
-                // The link moves (i >= j): its own inertia and force.
-                let g0 = ac[i].0[j] * l.mass + c0;
-                let g1 = ac[i].1[j] * l.mass + c1;
-                let moving = l.inertia + tau_child[j] - (tj.0 * g1 - tj.1 * g0) + at_child;
-                // It does not: the child's force passes through.
-                let still = tau_child[j] - (tj.0 * c1 - tj.1 * c0) + at_child;
-                let moves = i >= j;
-                let tau = if moves { moving } else { still };
+                let tau = if i >= j {
+                    // The link moves: its own inertia and force.
+                    let g0 = ac[i].0[j] * l.mass + c0;
+                    let g1 = ac[i].1[j] * l.mass + c1;
+                    f0[j] = g0;
+                    f1[j] = g1;
+                    tau_child[j] + l.inertia - (tj.0 * g1 - tj.1 * g0) + at_child
+                } else {
+                    // It does not: the child's force passes through.
+                    tau_child[j] - (tj.0 * c1 - tj.1 * c0) + at_child
+                };
                 m[i][j] = tau;
-                f0[j] = if moves { g0 } else { c0 };
-                f1[j] = if moves { g1 } else { c1 };
                 tau_child[j] = tau;
             }
         }
@@ -286,7 +315,7 @@ impl FourLink {
     /// operations lane by lane (IEEE arithmetic, no fused multiply-adds), so the same bits.
     #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
     #[target_feature(enable = "avx")]
-    fn mass_columns_avx(&self, arms: &[Arms; 4]) -> [[f64; 4]; 4] {
+    fn mass_columns_avx(&self, arms: &[Arms<f64>; 4]) -> [[f64; 4]; 4] {
         use std::arch::x86_64::{
             _mm256_add_pd, _mm256_blend_pd, _mm256_mul_pd, _mm256_set1_pd, _mm256_setzero_pd,
             _mm256_storeu_pd, _mm256_sub_pd,
@@ -365,11 +394,28 @@ impl FourLink {
 
     /// Forward dynamics in paper order: joint accelerations for angles, velocities and torques.
     pub fn accelerations(&self, q: [f64; 4], qd: [f64; 4], tau: [f64; 4]) -> [f64; 4] {
+        self.accelerations_of(q, qd, tau)
+    }
+
+    /// [`Self::accelerations`] of [`LANES`] states at once, lane `l` the accelerations of
+    /// state `l`, the same numbers as one at a time (test `lanes_are_one_at_a_time_to_the_bit`).
+    pub fn accelerations_lanes(
+        &self,
+        q: [Lanes; 4],
+        qd: [Lanes; 4],
+        tau: [Lanes; 4],
+    ) -> [Lanes; 4] {
+        self.accelerations_of(q, qd, tau)
+    }
+
+    /// [`Self::accelerations`] on the numbers of `L`.
+    #[inline]
+    fn accelerations_of<L: PlainNumber>(&self, q: [L; 4], qd: [L; 4], tau: [L; 4]) -> [L; 4] {
         let (q, qd, tau) = (chain(q), chain(qd), chain(tau));
-        let zero = 0.0;
+        let zero = L::default();
         let trig = Self::trig(&q);
-        let bias = self.rnea_at::<Values>(&trig, &qd, &[zero; 4], self.gravity);
-        let mut m = self.mass_matrix_at(&trig);
+        let bias = self.rnea_at::<Plain<L>>(&trig, &qd, &[0.0; 4], self.gravity);
+        let mut m = L::mass_matrix(self, &trig);
         let mut b = [zero; 4];
         for i in 0..4 {
             b[i] = tau[i] - bias[i];
@@ -379,16 +425,16 @@ impl FourLink {
             for r in (c + 1)..4 {
                 let f = m[r][c] / m[c][c];
                 for k in c..4 {
-                    m[r][k] -= f * m[c][k];
+                    m[r][k] = m[r][k] - f * m[c][k];
                 }
-                b[r] -= f * b[c];
+                b[r] = b[r] - f * b[c];
             }
         }
         let mut x = [zero; 4];
         for r in (0..4).rev() {
             let mut s = b[r];
             for k in (r + 1)..4 {
-                s -= m[r][k] * x[k];
+                s = s - m[r][k] * x[k];
             }
             x[r] = s / m[r][r];
         }
@@ -501,6 +547,23 @@ impl ContinuousDynamics<8, 4> for FourLink {
         SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], a[0], a[1], a[2], a[3]])
     }
 
+    fn xdot_lanes(
+        &self,
+        x: &[SVector<f64, 8>; LANES],
+        u: &[SVector<f64, 4>; LANES],
+    ) -> [SVector<f64, 8>; LANES] {
+        let q = [0, 1, 2, 3].map(|i| Lanes::gather(|l| x[l][i]));
+        let qd = [4, 5, 6, 7].map(|i| Lanes::gather(|l| x[l][i]));
+        let tau = [0, 1, 2, 3].map(|i| Lanes::gather(|l| u[l][i]));
+        let a = self.accelerations_lanes(q, qd, tau);
+        std::array::from_fn(|l| {
+            let v = &x[l];
+            SVector::<f64, 8>::from([
+                v[4], v[5], v[6], v[7], a[0].0[l], a[1].0[l], a[2].0[l], a[3].0[l],
+            ])
+        })
+    }
+
     fn jacobians(
         &self,
         x: &SVector<f64, 8>,
@@ -594,6 +657,32 @@ mod tests {
             let slow = robot.rnea_at::<FullDuals>(&FourLink::trig(&q8), &qd8, &qdd, robot.gravity);
             for (a, b) in fast.iter().zip(&slow) {
                 assert!(a.v == b.v && a.d == b.d, "{x:?}: {a:?} against {b:?}");
+            }
+        }
+    }
+
+    /// The state derivatives of four states side by side are each state's alone, bit for
+    /// bit, at random states and at upright and still.
+    #[test]
+    fn lanes_are_one_at_a_time_to_the_bit() {
+        let robot = FourLink::default();
+        let mut r = crate::rng::stream(9, &[]);
+        let mut draw = |scale: f64| SVector::<f64, 8>::from_fn(|_, _| scale * r.normal());
+        for round in 0..2000 {
+            let mut x: [SVector<f64, 8>; LANES] = std::array::from_fn(|_| draw(1.5));
+            let u: [SVector<f64, 4>; LANES] =
+                std::array::from_fn(|_| draw(100.0).fixed_rows::<4>(0).into_owned());
+            if round == 0 {
+                x[1] = SVector::zeros();
+            }
+            let lanes = robot.xdot_lanes(&x, &u);
+            for l in 0..LANES {
+                let one = robot.xdot(&x[l], &u[l]);
+                assert_eq!(
+                    lanes[l].map(f64::to_bits),
+                    one.map(f64::to_bits),
+                    "lane {l} of round {round}"
+                );
             }
         }
     }

@@ -8,10 +8,12 @@
 
 pub mod dual;
 mod four_link;
+pub mod lanes;
 pub mod lwr;
 mod point_mass;
 
 pub use four_link::{FourLink, Link};
+pub use lanes::{LANES, Lanes};
 pub use point_mass::PointMass;
 
 use nalgebra::{SMatrix, SVector};
@@ -42,6 +44,15 @@ pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
     fn step(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
     /// The Jacobians of [`Dynamics::step`] at `(x, u)`.
     fn linearise(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> Linearisation<NX, NU>;
+    /// [`Dynamics::step`] from [`LANES`] points at once, each the same state as a step of
+    /// its own (a simulator running several roll-outs side by side calls this).
+    fn step_lanes(
+        &self,
+        x: &[SVector<f64, NX>; LANES],
+        u: &[SVector<f64, NU>; LANES],
+    ) -> [SVector<f64, NX>; LANES] {
+        std::array::from_fn(|l| self.step(&x[l], &u[l]))
+    }
     /// [`Dynamics::step`] at control step `k` of a trajectory. The planner calls this form,
     /// so that a model may keep working memory per time step (as Crocoddyl keeps action
     /// data per node): the learned model starts its neighbour search from the one it made
@@ -86,6 +97,12 @@ pub trait DataSupport<const NX: usize>: Sync {
 pub trait Controller<const NX: usize, const NU: usize>: Sync {
     /// The command at step `k` in state `x`.
     fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU>;
+    /// True when [`Self::control`] depends on its arguments alone, carrying nothing from
+    /// one call to the next, so that several roll-outs may call it interleaved (a
+    /// simulator running them side by side does). False unless a controller says so.
+    fn memoryless(&self) -> bool {
+        false
+    }
 }
 
 impl<F, const NX: usize, const NU: usize> Controller<NX, NU> for F
@@ -113,6 +130,9 @@ impl<const NX: usize, const NU: usize> Controller<NX, NU> for LinearFeedback<NX,
     fn control(&self, k: usize, x: &SVector<f64, NX>) -> SVector<f64, NU> {
         LinearFeedback::control(self, k, x)
     }
+    fn memoryless(&self) -> bool {
+        true
+    }
 }
 
 impl<const NX: usize, const NU: usize> LinearFeedback<NX, NU> {
@@ -137,6 +157,15 @@ impl<const NX: usize, const NU: usize> LinearFeedback<NX, NU> {
 pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
     /// The state derivative.
     fn xdot(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX>;
+    /// The state derivatives at [`LANES`] points, each the same number as [`Self::xdot`]'s
+    /// there (a plant may compute them side by side, as the robot does).
+    fn xdot_lanes(
+        &self,
+        x: &[SVector<f64, NX>; LANES],
+        u: &[SVector<f64, NU>; LANES],
+    ) -> [SVector<f64, NX>; LANES] {
+        std::array::from_fn(|l| self.xdot(&x[l], &u[l]))
+    }
     /// `(∂F/∂x, ∂F/∂u)` at `(x, u)`.
     fn jacobians(
         &self,
@@ -372,6 +401,29 @@ where
             let k3 = self.plant.xdot(&(x + k2 * (0.5 * h)), u);
             let k4 = self.plant.xdot(&(x + k3 * h), u);
             x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        }
+        x
+    }
+
+    /// [`Self::step`]'s operations at each lane, the plant's derivatives side by side.
+    fn step_lanes(
+        &self,
+        x: &[SVector<f64, NX>; LANES],
+        u: &[SVector<f64, NU>; LANES],
+    ) -> [SVector<f64, NX>; LANES] {
+        let h = self.dt / self.substeps as f64;
+        let mut x = *x;
+        let at = |x: &[SVector<f64, NX>; LANES], k: &[SVector<f64, NX>; LANES], c: f64| {
+            std::array::from_fn(|l| x[l] + k[l] * c)
+        };
+        for _ in 0..self.substeps {
+            let k1 = self.plant.xdot_lanes(&x, u);
+            let k2 = self.plant.xdot_lanes(&at(&x, &k1, 0.5 * h), u);
+            let k3 = self.plant.xdot_lanes(&at(&x, &k2, 0.5 * h), u);
+            let k4 = self.plant.xdot_lanes(&at(&x, &k3, h), u);
+            for l in 0..LANES {
+                x[l] += (k1[l] + k2[l] * 2.0 + k3[l] * 2.0 + k4[l]) * (h / 6.0);
+            }
         }
         x
     }

@@ -109,9 +109,11 @@ where
         let Ok(controller) = controller else {
             return self.task.failure_cost();
         };
-        let total: f64 = (0..self.rollouts)
-            .map(|i| {
-                let r = self.task.rollout(&*controller, &mut noise(i));
+        let total: f64 = self
+            .task
+            .rollouts(&*controller, self.rollouts, noise)
+            .into_iter()
+            .map(|r| {
                 let cost = r.cost.total();
                 seen(r);
                 cost

@@ -24,12 +24,11 @@ where
     let mut p = vec![purpose::EVAL_NOISE];
     p.extend_from_slice(path);
     p.push(0);
-    (0..n)
-        .map(|i| {
-            *p.last_mut().expect("the path holds the index") = i as u64;
-            task.rollout(controller, &mut stream(seed, &p))
-        })
-        .collect()
+    task.rollouts(controller, n, &|i| {
+        let mut p = p.clone();
+        *p.last_mut().expect("the path holds the index") = i as u64;
+        stream(seed, &p)
+    })
 }
 
 /// The cost of a set of roll-outs: its mean and spread, its labelled components, falls.

@@ -204,6 +204,9 @@ impl Controller<8, 4> for DmpTracking {
             self.inverse,
         )
     }
+    fn memoryless(&self) -> bool {
+        true
+    }
 }
 
 impl Primitive<BalanceTask, 8, 4> for BalanceDmp {

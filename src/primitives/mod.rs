@@ -173,8 +173,7 @@ where
             &self.task,
         );
         let mut out = vec![0.0; self.task.horizon()];
-        for i in 0..self.rollouts {
-            let r = self.task.rollout(&*controller, &mut noise(i));
+        for r in self.task.rollouts(&*controller, self.rollouts, noise) {
             self.task.add_cost_per_step(&r, &mut out);
         }
         out.iter_mut().for_each(|c| *c /= self.rollouts as f64);

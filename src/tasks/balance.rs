@@ -13,7 +13,7 @@
 //!   on the applied torques.
 
 use super::{Controller, CostBreakdown, Rollout, Task};
-use crate::dynamics::{Dynamics, FourLink, Rk4, StepJacobian};
+use crate::dynamics::{Dynamics, FourLink, LANES, Rk4, StepJacobian};
 use crate::rng::Rng;
 use nalgebra::{SVector, Vector4};
 use serde::{Deserialize, Serialize};
@@ -245,6 +245,88 @@ impl BalanceTask {
     }
 }
 
+/// A roll-out under way (the one place its steps are defined, for [`Task::rollout`] and
+/// [`Task::rollouts`]): the state, what it has recorded, whether it has fallen.
+struct Running {
+    x: State,
+    k: usize,
+    states: Vec<State>,
+    controls: Vec<Torques>,
+    commands: Vec<Torques>,
+    fallen: bool,
+}
+
+impl Running {
+    /// At the start state.
+    fn start(task: &BalanceTask) -> Self {
+        let x = task.start_state();
+        let mut states = Vec::with_capacity(task.horizon);
+        states.push(x);
+        Self {
+            x,
+            k: 0,
+            states,
+            controls: Vec::with_capacity(task.horizon - 1),
+            commands: Vec::with_capacity(task.horizon - 1),
+            fallen: task.fallen(&x),
+        }
+    }
+
+    /// Fallen, or at the horizon.
+    fn done(&self, task: &BalanceTask) -> bool {
+        self.fallen || self.k + 1 >= task.horizon
+    }
+
+    /// The torques applied over step `k`: the second push (if one is due) on the state,
+    /// then the command plus noise (four normals from `rng`), clipped to the limits.
+    fn torques(
+        &mut self,
+        task: &BalanceTask,
+        controller: &dyn Controller<8, 4>,
+        rng: &mut Rng,
+    ) -> Torques {
+        if let Some([t, f]) = task.second_push
+            && self.k == ((t / task.dt).round() as usize).max(1)
+        {
+            let q = [self.x[0], self.x[1], self.x[2], self.x[3]];
+            let dq = task.robot.impulse_response(&q, 2, task.push_height, f);
+            for (j, d) in dq.iter().enumerate() {
+                self.x[4 + j] += d;
+            }
+            *self.states.last_mut().expect("the start state") = self.x;
+        }
+        let noise = Torques::from_fn(|_, _| task.noise * rng.normal());
+        let command = controller.control(self.k, &self.x);
+        self.commands.push(command);
+        task.clip(&(command + noise))
+    }
+
+    /// The plant's state after step `k` under `u`: recorded, or the fall.
+    fn advance(&mut self, task: &BalanceTask, u: Torques, next: State) {
+        self.controls.push(u);
+        if task.fallen(&next) || !next.iter().all(|v| v.is_finite()) {
+            self.fallen = true;
+            return;
+        }
+        self.x = next;
+        self.states.push(next);
+        self.k += 1;
+    }
+
+    fn finish(self, task: &BalanceTask) -> BalanceRollout {
+        let t_s = self.states.len();
+        let cost = task.cost(&self.states, &self.controls, t_s);
+        Rollout {
+            states: self.states,
+            controls: self.controls,
+            commands: self.commands,
+            fallen: self.fallen,
+            t_s,
+            cost,
+        }
+    }
+}
+
 impl Task<8, 4> for BalanceTask {
     fn horizon(&self) -> usize {
         self.horizon
@@ -270,52 +352,70 @@ impl Task<8, 4> for BalanceTask {
     /// (0-based); the noise is drawn from `rng`, four normals per step in time order.
     fn rollout(&self, controller: &dyn Controller<8, 4>, rng: &mut Rng) -> BalanceRollout {
         let plant = self.plant();
-        let mut x = self.start_state();
-        let mut states = Vec::with_capacity(self.horizon);
-        let mut controls = Vec::with_capacity(self.horizon - 1);
-        let mut commands = Vec::with_capacity(self.horizon - 1);
-        states.push(x);
-        let mut fallen = self.fallen(&x);
-        let second = self
-            .second_push
-            .map(|[t, f]| (((t / self.dt).round() as usize).max(1), f));
-        for k in 0..self.horizon - 1 {
-            if fallen {
-                break;
-            }
-            if let Some((at, f)) = second
-                && k == at
-            {
-                let q = [x[0], x[1], x[2], x[3]];
-                let dq = self.robot.impulse_response(&q, 2, self.push_height, f);
-                for j in 0..4 {
-                    x[4 + j] += dq[j];
+        let mut r = Running::start(self);
+        while !r.done(self) {
+            let u = r.torques(self, controller, rng);
+            let next = plant.step(&r.x, &u);
+            r.advance(self, u, next);
+        }
+        r.finish(self)
+    }
+
+    /// The roll-outs of a memoryless controller [`LANES`] at a time, each lane taking the
+    /// next roll-out when its own ends: the same roll-outs as one at a time, the plant's
+    /// steps computed side by side ([`Dynamics::step_lanes`]).
+    fn rollouts(
+        &self,
+        controller: &dyn Controller<8, 4>,
+        n: usize,
+        noise: &dyn Fn(usize) -> Rng,
+    ) -> Vec<BalanceRollout> {
+        if n < 2 || !controller.memoryless() {
+            return (0..n)
+                .map(|i| self.rollout(controller, &mut noise(i)))
+                .collect();
+        }
+        let plant = self.plant();
+        let mut out: Vec<Option<BalanceRollout>> = (0..n).map(|_| None).collect();
+        let mut lanes: [Option<(usize, Running, Rng)>; LANES] = Default::default();
+        let mut queued = 0;
+        let (mut xs, mut us) = ([self.start_state(); LANES], [Torques::zeros(); LANES]);
+        loop {
+            for lane in lanes.iter_mut().filter(|l| l.is_none()) {
+                while lane.is_none() && queued < n {
+                    let r = Running::start(self);
+                    if r.done(self) {
+                        out[queued] = Some(r.finish(self));
+                    } else {
+                        *lane = Some((queued, r, noise(queued)));
+                    }
+                    queued += 1;
                 }
-                *states.last_mut().expect("the start state") = x;
             }
-            let noise = Torques::from_fn(|_, _| self.noise * rng.normal());
-            let command = controller.control(k, &x);
-            let u = self.clip(&(command + noise));
-            let next = plant.step(&x, &u);
-            controls.push(u);
-            commands.push(command);
-            if self.fallen(&next) || !next.iter().all(|v| v.is_finite()) {
-                fallen = true;
+            if lanes.iter().all(Option::is_none) {
                 break;
             }
-            x = next;
-            states.push(x);
+            for (l, lane) in lanes.iter_mut().enumerate() {
+                if let Some((_, r, rng)) = lane {
+                    us[l] = r.torques(self, controller, rng);
+                    xs[l] = r.x;
+                }
+            }
+            let next = plant.step_lanes(&xs, &us);
+            for (l, lane) in lanes.iter_mut().enumerate() {
+                if let Some((_, r, _)) = lane {
+                    r.advance(self, us[l], next[l]);
+                    if r.done(self)
+                        && let Some((i, r, _)) = lane.take()
+                    {
+                        out[i] = Some(r.finish(self));
+                    }
+                }
+            }
         }
-        let t_s = states.len();
-        let cost = self.cost(&states, &controls, t_s);
-        Rollout {
-            states,
-            controls,
-            commands,
-            fallen,
-            t_s,
-            cost,
-        }
+        out.into_iter()
+            .map(|r| r.expect("every roll-out ran to its end"))
+            .collect()
     }
 
     /// A fall at the first step (a failed plan).

@@ -65,6 +65,19 @@ pub trait Task<const NX: usize, const NU: usize>: Sync {
     fn validate(&self) -> Result<(), String>;
     /// One roll-out of `controller` on the noisy plant, its noise drawn from `rng`.
     fn rollout(&self, controller: &dyn Controller<NX, NU>, rng: &mut Rng) -> Rollout<NX, NU>;
+    /// `n` roll-outs of `controller`, roll-out `i` with its noise from `noise(i)`: the same
+    /// roll-outs as [`Self::rollout`] one at a time, which a task may run side by side (the
+    /// balancing task does, for a [`Controller::memoryless`] controller).
+    fn rollouts(
+        &self,
+        controller: &dyn Controller<NX, NU>,
+        n: usize,
+        noise: &dyn Fn(usize) -> Rng,
+    ) -> Vec<Rollout<NX, NU>> {
+        (0..n)
+            .map(|i| self.rollout(controller, &mut noise(i)))
+            .collect()
+    }
     /// The cost of an episode whose controller could not be made (a failed plan).
     fn failure_cost(&self) -> f64;
     /// The extrinsic cost of a roll-out spread over time, for step-based search (PI²):
