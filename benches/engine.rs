@@ -227,7 +227,7 @@ fn main() {
     // As learning runs them: an episode's roll-outs side by side on the simulator's lanes.
     let noise = |i: usize| rng::stream(2, &[i as u64]);
     let rollout = median_time(
-        "balance roll-outs, 10 side by side (Task::rollouts), per roll-out",
+        "balance: 10 roll-outs side by side (Task::rollouts, as learning runs them)",
         50,
         || {
             black_box(btask.rollouts(&bplan.controller, 10, &noise).len());
@@ -235,13 +235,16 @@ fn main() {
     ) / 10.0;
     println!("  = {:.3} ms a roll-out", rollout * 1e3);
     // The balancing study's floor (issue 9's 30 minutes): Figures 9 and 13 at the paper's
-    // 20 runs x 2000 episodes are six trainings (PMP, DMP-CMA, DMP-PI2 at F = +-25), each
-    // episode 10 roll-outs of the simulator, on 2 cores.
-    println!(
-        "the study's floor: 6 x 20 x 2000 episodes x 10 roll-outs = {:.1} min on 2 cores \
-         for the roll-outs alone; goal 30 min with the plans",
-        6.0 * 20.0 * 2000.0 * 10.0 * rollout / 2.0 / 60.0
-    );
+    // 20 runs x 2000 episodes are six trainings (PMP, DMP-CMA, DMP-PI2 at F = +-25), eight
+    // with the two PMP variants their panels draw, each episode 10 roll-outs of the
+    // simulator, on 2 cores.
+    for n in [6.0, 8.0] {
+        println!(
+            "the study's floor: {n} x 20 x 2000 episodes x 10 roll-outs = {:.1} min on 2 \
+             cores for the roll-outs alone; goal 30 min with the plans",
+            n * 20.0 * 2000.0 * 10.0 * rollout / 2.0 / 60.0
+        );
+    }
     median_time(
         "balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)",
         20,
