@@ -379,7 +379,8 @@ impl Task<8, 4> for BalanceTask {
         let mut out: Vec<Option<BalanceRollout>> = (0..n).map(|_| None).collect();
         let mut lanes: [Option<(usize, Running, Rng)>; LANES] = Default::default();
         let mut queued = 0;
-        let (mut xs, mut us) = ([self.start_state(); LANES], [Torques::zeros(); LANES]);
+        let start = self.start_state();
+        let (mut xs, mut us) = ([start; LANES], [Torques::zeros(); LANES]);
         loop {
             for lane in lanes.iter_mut().filter(|l| l.is_none()) {
                 while lane.is_none() && queued < n {
@@ -409,6 +410,9 @@ impl Task<8, 4> for BalanceTask {
                         && let Some((i, r, _)) = lane.take()
                     {
                         out[i] = Some(r.finish(self));
+                        // An idle lane steps the start state, not a fallen one that may
+                        // grow without bound.
+                        (xs[l], us[l]) = (start, Torques::zeros());
                     }
                 }
             }
