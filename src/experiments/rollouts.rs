@@ -21,12 +21,11 @@ pub fn rollouts<T, const NX: usize, const NU: usize>(
 where
     T: Task<NX, NU> + ?Sized,
 {
-    let mut p = vec![purpose::EVAL_NOISE];
-    p.extend_from_slice(path);
-    p.push(0);
     task.rollouts(controller, n, &|i| {
-        let mut p = p.clone();
-        *p.last_mut().expect("the path holds the index") = i as u64;
+        let p: Vec<u64> = std::iter::once(purpose::EVAL_NOISE)
+            .chain(path.iter().copied())
+            .chain([i as u64])
+            .collect();
         stream(seed, &p)
     })
 }

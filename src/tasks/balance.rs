@@ -371,9 +371,7 @@ impl Task<8, 4> for BalanceTask {
         noise: &dyn Fn(usize) -> Rng,
     ) -> Vec<BalanceRollout> {
         if n < 2 || !controller.memoryless() {
-            return (0..n)
-                .map(|i| self.rollout(controller, &mut noise(i)))
-                .collect();
+            return super::one_at_a_time(self, controller, n, noise);
         }
         let plant = self.plant();
         let mut out: Vec<Option<BalanceRollout>> = (0..n).map(|_| None).collect();

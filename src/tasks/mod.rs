@@ -74,9 +74,7 @@ pub trait Task<const NX: usize, const NU: usize>: Sync {
         n: usize,
         noise: &dyn Fn(usize) -> Rng,
     ) -> Vec<Rollout<NX, NU>> {
-        (0..n)
-            .map(|i| self.rollout(controller, &mut noise(i)))
-            .collect()
+        one_at_a_time(self, controller, n, noise)
     }
     /// The cost of an episode whose controller could not be made (a failed plan).
     fn failure_cost(&self) -> f64;
@@ -84,4 +82,20 @@ pub trait Task<const NX: usize, const NU: usize>: Sync {
     /// adds to `out[t]` the cost incurred at state index `t` (`out` has length T; the
     /// additions sum to the roll-out's cost).
     fn add_cost_per_step(&self, rollout: &Rollout<NX, NU>, out: &mut [f64]);
+}
+
+/// [`Task::rollouts`] one roll-out after another: the default, and what a task that runs
+/// them side by side falls back to.
+pub fn one_at_a_time<T, const NX: usize, const NU: usize>(
+    task: &T,
+    controller: &dyn Controller<NX, NU>,
+    n: usize,
+    noise: &dyn Fn(usize) -> Rng,
+) -> Vec<Rollout<NX, NU>>
+where
+    T: Task<NX, NU> + ?Sized,
+{
+    (0..n)
+        .map(|i| task.rollout(controller, &mut noise(i)))
+        .collect()
 }
