@@ -264,6 +264,44 @@ fn main() {
             black_box(btask.rollouts(&*c, 10, &noise).len());
         });
     }
+    // The same with the robot's portable sine (`robot.sine = "portable"`, off by default):
+    // every number's last bits change, so the plan's cost and sweeps are printed beside.
+    {
+        use pmp::primitives::{BalanceDmp, Primitive};
+        let ptask = pmp::tasks::BalanceTask {
+            robot: pmp::dynamics::FourLink {
+                sine: pmp::dynamics::Sine::Portable,
+                ..Default::default()
+            },
+            ..btask.clone()
+        };
+        let pplan = bpmp.plan(&ptask, 0.1, TorqueLimits::Hard, &bset).unwrap();
+        println!(
+            "portable sine: plan b cost {:.6} (libm {:.6}), {} sweeps (libm {}), max |u|/limit {:.4}",
+            pplan.cost,
+            bplan.cost,
+            pplan.sweeps,
+            bplan.sweeps,
+            ptask.torque_ratio(&pplan.controls)
+        );
+        median_time("  portable sine: plan b", 10, || {
+            black_box(bpmp.plan(&ptask, 0.1, TorqueLimits::Hard, &bset).unwrap());
+        });
+        let per = median_time("  portable sine: 10 roll-outs side by side", 50, || {
+            black_box(ptask.rollouts(&pplan.controller, 10, &noise).len());
+        }) / 10.0;
+        println!("    = {:.3} ms a roll-out", per * 1e3);
+        median_time("  portable sine: balance learning episode", 20, || {
+            let p = bpmp.plan(&ptask, 0.1, TorqueLimits::Hard, &bset).unwrap();
+            black_box(ptask.rollouts(&p.controller, 10, &noise).len());
+        });
+        let dmp = BalanceDmp::new(&ptask);
+        let theta = dmp.initial(&ptask);
+        median_time("  portable sine: balance DMP learning episode", 20, || {
+            let c = dmp.controller(&theta, &ptask).unwrap();
+            black_box(ptask.rollouts(&*c, 10, &noise).len());
+        });
+    }
     // PMP-M's model: one LWR fit (64 nearest points) on the robot's data, by search and
     // buffer size, and one plan of the upright PMP on the densest model.
     {

@@ -1,5 +1,6 @@
 //! The balancing task and the torque-limited planner on the 4-link robot.
 
+use pmp::dynamics::{FourLink, Sine};
 use pmp::planner::AicoSettings;
 use pmp::primitives::BalancePmp;
 use pmp::primitives::balance_pmp::TorqueLimits;
@@ -54,6 +55,51 @@ fn the_plan_reaches_the_optimum_inside_the_hard_torque_limits_and_the_model_foll
         .plan(&task, 0.1, TorqueLimits::Soft(10.0), &tight)
         .unwrap();
     assert!((soft.cost - plan.cost).abs() <= 1e-3 * plan.cost);
+}
+
+/// The portable sine changes the last bits of every number, not the physics: plan b
+/// converges in as many sweeps to the same optimum, within the hard limits, and the two
+/// robots' noise-free roll-outs of that plan stay within 1e-9 of each other.
+#[test]
+fn the_portable_sine_plans_the_same_optimum() {
+    let libm = BalanceTask::default();
+    let portable = BalanceTask {
+        robot: FourLink {
+            sine: Sine::Portable,
+            ..FourLink::default()
+        },
+        ..BalanceTask::default()
+    };
+    let pmp = BalancePmp::upright_example(&libm);
+    let a = pmp
+        .plan(&libm, 0.1, TorqueLimits::Hard, &settings())
+        .unwrap();
+    let b = pmp
+        .plan(&portable, 0.1, TorqueLimits::Hard, &settings())
+        .unwrap();
+    assert!(a.converged && b.converged);
+    assert_eq!(a.sweeps, b.sweeps);
+    assert!(
+        (a.cost - b.cost).abs() <= 1e-9 * a.cost,
+        "{} against {}",
+        b.cost,
+        a.cost
+    );
+    assert!(portable.torque_ratio(&b.controls) <= 1.0);
+    let noise_free =
+        |task: &BalanceTask| task.rollout(&a.controller, &mut rng::stream(3, &[])).states;
+    let quiet = |t: &BalanceTask| BalanceTask {
+        noise: 0.0,
+        ..t.clone()
+    };
+    let (xa, xb) = (noise_free(&quiet(&libm)), noise_free(&quiet(&portable)));
+    assert_eq!(xa.len(), xb.len());
+    let apart = xa
+        .iter()
+        .zip(&xb)
+        .map(|(p, q)| (p - q).amax())
+        .fold(0.0, f64::max);
+    assert!(apart > 0.0 && apart < 1e-9, "the roll-outs {apart} apart");
 }
 
 /// Every number a plan hands out, bit for bit (NaN compared by its bits too).
@@ -641,7 +687,19 @@ fn a_line_search_that_stops_hopeless_trials_accepts_the_same_steps() {
 /// second push.
 #[test]
 fn roll_outs_side_by_side_are_the_roll_outs_one_at_a_time() {
-    let base = BalanceTask::default();
+    for sine in [Sine::Libm, Sine::Portable] {
+        roll_outs_side_by_side_with(sine);
+    }
+}
+
+fn roll_outs_side_by_side_with(sine: Sine) {
+    let base = BalanceTask {
+        robot: FourLink {
+            sine,
+            ..FourLink::default()
+        },
+        ..BalanceTask::default()
+    };
     let plan = BalancePmp::upright_example(&base)
         .plan(&base, 0.1, TorqueLimits::Hard, &settings())
         .unwrap();
@@ -670,7 +728,11 @@ fn roll_outs_side_by_side_are_the_roll_outs_one_at_a_time() {
         let falls: Vec<usize> = side.iter().filter(|r| r.fallen).map(|r| r.t_s).collect();
         for (i, r) in side.iter().enumerate() {
             let one = task.rollout(&plan.controller, &mut stream(i));
-            assert_eq!(bits(r), bits(&one), "roll-out {i} at noise {noise}");
+            assert_eq!(
+                bits(r),
+                bits(&one),
+                "roll-out {i} at noise {noise}, {sine:?}"
+            );
         }
         if second_push.is_none() {
             assert!(falls.len() >= 2 && falls.len() < 11, "falls at {falls:?}");

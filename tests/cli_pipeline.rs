@@ -72,6 +72,18 @@ fn flags_that_do_not_apply_are_refused_by_name() {
             &["train", "--task", "via-point", "--fix-via-velocities"],
             "--fix-via-velocities",
         ),
+        (
+            &["train", "--task", "via-point", "--sine", "portable"],
+            "--sine",
+        ),
+        (
+            &["evaluate", "--task", "via-point", "--sine", "portable"],
+            "--sine",
+        ),
+        (
+            &["generalize", "--task", "via-point", "--sine", "portable"],
+            "--sine",
+        ),
         (&["train", "--method", "dmp", "--kappa", "0.1"], "--kappa"),
         (
             &[
@@ -175,6 +187,39 @@ fn balance_training_uses_the_balance_defaults() {
         dir.join("results/train-balance-dmp-cma/summary.json")
             .exists()
     );
+}
+
+/// `--sine portable` reaches the robot: the evaluation records it and its costs differ
+/// from the default's in their last bits only; the default, libm, leaves the key unwritten.
+#[test]
+fn the_portable_sine_is_recorded_and_used() {
+    let dir = scratch("sine");
+    let policy = Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/planner_b_upright.json");
+    let run = |out: &str, extra: &[&str]| {
+        let mut args = vec![
+            "evaluate",
+            "--task",
+            "balance",
+            "--policy",
+            policy.to_str().unwrap(),
+            "--rollouts",
+            "2",
+            "--json",
+            "--out",
+            out,
+        ];
+        args.extend_from_slice(extra);
+        let o = pmp_in(&dir, &args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+    };
+    let (libm, portable) = (run("libm", &[]), run("portable", &["--sine", "portable"]));
+    assert!(libm["settings"].get("sine").is_none());
+    assert_eq!(portable["settings"]["sine"], "portable");
+    let cost = |s: &serde_json::Value| s["cost_mean"].as_f64().unwrap();
+    assert_eq!(portable["fallen"], 0);
+    assert_ne!(cost(&libm), cost(&portable));
+    assert!((cost(&libm) - cost(&portable)).abs() < 1e-9 * cost(&libm));
 }
 
 /// The DMP on the robot, end to end: trained by CMA-ES and by PI², evaluated and

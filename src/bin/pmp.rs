@@ -322,6 +322,11 @@ struct GeneralizeArgs {
     /// Balance: the seed of the roll-out noise [default: 1].
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
+    /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
+    /// which every published result was made), or `portable`, pmp's own (the same numbers
+    /// on every platform; a roll-out about a third faster) [default: libm].
+    #[arg(long, value_enum, value_name = "SINE")]
+    sine: Option<pmp::dynamics::Sine>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
@@ -429,6 +434,11 @@ struct TrainArgs {
     /// CMA-ES exploration rate, relative to the parameter box [default: 0.1 PMP, 0.05 DMP].
     #[arg(long, value_name = "RATE", allow_hyphen_values = true)]
     exploration: Option<f64>,
+    /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
+    /// which every published result was made), or `portable`, pmp's own (the same numbers
+    /// on every platform; a roll-out about a third faster) [default: libm].
+    #[arg(long, value_enum, value_name = "SINE")]
+    sine: Option<pmp::dynamics::Sine>,
     /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits) in the
     /// training's plans, 1..=10000 [default: 10; `pmp evaluate`, `generalize` and `plan` use 20].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
@@ -489,6 +499,11 @@ struct EvaluateArgs {
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
+    /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
+    /// which every published result was made), or `portable`, pmp's own (the same numbers
+    /// on every platform; a roll-out about a third faster) [default: libm].
+    #[arg(long, value_enum, value_name = "SINE")]
+    sine: Option<pmp::dynamics::Sine>,
     /// Balance: the arm's angle before the push [default: 0].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     arm_start: Option<f64>,
@@ -615,7 +630,8 @@ fn train_settings(a: &TrainArgs) -> Result<train::TrainSettings> {
         kappa,
         force,
         ankle_range,
-        phases
+        phases,
+        sine
     );
     if a.replan_every.is_some() {
         s.replan_every = a.replan_every;
@@ -811,7 +827,8 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
             seed,
             force,
             arm_start,
-            ankle_range
+            ankle_range,
+            sine
         );
         if a.kappa.is_some() {
             anyhow::bail!(
@@ -853,6 +870,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         ("--force", a.force.is_some()),
         ("--ankle-range", a.ankle_range.is_some()),
         ("--arm-start", a.arm_start.is_some()),
+        ("--sine", a.sine.is_some()),
     ] {
         if given {
             anyhow::bail!("{flag} is a balance setting; the via-point task has none");
@@ -949,7 +967,8 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
             arm_target,
             ankle_range,
             rollouts,
-            seed
+            seed,
+            sine
         );
         if let Some(v) = a.arm_start.clone() {
             s.arm_starts = v;
@@ -981,9 +1000,14 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
         let summary = balance::generalize(&s, &dir)?;
         return finish(summary, &a.common, dir);
     }
-    if balance_flags || a.rollouts.is_some() || a.seed.is_some() || a.ankle_range.is_some() {
+    if balance_flags
+        || a.rollouts.is_some()
+        || a.seed.is_some()
+        || a.ankle_range.is_some()
+        || a.sine.is_some()
+    {
         anyhow::bail!(
-            "--arm-target, --arm-start, --rollouts, --seed and --ankle-range belong to the balance task"
+            "--arm-target, --arm-start, --rollouts, --seed, --ankle-range and --sine belong to the balance task"
         );
     }
     let mut s: generalize::GeneralizeSettings = match &a.config {

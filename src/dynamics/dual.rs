@@ -7,6 +7,7 @@
 // Index loops over the derivative components read as the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
+use super::sine::Sine;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
 /// The numbers the dynamics can be evaluated on.
@@ -25,6 +26,26 @@ pub trait Scalar:
     fn sin(self) -> Self;
     /// Cosine.
     fn cos(self) -> Self;
+    /// `(sin, cos)` by the given [`Sine`].
+    fn sin_cos_by(self, sine: Sine) -> (Self, Self);
+    /// [`Self::sin_cos_by`] of four numbers (the robot's four link angles), each the same
+    /// as alone; the portable sine computes them side by side.
+    #[inline]
+    fn sin_cos4_by(v: [Self; 4], sine: Sine) -> [(Self, Self); 4] {
+        v.map(|x| x.sin_cos_by(sine))
+    }
+}
+
+/// The four values' sines and cosines by `sine`, side by side where it is portable.
+#[inline]
+fn values_sin_cos4(v: [f64; 4], sine: Sine) -> [(f64, f64); 4] {
+    match sine {
+        Sine::Libm => v.map(|x| (x.sin(), x.cos())),
+        Sine::Portable => {
+            let (s, c) = super::sine::sin_cos_lanes(super::lanes::Lanes(v));
+            std::array::from_fn(|i| (s.0[i], c.0[i]))
+        }
+    }
 }
 
 impl Scalar for f64 {
@@ -39,6 +60,17 @@ impl Scalar for f64 {
     #[inline]
     fn cos(self) -> Self {
         f64::cos(self)
+    }
+    #[inline]
+    fn sin_cos_by(self, sine: Sine) -> (Self, Self) {
+        match sine {
+            Sine::Libm => (self.sin(), self.cos()),
+            Sine::Portable => super::sine::sin_cos(self),
+        }
+    }
+    #[inline]
+    fn sin_cos4_by(v: [f64; 4], sine: Sine) -> [(f64, f64); 4] {
+        values_sin_cos4(v, sine)
     }
 }
 
@@ -151,6 +183,31 @@ impl<const N: usize> Scalar for Dual<N> {
             *a *= s;
         }
         Self { v: self.v.cos(), d }
+    }
+    /// [`Self::sin`] and [`Self::cos`] from the value's sine and cosine by `sine`.
+    #[inline]
+    fn sin_cos_by(self, sine: Sine) -> (Self, Self) {
+        self.with_sin_cos(self.v.sin_cos_by(sine))
+    }
+    #[inline]
+    fn sin_cos4_by(v: [Self; 4], sine: Sine) -> [(Self, Self); 4] {
+        let sc = values_sin_cos4(v.map(|x| x.v), sine);
+        std::array::from_fn(|i| v[i].with_sin_cos(sc[i]))
+    }
+}
+
+impl<const N: usize> Dual<N> {
+    /// `(sin, cos)` of this number given its value's `(s, c)`: the derivatives `c d` and
+    /// `−s d`.
+    #[inline]
+    fn with_sin_cos(self, (s, c): (f64, f64)) -> (Self, Self) {
+        let (mut ds, mut dc) = (self.d, self.d);
+        let minus_s = -s;
+        for (a, b) in ds.iter_mut().zip(dc.iter_mut()) {
+            *a *= c;
+            *b *= minus_s;
+        }
+        (Self { v: s, d: ds }, Self { v: c, d: dc })
     }
 }
 

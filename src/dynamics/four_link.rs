@@ -18,6 +18,7 @@
 use super::ContinuousDynamics;
 use super::dual::{Dual, Head, Scalar, Tail};
 use super::lanes::{LANES, Lanes};
+use super::sine::Sine;
 use crate::linalg::Cholesky;
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
@@ -46,6 +47,10 @@ pub struct FourLink {
     pub links: [Link; 4],
     /// Gravity (m/s²).
     pub gravity: f64,
+    /// The sines and cosines it computes with: libm's (the default) or pmp's own, the same
+    /// on every platform and faster ([`Sine`]).
+    #[serde(default, skip_serializing_if = "Sine::is_libm")]
+    pub sine: Sine,
 }
 
 impl Default for FourLink {
@@ -65,6 +70,7 @@ impl Default for FourLink {
                 l(0.611, 10.01, -0.364, 0.392),
             ],
             gravity: 9.81,
+            sine: Sine::Libm,
         }
     }
 }
@@ -160,19 +166,19 @@ impl FourLink {
     /// Inverse dynamics in chain order: the joint torques for `q, qd, qdd`, with gravity
     /// scaled by `g` (0 to get the mass matrix).
     fn rnea(&self, q: &[f64; 4], qd: &[f64; 4], qdd: &[f64; 4], g: f64) -> [f64; 4] {
-        self.rnea_at::<Values>(&Self::trig(q), qd, qdd, g)
+        self.rnea_at::<Values>(&self.trig(q), qd, qdd, g)
     }
 
     /// The sines and cosines of the links' absolute angles (chain order), which every
     /// Newton-Euler pass at the same posture shares.
-    fn trig<T: Scalar>(q: &[T; 4]) -> [(T, T); 4] {
+    fn trig<T: Scalar>(&self, q: &[T; 4]) -> [(T, T); 4] {
         let mut phi = T::cst(0.0);
-        let mut out = [(phi, phi); 4];
+        let mut angles = [phi; 4];
         for i in 0..4 {
             phi = phi + q[i];
-            out[i] = (phi.sin(), phi.cos());
+            angles[i] = phi;
         }
-        out
+        T::sin_cos4_by(angles, self.sine)
     }
 
     /// [`Self::rnea`] at a posture given by [`Self::trig`], on the numbers of `P`.
@@ -228,7 +234,7 @@ impl FourLink {
 
     /// The mass matrix in chain order.
     fn mass_matrix(&self, q: &[f64; 4]) -> [[f64; 4]; 4] {
-        self.mass_matrix_at(&Self::trig(q))
+        self.mass_matrix_at(&self.trig(q))
     }
 
     /// [`Self::mass_matrix`] at a posture given by [`Self::trig`]: column `j` is
@@ -413,7 +419,7 @@ impl FourLink {
     fn accelerations_of<L: PlainNumber>(&self, q: [L; 4], qd: [L; 4], tau: [L; 4]) -> [L; 4] {
         let (q, qd, tau) = (chain(q), chain(qd), chain(tau));
         let zero = L::default();
-        let trig = Self::trig(&q);
+        let trig = self.trig(&q);
         let bias = self.rnea_at::<Plain<L>>(&trig, &qd, &[0.0; 4], self.gravity);
         let mut m = L::mass_matrix(self, &trig);
         let mut b = [zero; 4];
@@ -483,7 +489,8 @@ impl FourLink {
             out[i] = p;
             // The arm's far end: from the shoulder along the arm, which hangs at angle 0.
             let len = if i == 3 { -l.length } else { l.length };
-            let next = (p.0 - len * phi.sin(), p.1 + len * phi.cos());
+            let (sin, cos) = phi.sin_cos_by(self.sine);
+            let next = (p.0 - len * sin, p.1 + len * cos);
             if i < 3 {
                 p = next;
             }
@@ -501,7 +508,8 @@ impl FourLink {
         for i in 0..4 {
             phi += q[i];
             let c = self.links[i].com;
-            out[i] = (joints[i].0 - c * phi.sin(), joints[i].1 + c * phi.cos());
+            let (sin, cos) = phi.sin_cos_by(self.sine);
+            out[i] = (joints[i].0 - c * sin, joints[i].1 + c * cos);
         }
         out
     }
@@ -522,7 +530,7 @@ impl FourLink {
         for (j, jxj) in jx.iter_mut().enumerate() {
             for (k, phi) in phis.iter().enumerate().take(link + 1).skip(j) {
                 let lever = if k == link { at } else { self.links[k].length };
-                *jxj += lever * -phi.cos();
+                *jxj += lever * -phi.sin_cos_by(self.sine).1;
             }
         }
         // In paper order, solve M qd = J' F.
@@ -587,7 +595,7 @@ impl ContinuousDynamics<8, 4> for FourLink {
         u: &SVector<f64, 4>,
     ) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
         let qc = chain([x[0], x[1], x[2], x[3]]);
-        let trig = Self::trig(&qc);
+        let trig = self.trig(&qc);
         let mc = self.mass_matrix_at(&trig);
         let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
         let bias = chain(self.rnea_at::<Values>(
@@ -604,7 +612,7 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let v = |i: usize, val: f64| Dual::<4>::var(val, i);
         let q = chain([v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])]);
         let qd = chain([v(0, x[4]), v(1, x[5]), v(2, x[6]), v(3, x[7])].map(Tail));
-        let trig_d = Self::trig(&q).map(|(s, c)| (Head(s), Head(c)));
+        let trig_d = self.trig(&q).map(|(s, c)| (Head(s), Head(c)));
         let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
         let id = chain(self.rnea_at::<Derivatives>(&trig_d, &qd, &acc, self.gravity));
         let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| id[i].d[j]);
@@ -650,11 +658,11 @@ mod tests {
             let qdd = [0; 4].map(|_| 5.0 * r.normal());
             let q = [0, 1, 2, 3].map(|i| Dual::<4>::var(x[i], i));
             let qd = [0, 1, 2, 3].map(|i| Tail(Dual::<4>::var(x[4 + i], i)));
-            let trig = FourLink::trig(&q).map(|(s, c)| (Head(s), Head(c)));
+            let trig = robot.trig(&q).map(|(s, c)| (Head(s), Head(c)));
             let fast = robot.rnea_at::<Derivatives>(&trig, &qd, &qdd, robot.gravity);
             let q8 = [0, 1, 2, 3].map(|i| Dual::<8>::var(x[i], i));
             let qd8 = [0, 1, 2, 3].map(|i| Dual::<8>::var(x[4 + i], 4 + i));
-            let slow = robot.rnea_at::<FullDuals>(&FourLink::trig(&q8), &qd8, &qdd, robot.gravity);
+            let slow = robot.rnea_at::<FullDuals>(&robot.trig(&q8), &qd8, &qdd, robot.gravity);
             for (a, b) in fast.iter().zip(&slow) {
                 assert!(a.v == b.v && a.d == b.d, "{x:?}: {a:?} against {b:?}");
             }
@@ -662,10 +670,19 @@ mod tests {
     }
 
     /// The state derivatives of four states side by side are each state's alone, bit for
-    /// bit, at random states and at upright and still.
+    /// bit, at random states and at upright and still, with either sine.
     #[test]
     fn lanes_are_one_at_a_time_to_the_bit() {
-        let robot = FourLink::default();
+        for sine in [Sine::Libm, Sine::Portable] {
+            lanes_are_one_at_a_time_with(sine);
+        }
+    }
+
+    fn lanes_are_one_at_a_time_with(sine: Sine) {
+        let robot = FourLink {
+            sine,
+            ..FourLink::default()
+        };
         let mut r = crate::rng::stream(9, &[]);
         let mut draw = |scale: f64| SVector::<f64, 8>::from_fn(|_, _| scale * r.normal());
         for round in 0..2000 {
@@ -681,7 +698,7 @@ mod tests {
                 assert_eq!(
                     lanes[l].map(f64::to_bits),
                     one.map(f64::to_bits),
-                    "lane {l} of round {round}"
+                    "lane {l} of round {round}, {sine:?}"
                 );
             }
         }
@@ -698,7 +715,7 @@ mod tests {
             postures.push([0, 1, 2, 3].map(|_| 3.0 * (2.0 * r.uniform() - 1.0)));
         }
         for q in postures {
-            let trig = FourLink::trig(&q);
+            let trig = robot.trig(&q);
             let fast = robot.mass_matrix_at(&trig);
             let lanes = robot.mass_columns(&robot.arms(&trig));
             assert_eq!(

@@ -11,10 +11,12 @@ mod four_link;
 pub mod lanes;
 pub mod lwr;
 mod point_mass;
+pub mod sine;
 
 pub use four_link::{FourLink, Link};
 pub use lanes::{LANES, Lanes};
 pub use point_mass::PointMass;
+pub use sine::Sine;
 
 use nalgebra::{SMatrix, SVector};
 

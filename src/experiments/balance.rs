@@ -232,6 +232,10 @@ pub struct BalanceSettings {
     pub replan_every: Option<usize>,
     /// A second push during the movement, `[time (s), F (N s)]`.
     pub second_push: Option<[f64; 2]>,
+    /// The robot's sines and cosines (`libm`, the default, or `portable`; see
+    /// [`crate::dynamics::Sine`]).
+    #[serde(skip_serializing_if = "crate::dynamics::Sine::is_libm")]
+    pub sine: crate::dynamics::Sine,
     /// Output folder.
     pub out: Option<PathBuf>,
 }
@@ -255,6 +259,7 @@ impl Default for BalanceSettings {
             with: vec![],
             replan_every: None,
             second_push: None,
+            sine: crate::dynamics::Sine::Libm,
             out: None,
         }
     }
@@ -289,6 +294,10 @@ impl BalanceSettings {
     /// The task these settings describe.
     pub fn task(&self) -> Result<BalanceTask> {
         let t = BalanceTask {
+            robot: crate::dynamics::FourLink {
+                sine: self.sine,
+                ..Default::default()
+            },
             noise: self.noise,
             force: self.force,
             arm_start: self.arm_start,

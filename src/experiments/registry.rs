@@ -90,6 +90,10 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
         }
         TaskKind::Balance => {
             let task = BalanceTask {
+                robot: crate::dynamics::FourLink {
+                    sine: s.sine,
+                    ..Default::default()
+                },
                 noise: s.noise(),
                 force: s.force,
                 joint_limit_stiffness: s.joint_limit_stiffness,

@@ -2,6 +2,7 @@
 //! defaults of the task and primitive they name.
 
 use super::{MethodKind, TaskKind};
+use crate::dynamics::Sine;
 use crate::primitives::balance_pmp::ModelLearning;
 use crate::search::{CmaSettings, Pi2Settings};
 use crate::tasks::BalanceTask;
@@ -98,6 +99,11 @@ pub struct TrainSettings {
     pub replan_every: Option<usize>,
     /// Balance: the planner's joint-limit stiffness (0: off; see `BalanceTask`).
     pub joint_limit_stiffness: f64,
+    /// Balance: the robot's sines and cosines, `libm` (the default, with which every
+    /// published result was made) or `portable` (pmp's own: the same numbers on every
+    /// platform, and faster; [`crate::dynamics::Sine`]).
+    #[serde(skip_serializing_if = "Sine::is_libm")]
+    pub sine: Sine,
     /// Independent learning runs.
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
@@ -151,6 +157,7 @@ impl Default for TrainSettings {
             phases: 2,
             replan_every: None,
             joint_limit_stiffness: 0.0,
+            sine: Sine::Libm,
             runs: 15,
             episodes: 2000,
             rollouts_per_eval: None,
@@ -482,6 +489,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
                 s.joint_limit_stiffness != d.joint_limit_stiffness,
             ),
             ("--planner-sweeps", s.planner_sweeps.is_some()),
+            ("--sine", s.sine != d.sine),
             ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
             ("[selection]", s.selection != d.selection),
