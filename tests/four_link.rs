@@ -2,7 +2,7 @@
 
 use nalgebra::{SVector, Vector4};
 use pmp::dynamics::{
-    ContinuousDynamics, Dynamics, FourLink, Rk4, StepJacobian, numerical_linearisation,
+    ContinuousDynamics, Dynamics, FourLink, Rk4, Sine, StepJacobian, numerical_linearisation,
 };
 
 /// Table A6: joint velocities x 100 / F after the push, for each arm start angle.
@@ -18,7 +18,12 @@ const TABLE_A6: [(f64, [f64; 4]); 7] = [
 
 #[test]
 fn the_push_gives_table_a6() {
-    let robot = FourLink::default();
+    for robot in robots() {
+        the_push_gives_table_a6_on(robot);
+    }
+}
+
+fn the_push_gives_table_a6_on(robot: FourLink) {
     let f = 25.0;
     let mut worst: f64 = 0.0;
     for (arm, row) in TABLE_A6 {
@@ -37,16 +42,30 @@ fn the_push_gives_table_a6() {
     eprintln!("largest deviation from Table A6: {worst:.3}");
 }
 
+/// The robot with each of its sines: the laws below hold for both.
+fn robots() -> [FourLink; 2] {
+    [Sine::Libm, Sine::Portable].map(|sine| FourLink {
+        sine,
+        ..FourLink::default()
+    })
+}
+
 #[test]
 fn upright_is_an_equilibrium() {
-    let robot = FourLink::default();
-    let xdot = robot.xdot(&SVector::<f64, 8>::zeros(), &Vector4::zeros());
-    assert!(xdot.amax() < 1e-12, "{xdot}");
+    for robot in robots() {
+        let xdot = robot.xdot(&SVector::<f64, 8>::zeros(), &Vector4::zeros());
+        assert!(xdot.amax() < 1e-12, "{:?}: {xdot}", robot.sine);
+    }
 }
 
 #[test]
 fn energy_is_kept_without_torques() {
-    let robot = FourLink::default();
+    for robot in robots() {
+        energy_is_kept_by(robot);
+    }
+}
+
+fn energy_is_kept_by(robot: FourLink) {
     // The simulator's integrator: RK4 with 4 sub-steps of 2.5 ms (2 sub-steps drift 0.5 %).
     let model = Rk4 {
         plant: robot.clone(),
@@ -67,7 +86,12 @@ fn energy_is_kept_without_torques() {
 
 #[test]
 fn jacobians_match_numerical_differences() {
-    let robot = FourLink::default();
+    for robot in robots() {
+        jacobians_match_for(robot);
+    }
+}
+
+fn jacobians_match_for(robot: FourLink) {
     let x = SVector::<f64, 8>::from([0.6, -0.4, 0.3, 0.1, 0.8, -1.2, 0.5, -0.3]);
     let u = Vector4::new(20.0, -50.0, 30.0, 10.0);
     // Continuous dynamics, through an Euler step of unit length.
