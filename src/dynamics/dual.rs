@@ -7,6 +7,7 @@
 // Index loops over the derivative components read as the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
+use super::lanes::{LANES, Lanes};
 use super::sine::Sine;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -42,7 +43,7 @@ fn values_sin_cos4(v: [f64; 4], sine: Sine) -> [(f64, f64); 4] {
     match sine {
         Sine::Libm => v.map(|x| (x.sin(), x.cos())),
         Sine::Portable => {
-            let (s, c) = super::sine::sin_cos_lanes(super::lanes::Lanes(v));
+            let (s, c) = super::sine::sin_cos_lanes(Lanes(v));
             std::array::from_fn(|i| (s.0[i], c.0[i]))
         }
     }
@@ -71,6 +72,44 @@ impl Scalar for f64 {
     #[inline]
     fn sin_cos4_by(v: [f64; 4], sine: Sine) -> [(f64, f64); 4] {
         values_sin_cos4(v, sine)
+    }
+}
+
+/// Lanes of several independent evaluations: libm lane by lane, or the portable sine
+/// side by side.
+impl Scalar for Lanes {
+    #[inline]
+    fn cst(v: f64) -> Self {
+        Self::splat(v)
+    }
+    #[inline]
+    fn sin(self) -> Self {
+        self.map(f64::sin)
+    }
+    #[inline]
+    fn cos(self) -> Self {
+        self.map(f64::cos)
+    }
+    #[inline]
+    fn sin_cos_by(self, sine: Sine) -> (Self, Self) {
+        match sine {
+            Sine::Libm => {
+                let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
+                for l in 0..LANES {
+                    (s[l], c[l]) = (self.0[l].sin(), self.0[l].cos());
+                }
+                (Self(s), Self(c))
+            }
+            Sine::Portable => super::sine::sin_cos_lanes(self),
+        }
+    }
+    #[inline]
+    fn sin_cos4_by(v: [Self; 4], sine: Sine) -> [(Self, Self); 4] {
+        let mut out = [(Self::default(), Self::default()); 4];
+        for i in 0..4 {
+            out[i] = v[i].sin_cos_by(sine);
+        }
+        out
     }
 }
 

@@ -68,42 +68,6 @@ impl Neg for Lanes {
     }
 }
 
-impl super::dual::Scalar for Lanes {
-    #[inline]
-    fn cst(v: f64) -> Self {
-        Self::splat(v)
-    }
-    #[inline]
-    fn sin(self) -> Self {
-        self.map(f64::sin)
-    }
-    #[inline]
-    fn cos(self) -> Self {
-        self.map(f64::cos)
-    }
-    #[inline]
-    fn sin_cos_by(self, sine: super::sine::Sine) -> (Self, Self) {
-        match sine {
-            super::sine::Sine::Libm => {
-                let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
-                for l in 0..LANES {
-                    (s[l], c[l]) = (self.0[l].sin(), self.0[l].cos());
-                }
-                (Self(s), Self(c))
-            }
-            super::sine::Sine::Portable => super::sine::sin_cos_lanes(self),
-        }
-    }
-    #[inline]
-    fn sin_cos4_by(v: [Self; 4], sine: super::sine::Sine) -> [(Self, Self); 4] {
-        let mut out = [(Self::default(), Self::default()); 4];
-        for i in 0..4 {
-            out[i] = v[i].sin_cos_by(sine);
-        }
-        out
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
