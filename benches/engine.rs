@@ -41,6 +41,52 @@ fn median_time(label: &str, reps: usize, mut f: impl FnMut()) -> f64 {
     m
 }
 
+/// The balancing robot's learning episodes on `task`, as learning runs them: 10 roll-outs
+/// side by side (of plan b's controller), the PMP's episode (plan b + 10 roll-outs) and
+/// the DMP's (10 roll-outs of the tracked trajectory, torque-limited inverse dynamics at
+/// every step, no plan). Returns a roll-out's time (s).
+fn balance_episodes(
+    prefix: &str,
+    task: &pmp::tasks::BalanceTask,
+    pmp: &pmp::primitives::BalancePmp,
+    settings: &AicoSettings,
+) -> f64 {
+    use pmp::primitives::{BalanceDmp, Primitive};
+    let noise = |i: usize| rng::stream(2, &[i as u64]);
+    let plan = pmp.plan(task, 0.1, TorqueLimits::Hard, settings).unwrap();
+    let rollout = median_time(
+        &format!(
+            "{prefix}balance: 10 roll-outs side by side (Task::rollouts, as learning runs them)"
+        ),
+        50,
+        || {
+            black_box(task.rollouts(&plan.controller, 10, &noise).len());
+        },
+    ) / 10.0;
+    println!("{prefix}  = {:.3} ms a roll-out", rollout * 1e3);
+    median_time(
+        &format!(
+            "{prefix}balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)"
+        ),
+        20,
+        || {
+            let p = pmp.plan(task, 0.1, TorqueLimits::Hard, settings).unwrap();
+            black_box(task.rollouts(&p.controller, 10, &noise).len());
+        },
+    );
+    let dmp = BalanceDmp::new(task);
+    let theta = dmp.initial(task);
+    median_time(
+        &format!("{prefix}balance DMP learning episode (10 roll-outs)"),
+        20,
+        || {
+            let c = dmp.controller(&theta, task).unwrap();
+            black_box(task.rollouts(&*c, 10, &noise).len());
+        },
+    );
+    rollout
+}
+
 fn main() {
     let task = ViaPointTask::default();
     let pmp = ViaPointPmp::handset_optimal();
@@ -224,16 +270,7 @@ fn main() {
     median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
         black_box(btask.rollout(&bplan.controller, &mut br).cost.total());
     });
-    // As learning runs them: an episode's roll-outs side by side on the simulator's lanes.
-    let noise = |i: usize| rng::stream(2, &[i as u64]);
-    let rollout = median_time(
-        "balance: 10 roll-outs side by side (Task::rollouts, as learning runs them)",
-        50,
-        || {
-            black_box(btask.rollouts(&bplan.controller, 10, &noise).len());
-        },
-    ) / 10.0;
-    println!("  = {:.3} ms a roll-out", rollout * 1e3);
+    let rollout = balance_episodes("", &btask, &bpmp, &bset);
     // The balancing study's floor (issue 9's 30 minutes): Figures 9 and 13 at the paper's
     // 20 runs x 2000 episodes are six trainings (PMP, DMP-CMA, DMP-PI2 at F = +-25), eight
     // with the two PMP variants their panels draw, each episode 10 roll-outs of the
@@ -245,29 +282,9 @@ fn main() {
             n * 20.0 * 2000.0 * 10.0 * rollout / 2.0 / 60.0
         );
     }
-    median_time(
-        "balance learning episode (plan + 10 roll-outs, as experiments/balance_train.toml)",
-        20,
-        || {
-            let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &bset).unwrap();
-            black_box(btask.rollouts(&p.controller, 10, &noise).len());
-        },
-    );
-    // The balancing DMP: a learning episode is 10 roll-outs of the tracked trajectory
-    // (torque-limited inverse dynamics at every step), no plan.
-    {
-        use pmp::primitives::{BalanceDmp, Primitive};
-        let dmp = BalanceDmp::new(&btask);
-        let theta = dmp.initial(&btask);
-        median_time("balance DMP learning episode (10 roll-outs)", 20, || {
-            let c = dmp.controller(&theta, &btask).unwrap();
-            black_box(btask.rollouts(&*c, 10, &noise).len());
-        });
-    }
     // The same with the robot's portable sine (`robot.sine = "portable"`, off by default):
     // every number's last bits change, so the plan's cost and sweeps are printed beside.
     {
-        use pmp::primitives::{BalanceDmp, Primitive};
         let ptask = pmp::tasks::BalanceTask {
             robot: pmp::dynamics::FourLink {
                 sine: pmp::dynamics::Sine::Portable,
@@ -287,20 +304,7 @@ fn main() {
         median_time("  portable sine: plan b", 10, || {
             black_box(bpmp.plan(&ptask, 0.1, TorqueLimits::Hard, &bset).unwrap());
         });
-        let per = median_time("  portable sine: 10 roll-outs side by side", 50, || {
-            black_box(ptask.rollouts(&pplan.controller, 10, &noise).len());
-        }) / 10.0;
-        println!("    = {:.3} ms a roll-out", per * 1e3);
-        median_time("  portable sine: balance learning episode", 20, || {
-            let p = bpmp.plan(&ptask, 0.1, TorqueLimits::Hard, &bset).unwrap();
-            black_box(ptask.rollouts(&p.controller, 10, &noise).len());
-        });
-        let dmp = BalanceDmp::new(&ptask);
-        let theta = dmp.initial(&ptask);
-        median_time("  portable sine: balance DMP learning episode", 20, || {
-            let c = dmp.controller(&theta, &ptask).unwrap();
-            black_box(ptask.rollouts(&*c, 10, &noise).len());
-        });
+        balance_episodes("  portable sine: ", &ptask, &bpmp, &bset);
     }
     // PMP-M's model: one LWR fit (64 nearest points) on the robot's data, by search and
     // buffer size, and one plan of the upright PMP on the densest model.
