@@ -324,7 +324,7 @@ struct GeneralizeArgs {
     seed: Option<u64>,
     /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
     /// which every published result was made), or `portable`, pmp's own (the same numbers
-    /// on every platform; a roll-out about a third faster) [default: libm].
+    /// on every platform; roll-outs about 28 % faster) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
@@ -436,7 +436,7 @@ struct TrainArgs {
     exploration: Option<f64>,
     /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
     /// which every published result was made), or `portable`, pmp's own (the same numbers
-    /// on every platform; a roll-out about a third faster) [default: libm].
+    /// on every platform; roll-outs about 28 % faster) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
     /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits) in the
@@ -501,7 +501,7 @@ struct EvaluateArgs {
     ankle_range: Option<f64>,
     /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
     /// which every published result was made), or `portable`, pmp's own (the same numbers
-    /// on every platform; a roll-out about a third faster) [default: libm].
+    /// on every platform; roll-outs about 28 % faster) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
     /// Balance: the arm's angle before the push [default: 0].
