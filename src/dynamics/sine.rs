@@ -19,9 +19,8 @@ pub enum Sine {
     /// The platform's `sin` and `cos`: the default, with which every result so far was made.
     #[default]
     Libm,
-    /// [`sin_cos`]: the same numbers on every platform, and faster (no call, four lanes
-    /// at once); within about an ulp of libm, so every roll-out's last bits differ from
-    /// [`Sine::Libm`]'s.
+    /// pmp's own (`dynamics::sine`): the same numbers on every platform, four lanes at once,
+    /// within about an ulp of libm, so that every roll-out's last bits differ from libm's.
     Portable,
 }
 
