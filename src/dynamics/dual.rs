@@ -207,21 +207,11 @@ impl<const N: usize> Scalar for Dual<N> {
     }
     #[inline]
     fn sin(self) -> Self {
-        let c = self.v.cos();
-        let mut d = self.d;
-        for a in d.iter_mut() {
-            *a *= c;
-        }
-        Self { v: self.v.sin(), d }
+        self.sin_cos_by(Sine::Libm).0
     }
     #[inline]
     fn cos(self) -> Self {
-        let s = -self.v.sin();
-        let mut d = self.d;
-        for a in d.iter_mut() {
-            *a *= s;
-        }
-        Self { v: self.v.cos(), d }
+        self.sin_cos_by(Sine::Libm).1
     }
     /// [`Self::sin`] and [`Self::cos`] from the value's sine and cosine by `sine`.
     #[inline]
