@@ -5,7 +5,9 @@ PMP = target/release/pmp
 # Built for x86-64-v3 (AVX2, FMA, BMI2: the x86 CPUs of about 2015 on) where the CPU that
 # builds has it: plans take about 20 % less time, and every number is the same to the bit
 # (Rust never fuses a multiply and an add unasked, so wider vectors change no result;
-# checked on whole trainings of every method). `make PORTABLE=1 ...` builds for any x86-64,
+# the robot's sines are pmp's copy of glibc's sincos, fused where glibc fuses: the same
+# numbers as glibc's own on a CPU with FMA, which a portable build calls; checked on
+# whole trainings of every method). `make PORTABLE=1 ...` builds for any x86-64,
 # e.g. for a cluster whose nodes are older than the machine that builds. Plain `cargo`
 # builds portably too, into the same target/ (switching rebuilds).
 V3_FLAGS := avx avx2 bmi1 bmi2 f16c fma abm movbe

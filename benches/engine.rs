@@ -266,6 +266,46 @@ fn main() {
             );
         });
     }
+    // The robot's sines and cosines (four link angles a state): glibc's sincos as pmp
+    // computes it (dynamics::sine::glibc, four at once where the build has AVX2 and FMA),
+    // and the platform's libm call it gives the same numbers as.
+    {
+        use pmp::dynamics::sine::{libm_sin_cos, libm_sin_cos4};
+        let mut r = rng::stream(5, &[]);
+        let angles: Vec<[f64; 4]> = (0..4096)
+            .map(|_| std::array::from_fn(|_| 0.3 * r.normal()))
+            .collect();
+        let per = |t: f64| t / 4096.0 * 1e9;
+        let four = median_time(
+            "sin and cos of 4096 x 4 angles: pmp's glibc, four at once",
+            50,
+            || {
+                for x in &angles {
+                    black_box(libm_sin_cos4(black_box(*x)));
+                }
+            },
+        );
+        let one = median_time("  the same one at a time", 50, || {
+            for x in &angles {
+                for &v in x {
+                    black_box(libm_sin_cos(black_box(v)));
+                }
+            }
+        });
+        let call = median_time("  the platform's libm (a call each)", 50, || {
+            for x in &angles {
+                for &v in x {
+                    black_box(black_box(v).sin_cos());
+                }
+            }
+        });
+        println!(
+            "  = {:.1} / {:.1} / {:.1} ns for the 4 angles of a state",
+            per(four),
+            per(one),
+            per(call)
+        );
+    }
     let mut br = rng::stream(2, &[]);
     median_time("balance roll-out (500 steps, RK4 x 4)", 200, || {
         black_box(btask.rollout(&bplan.controller, &mut br).cost.total());

@@ -322,9 +322,10 @@ struct GeneralizeArgs {
     /// Balance: the seed of the roll-out noise [default: 1].
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
-    /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
-    /// which every published result was made), or `portable`, pmp's own (the same numbers
-    /// on every platform; roll-outs about 28 % faster) [default: libm].
+    /// Balance: the robot's sines and cosines: `libm`, glibc's (the default, with which
+    /// every published result was made; pmp computes them itself where the build has FMA),
+    /// or `portable`, pmp's own in plain IEEE operations (the same numbers on every
+    /// platform, within an ulp of glibc's) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
@@ -434,9 +435,10 @@ struct TrainArgs {
     /// CMA-ES exploration rate, relative to the parameter box [default: 0.1 PMP, 0.05 DMP].
     #[arg(long, value_name = "RATE", allow_hyphen_values = true)]
     exploration: Option<f64>,
-    /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
-    /// which every published result was made), or `portable`, pmp's own (the same numbers
-    /// on every platform; roll-outs about 28 % faster) [default: libm].
+    /// Balance: the robot's sines and cosines: `libm`, glibc's (the default, with which
+    /// every published result was made; pmp computes them itself where the build has FMA),
+    /// or `portable`, pmp's own in plain IEEE operations (the same numbers on every
+    /// platform, within an ulp of glibc's) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
     /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits) in the
@@ -499,9 +501,10 @@ struct EvaluateArgs {
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
-    /// Balance: the robot's sines and cosines: `libm`, the platform's (the default, with
-    /// which every published result was made), or `portable`, pmp's own (the same numbers
-    /// on every platform; roll-outs about 28 % faster) [default: libm].
+    /// Balance: the robot's sines and cosines: `libm`, glibc's (the default, with which
+    /// every published result was made; pmp computes them itself where the build has FMA),
+    /// or `portable`, pmp's own in plain IEEE operations (the same numbers on every
+    /// platform, within an ulp of glibc's) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
     /// Balance: the arm's angle before the push [default: 0].

@@ -7,7 +7,7 @@
 // Index loops over the derivative components read as the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
-use super::lanes::{LANES, Lanes};
+use super::lanes::Lanes;
 use super::sine::Sine;
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -41,7 +41,10 @@ pub trait Scalar:
 #[inline]
 fn values_sin_cos4(v: [f64; 4], sine: Sine) -> [(f64, f64); 4] {
     match sine {
-        Sine::Libm => v.map(|x| (x.sin(), x.cos())),
+        Sine::Libm => {
+            let (s, c) = super::sine::libm_sin_cos4(v);
+            std::array::from_fn(|i| (s[i], c[i]))
+        }
         Sine::Portable => {
             let (s, c) = super::sine::sin_cos_lanes(Lanes(v));
             std::array::from_fn(|i| (s.0[i], c.0[i]))
@@ -65,7 +68,7 @@ impl Scalar for f64 {
     #[inline]
     fn sin_cos_by(self, sine: Sine) -> (Self, Self) {
         match sine {
-            Sine::Libm => (self.sin(), self.cos()),
+            Sine::Libm => super::sine::libm_sin_cos(self),
             Sine::Portable => super::sine::sin_cos(self),
         }
     }
@@ -93,13 +96,7 @@ impl Scalar for Lanes {
     #[inline]
     fn sin_cos_by(self, sine: Sine) -> (Self, Self) {
         match sine {
-            Sine::Libm => {
-                let (mut s, mut c) = ([0.0; LANES], [0.0; LANES]);
-                for l in 0..LANES {
-                    (s[l], c[l]) = (self.0[l].sin(), self.0[l].cos());
-                }
-                (Self(s), Self(c))
-            }
+            Sine::Libm => super::sine::libm_sin_cos_lanes(self),
             Sine::Portable => super::sine::sin_cos_lanes(self),
         }
     }

@@ -47,8 +47,8 @@ pub struct FourLink {
     pub links: [Link; 4],
     /// Gravity (m/s²).
     pub gravity: f64,
-    /// The sines and cosines it computes with: libm's (the default) or pmp's own, the same
-    /// on every platform and faster ([`Sine`]).
+    /// The sines and cosines it computes with: glibc's (the default) or pmp's own, the
+    /// same on every platform ([`Sine`]).
     #[serde(default, skip_serializing_if = "Sine::is_libm")]
     pub sine: Sine,
 }

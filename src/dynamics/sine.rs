@@ -1,6 +1,9 @@
-//! The robot's sines and cosines: the platform's libm ([`Sine::Libm`], the default, with
-//! which every published result was made) or pmp's own ([`Sine::Portable`]), which gives
-//! the same numbers on every platform and computes four lanes at once.
+//! The robot's sines and cosines: glibc's ([`Sine::Libm`], the default, with which every
+//! published result was made) or pmp's own ([`Sine::Portable`]), which computes four lanes
+//! at once.
+//!
+//! [`libm_sin_cos`] is glibc's `sincos` to the bit: written out in Rust ([`glibc`]) where the
+//! build has fused multiply-adds, so that it inlines, and the platform's libm otherwise.
 //!
 //! [`sin_cos`] reduces `x` by multiples of π/2 (Cody and Waite's three-part constant, the
 //! remainder carried as a sum of two numbers), evaluates Taylor polynomials of degree 17
@@ -12,11 +15,18 @@
 use super::lanes::{LANES, Lanes};
 use serde::{Deserialize, Serialize};
 
+#[cfg_attr(
+    not(all(target_arch = "x86_64", target_feature = "fma")),
+    allow(dead_code)
+)]
+pub(crate) mod glibc;
+
 /// Which sine and cosine a plant computes with.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Sine {
-    /// The platform's `sin` and `cos`: the default, with which every result so far was made.
+    /// glibc's `sin` and `cos` (the platform's libm where it is glibc): the default, with
+    /// which every result so far was made.
     #[default]
     Libm,
     /// pmp's own (`dynamics::sine`): the same numbers on every platform, four lanes at once,
@@ -29,6 +39,41 @@ impl Sine {
     pub fn is_libm(&self) -> bool {
         *self == Sine::Libm
     }
+}
+
+/// `(sin x, cos x)` by [`Sine::Libm`]: glibc's `sincos`, pmp's copy of it ([`glibc`])
+/// where the build has FMA, the platform's libm otherwise.
+#[inline]
+pub fn libm_sin_cos(x: f64) -> (f64, f64) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
+    {
+        glibc::sin_cos(x)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "fma")))]
+    {
+        (x.sin(), x.cos())
+    }
+}
+
+/// [`libm_sin_cos`] of four numbers, side by side where the build has AVX2 and FMA
+/// ([`glibc::sin_cos4`]): each the same as alone.
+#[inline]
+pub fn libm_sin_cos4(x: [f64; 4]) -> ([f64; 4], [f64; 4]) {
+    #[cfg(all(target_arch = "x86_64", target_feature = "fma"))]
+    {
+        glibc::sin_cos4(x)
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "fma")))]
+    {
+        (x.map(f64::sin), x.map(f64::cos))
+    }
+}
+
+/// [`libm_sin_cos`] of each lane.
+#[inline]
+pub fn libm_sin_cos_lanes(x: Lanes) -> (Lanes, Lanes) {
+    let (s, c) = libm_sin_cos4(x.0);
+    (Lanes(s), Lanes(c))
 }
 
 /// π/2 in three parts: `P1` and `P2` have 33 significant bits, so that `n P1` and `n P2`

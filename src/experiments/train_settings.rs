@@ -99,9 +99,9 @@ pub struct TrainSettings {
     pub replan_every: Option<usize>,
     /// Balance: the planner's joint-limit stiffness (0: off; see `BalanceTask`).
     pub joint_limit_stiffness: f64,
-    /// Balance: the robot's sines and cosines, `libm` (the default, with which every
-    /// published result was made) or `portable` (pmp's own: the same numbers on every
-    /// platform, and faster; [`crate::dynamics::Sine`]).
+    /// Balance: the robot's sines and cosines, `libm` (glibc's, the default, with which
+    /// every published result was made) or `portable` (pmp's own: the same numbers on
+    /// every platform; [`crate::dynamics::Sine`]).
     #[serde(skip_serializing_if = "Sine::is_libm")]
     pub sine: Sine,
     /// Independent learning runs.
