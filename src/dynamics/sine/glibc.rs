@@ -1,8 +1,8 @@
 //! glibc's `sincos` (glibc 2.36, `sysdeps/ieee754/dbl-64/s_sincos.c` as its x86-64 build
 //! compiles it with fused multiply-adds, `__sincos_fma`) written out in Rust, operation for
 //! operation, so that it inlines and needs no call: the same numbers as the platform's
-//! libm on the machines every published result was made on, and on every other platform
-//! with FMA the same numbers as there.
+//! libm on the machines every published result was made on, and the same numbers on every
+//! other x86-64 with FMA, whatever its libm.
 //!
 //! The algorithm (Ziv's, as glibc 2.28 and later keep it): `|x|` is split at the nearest
 //! multiple `k/128` of 1/128 and `sin`, `cos` of `k/128` are read from a table as sums of
