@@ -15,11 +15,7 @@
 use super::lanes::{LANES, Lanes};
 use serde::{Deserialize, Serialize};
 
-#[cfg_attr(
-    not(all(target_arch = "x86_64", target_feature = "fma")),
-    allow(dead_code)
-)]
-pub(crate) mod glibc;
+pub mod glibc;
 
 /// Which sine and cosine a plant computes with.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
