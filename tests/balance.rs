@@ -173,6 +173,85 @@ fn a_plan_does_not_depend_on_what_its_thread_planned_before() {
 }
 
 #[test]
+fn the_hard_stage_on_the_soft_stages_solver_is_a_new_solvers_plan() {
+    // A torque-limited plan runs its soft stage and then its hard stage on one solver,
+    // which keeps the model's linearisation where the soft stage ended (`Aico::resolve`):
+    // the plan must be, to the bit, what a new solver gives from the soft stage's plan.
+    use pmp::planner::aico::Aico;
+    use pmp::primitives::BalancePmpPrimitive;
+    use pmp::primitives::balance_pmp::{constrained, plan_constrained};
+    let task = BalanceTask::default();
+    let gentle = BalanceTask {
+        force: 5.0,
+        ..BalanceTask::default()
+    };
+    let s = settings();
+    let upright = BalancePmp::upright_example(&task);
+    let mut moved = upright.clone();
+    moved.theta[0] += 0.2;
+    moved.theta[3] -= 0.1;
+    let cases = [
+        ("plan b", &task, &upright, 0.1),
+        ("another", &task, &moved, 1.0),
+        ("a gentle push", &gentle, &upright, 0.1),
+    ];
+    let mut clamped_counts: Vec<usize> = vec![];
+    for (what, task, pmp, kappa) in cases {
+        let model = task.planning_model();
+        let (init, controls) = pmp::primitives::held_start(task);
+        let l = nalgebra::SVector::<f64, 4>::from(task.torque_limits);
+        let staged = plan_constrained(
+            task,
+            pmp.cost(task, kappa),
+            TorqueLimits::Hard,
+            &s,
+            &init,
+            &controls,
+            false,
+        )
+        .unwrap();
+        let soft_settings = AicoSettings {
+            stop: 1e-4,
+            covariance: false,
+            ..s.clone()
+        };
+        let soft_cost = constrained(
+            task,
+            pmp.cost(task, kappa),
+            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
+        );
+        let soft = Aico::new(init.len(), soft_settings)
+            .unwrap()
+            .solve(&model, &soft_cost, &init, &controls)
+            .unwrap();
+        let hard_cost = constrained(task, pmp.cost(task, kappa), TorqueLimits::Hard);
+        let mut apart = Aico::new(init.len(), s.clone())
+            .unwrap()
+            .with_control_bounds(-l, l)
+            .unwrap()
+            .solve(&model, &hard_cost, &soft.mean, &soft.controls)
+            .unwrap();
+        apart.sweeps += soft.sweeps;
+        let clamped = soft
+            .controls
+            .iter()
+            .filter(|u| (0..4).any(|j| u[j].abs() > l[j]))
+            .count();
+        clamped_counts.push(clamped);
+        assert!(
+            plan_bits(&staged) == plan_bits(&apart),
+            "{what}: the staged plan differs ({clamped} soft steps beyond the limits)"
+        );
+    }
+    // Both ways into the hard stage: with soft torques beyond the limits (clamped, those
+    // steps linearised again) and with none (the whole linearisation kept).
+    assert!(
+        clamped_counts[0] > 0 && clamped_counts[2] == 0,
+        "{clamped_counts:?}"
+    );
+}
+
+#[test]
 fn a_warm_start_from_a_nearby_plan_reaches_the_cold_plan() {
     let task = BalanceTask::default();
     let pmp = BalancePmp::upright_example(&task);

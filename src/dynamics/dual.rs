@@ -226,7 +226,7 @@ impl<const N: usize> Dual<N> {
     /// `(sin, cos)` of this number given its value's `(s, c)`: the derivatives `c d` and
     /// `−s d`.
     #[inline]
-    fn with_sin_cos(self, (s, c): (f64, f64)) -> (Self, Self) {
+    pub fn with_sin_cos(self, (s, c): (f64, f64)) -> (Self, Self) {
         let (mut ds, mut dc) = (self.d, self.d);
         let minus_s = -s;
         for (a, b) in ds.iter_mut().zip(dc.iter_mut()) {

@@ -612,7 +612,13 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let v = |i: usize, val: f64| Dual::<4>::var(val, i);
         let q = chain([v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])]);
         let qd = chain([v(0, x[4]), v(1, x[5]), v(2, x[6]), v(3, x[7])].map(Tail));
-        let trig_d = self.trig(&q).map(|(s, c)| (Head(s), Head(c)));
+        // The dual angles' values are the sums `trig` took the sines and cosines of.
+        let mut phi = Dual::cst(0.0);
+        let trig_d: [(Head, Head); 4] = std::array::from_fn(|i| {
+            phi = phi + q[i];
+            let (s, c) = phi.with_sin_cos(trig[i]);
+            (Head(s), Head(c))
+        });
         let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
         let id = chain(self.rnea_at::<Derivatives>(&trig_d, &qd, &acc, self.gravity));
         let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| id[i].d[j]);

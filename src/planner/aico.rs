@@ -194,6 +194,12 @@ struct Memory<const NX: usize, const NU: usize> {
     /// the model cannot follow, and the feed-forward steps `k_t`.
     gaps: Vec<SVector<f64, NX>>,
     kff: Vec<SVector<f64, NU>>,
+    /// True when `a_mats`, `b_mats`, `a_off` and `gaps` are the model's linearisation at
+    /// the current point `(x̂, û)` (roll-out mode), which [`Aico::resolve`] keeps.
+    linearised: bool,
+    /// Per step, whether [`Aico::resolve`]'s first linearisation keeps the step's model
+    /// linearisation (its point unchanged).
+    kept: Vec<bool>,
     best: Best<NX, NU>,
 }
 
@@ -236,6 +242,9 @@ impl<const NX: usize, const NU: usize> Memory<NX, NU> {
         zeros(&mut self.controller.offsets, steps);
         zeros(&mut self.gaps, steps);
         zeros(&mut self.kff, steps);
+        self.linearised = false;
+        self.kept.clear();
+        self.kept.resize(steps, false);
         self.best.resize(horizon);
     }
 }
@@ -290,6 +299,38 @@ mod pool {
     }
 }
 
+/// An error unless `settings` can plan: transition noise `>= 0`, at least one sweep.
+fn check_settings(settings: &AicoSettings) -> Result<(), PlanError> {
+    if settings.transition_noise.is_nan()
+        || settings.transition_noise < 0.0
+        || settings.max_sweeps == 0
+    {
+        return Err(PlanError::BadProblem(
+            "transition noise must be >= 0 and max_sweeps >= 1".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// An error unless `lo <= hi` and `settings` plan in roll-out mode, as hard bounds need.
+fn check_bounds<const NU: usize>(
+    settings: &AicoSettings,
+    lo: &SVector<f64, NU>,
+    hi: &SVector<f64, NU>,
+) -> Result<(), PlanError> {
+    if (0..NU).any(|i| lo[i].is_nan() || hi[i].is_nan() || lo[i] > hi[i]) {
+        return Err(PlanError::BadProblem(format!(
+            "control bounds must satisfy lo <= hi, not {lo:?} and {hi:?}"
+        )));
+    }
+    if settings.linearise_on != LinearisationPoint::Rollout {
+        return Err(PlanError::BadProblem(
+            "hard control bounds need the roll-out linearisation".into(),
+        ));
+    }
+    Ok(())
+}
+
 /// What one Riccati pass returns: the decrease of the cost a full step is expected to
 /// give, `−(Σ k'Q_u + ½ Σ k'Q_uu k)`.
 struct Expected(f64);
@@ -302,14 +343,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 "the horizon must hold at least 2 states, not {horizon}"
             )));
         }
-        if settings.transition_noise.is_nan()
-            || settings.transition_noise < 0.0
-            || settings.max_sweeps == 0
-        {
-            return Err(PlanError::BadProblem(
-                "transition noise must be >= 0 and max_sweeps >= 1".into(),
-            ));
-        }
+        check_settings(&settings)?;
         Ok(Self {
             alpha: settings.step,
             settings,
@@ -327,18 +361,46 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         lo: SVector<f64, NU>,
         hi: SVector<f64, NU>,
     ) -> Result<Self, PlanError> {
-        if (0..NU).any(|i| lo[i].is_nan() || hi[i].is_nan() || lo[i] > hi[i]) {
-            return Err(PlanError::BadProblem(format!(
-                "control bounds must satisfy lo <= hi, not {lo:?} and {hi:?}"
-            )));
-        }
-        if self.settings.linearise_on != LinearisationPoint::Rollout {
-            return Err(PlanError::BadProblem(
-                "hard control bounds need the roll-out linearisation".into(),
-            ));
-        }
+        check_bounds(&self.settings, &lo, &hi)?;
         self.bounds = Some((lo, hi));
         Ok(self)
+    }
+
+    /// Plans again from the point `(x̂, û)` the last [`Self::solve`] ended at (in roll-out
+    /// mode its plan's `mean` and `controls`), with new `settings`, control `bounds` and
+    /// `cost` (a staged plan: soft torque limits first, then hard ones): the same plan as a
+    /// new solver's `solve` from there, without linearising the model again where the
+    /// point is the same (a change of cost or bounds leaves the model's linearisation).
+    pub fn resolve<D, C>(
+        &mut self,
+        settings: AicoSettings,
+        bounds: Option<(SVector<f64, NU>, SVector<f64, NU>)>,
+        model: &D,
+        cost: &C,
+    ) -> Result<Plan<NX, NU>, PlanError>
+    where
+        D: Dynamics<NX, NU> + ?Sized,
+        C: StageCost<NX, NU> + ?Sized,
+    {
+        check_settings(&settings)?;
+        if let Some((lo, hi)) = &bounds {
+            check_bounds(&settings, lo, hi)?;
+        }
+        self.settings = settings;
+        self.bounds = bounds;
+        if self.settings.linearise_on != LinearisationPoint::Rollout
+            || model.is_linear()
+            || !self.m.linearised
+        {
+            let (init, controls) = (self.m.xhat.clone(), self.m.uhat.clone());
+            return self.solve(model, cost, &init, &controls);
+        }
+        // As a new solver: no step yet, no feed-forward steps to start the box QPs from.
+        self.alpha = self.settings.step;
+        self.m.best.cost = f64::INFINITY;
+        self.m.kff.fill(SVector::zeros());
+        let x1 = self.m.xhat[0];
+        self.solve_rollout(model, cost, &x1, true)
     }
 
     fn clamp(&self, u: SVector<f64, NU>) -> SVector<f64, NU> {
@@ -385,11 +447,12 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         }
         self.m.xhat.copy_from_slice(init);
         self.m.uhat.copy_from_slice(init_controls);
+        self.m.linearised = false;
         self.alpha = self.settings.step;
         self.m.best.cost = f64::INFINITY;
         let x1 = init[0];
         if self.settings.linearise_on == LinearisationPoint::Rollout && !model.is_linear() {
-            return self.solve_rollout(model, cost, &x1);
+            return self.solve_rollout(model, cost, &x1, false);
         }
         let mut converged = false;
         let mut sweeps = 0;
@@ -406,6 +469,8 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 break;
             }
         }
+        // The belief update moved the point after its last linearisation.
+        self.m.linearised = false;
         if !self.m.best.cost.is_finite() {
             return Err(PlanError::Diverged { sweep: sweeps });
         }
@@ -425,12 +490,14 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     /// Roll-out mode: sweeps of linearisation, a Riccati pass and a line search on
     /// roll-outs of the new controller, until the expected decrease of a full step is
     /// below [`AicoSettings::stop`] (relative to the cost), or no step lowers the cost
-    /// under the largest regularisation.
+    /// under the largest regularisation. With `reuse` (from [`Self::resolve`]), the point
+    /// is the last solve's final one, a roll-out of the model linearised there.
     fn solve_rollout<D, C>(
         &mut self,
         model: &D,
         cost: &C,
         x1: &SVector<f64, NX>,
+        reuse: bool,
     ) -> Result<Plan<NX, NU>, PlanError>
     where
         D: Dynamics<NX, NU> + ?Sized,
@@ -438,14 +505,20 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     {
         const MU_MAX: f64 = 1e8;
         let steps = self.steps();
+        let mut unchanged = true;
         for k in 0..steps {
-            self.m.uhat[k] = self.clamp(self.m.uhat[k]);
+            let u = self.clamp(self.m.uhat[k]);
+            self.m.kept[k] = reuse && u == self.m.uhat[k];
+            unchanged &= self.m.kept[k];
+            self.m.uhat[k] = u;
         }
         // A first point the model follows is a roll-out already: its cost is comparable.
-        let mut feasible = (0..steps).all(|k| {
-            (model.step_at(k, &self.m.xhat[k], &self.m.uhat[k]) - self.m.xhat[k + 1]).amax()
-                <= 1e-12 * (1.0 + self.m.xhat[k + 1].amax())
-        });
+        // (The last solve's final point, unclamped, is one: it passed this test there.)
+        let mut feasible = (reuse && unchanged)
+            || (0..steps).all(|k| {
+                (model.step_at(k, &self.m.xhat[k], &self.m.uhat[k]) - self.m.xhat[k + 1]).amax()
+                    <= 1e-12 * (1.0 + self.m.xhat[k + 1].amax())
+            });
         let mut j_now = if feasible {
             total_cost(cost, &self.m.xhat, &self.m.uhat)
         } else {
@@ -458,11 +531,12 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         // A sweep after a failed line search or backward pass is at the same point: its
         // linearisation is the one already made (only `mu` changed).
         let mut moved = true;
+        let mut keep = reuse;
         while sweeps < self.settings.max_sweeps {
             sweeps += 1;
             if moved {
-                self.linearise(model, cost, false)?;
-                moved = false;
+                self.linearise_keeping(model, cost, false, keep)?;
+                (moved, keep) = (false, false);
             }
             let Some(Expected(e)) = self.riccati(mu) else {
                 mu = (mu * 10.0).max(1e-6);
@@ -643,6 +717,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             if c.is_finite() && c < j_now {
                 self.m.xhat.copy_from_slice(&self.m.roll_x);
                 self.m.uhat.copy_from_slice(&self.m.roll_u);
+                self.m.linearised = false;
                 return Some(c);
             }
             a *= 0.5;
@@ -688,6 +763,22 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         D: Dynamics<NX, NU> + ?Sized,
         C: StageCost<NX, NU> + ?Sized,
     {
+        self.linearise_keeping(model, cost, messages, false)
+    }
+
+    /// [`Self::linearise`]; with `keep`, the model's linearisation of each step marked
+    /// kept (its point unchanged since it was made) is the one already there.
+    fn linearise_keeping<D, C>(
+        &mut self,
+        model: &D,
+        cost: &C,
+        messages: bool,
+        keep: bool,
+    ) -> Result<(), PlanError>
+    where
+        D: Dynamics<NX, NU> + ?Sized,
+        C: StageCost<NX, NU> + ?Sized,
+    {
         let steps = self.steps();
         let w = self.w();
         for k in 0..self.horizon {
@@ -700,10 +791,14 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             self.m.r_hat[k] = sym(quad.r_mat) * 2.0;
             self.m.r_lin[k] = quad.r_vec * 2.0;
             if k < steps {
-                let lin = model.linearise_at(k, &self.m.xhat[k], &self.m.uhat[k]);
+                if !(keep && self.m.kept[k]) {
+                    let lin = model.linearise_at(k, &self.m.xhat[k], &self.m.uhat[k]);
+                    self.m.a_off[k] = lin.offset(&self.m.xhat[k], &self.m.uhat[k]);
+                    self.m.gaps[k] = lin.next - self.m.xhat[k + 1];
+                    self.m.a_mats[k] = lin.a_mat;
+                    self.m.b_mats[k] = lin.b_mat;
+                }
                 let hh = sym(quad.h_mat) * 2.0;
-                self.m.a_off[k] = lin.offset(&self.m.xhat[k], &self.m.uhat[k]);
-                self.m.gaps[k] = lin.next - self.m.xhat[k + 1];
                 if messages {
                     // The control prior integrated out: a_t + B ū and W + B Ĥ⁻¹ B'.
                     let chol = Cholesky::new(&hh).ok_or(PlanError::NotPositiveDefinite {
@@ -711,16 +806,16 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                         step: k + 1,
                     })?;
                     let u_bar = chol.solve(&(quad.h_vec * 2.0));
-                    let hinv_bt = chol.solve(&lin.b_mat.transpose());
-                    self.m.a_bar[k] = self.m.a_off[k] + lin.b_mat * u_bar;
-                    self.m.q_mats[k] = sym(w + lin.b_mat * hinv_bt);
+                    let b = &self.m.b_mats[k];
+                    let hinv_bt = chol.solve(&b.transpose());
+                    self.m.a_bar[k] = self.m.a_off[k] + b * u_bar;
+                    self.m.q_mats[k] = sym(w + b * hinv_bt);
                 }
-                self.m.a_mats[k] = lin.a_mat;
-                self.m.b_mats[k] = lin.b_mat;
                 self.m.h_hat[k] = hh;
                 self.m.h_lin[k] = quad.h_vec * 2.0;
             }
         }
+        self.m.linearised = true;
         Ok(())
     }
 

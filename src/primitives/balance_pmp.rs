@@ -567,20 +567,26 @@ where
     {
         return Ok(plan);
     }
-    let soft = {
-        let cost = constrained(
+    // The soft stage, then the hard one from its plan, on one solver: the model's
+    // linearisation where the soft stage ended is the hard stage's first.
+    let soft_settings = AicoSettings {
+        stop: 1e-4,
+        covariance: false,
+        ..settings.clone()
+    };
+    let mut solver = Aico::new(horizon, soft_settings)?;
+    let soft = solver.solve(
+        model,
+        &constrained(
             task,
             inner.clone(),
             TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
-        );
-        let coarse = AicoSettings {
-            stop: 1e-4,
-            covariance: false,
-            ..settings.clone()
-        };
-        Aico::new(horizon, coarse)?.solve(model, &cost, init, controls)?
-    };
-    let mut plan = hard(&soft.mean, &soft.controls)?;
+        ),
+        init,
+        controls,
+    )?;
+    let cost = constrained(task, inner, limits);
+    let mut plan = solver.resolve(settings.clone(), Some((-l, l)), model, &cost)?;
     plan.sweeps += soft.sweeps;
     Ok(plan)
 }
