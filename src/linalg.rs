@@ -134,10 +134,30 @@ impl<const N: usize> Cholesky<N> {
         x
     }
 
-    /// `G⁻¹`.
+    /// `G⁻¹`: [`Self::solve`] of the identity, whose forward pass leaves column `m`'s
+    /// first `m` entries at zero: they are skipped (a factor that exists is finite off its
+    /// diagonal, so the skipped operations add `±0` to `+0` and `1`: the same numbers).
     #[inline]
     pub fn inverse(&self) -> SMatrix<f64, N, N> {
-        self.solve(&SMatrix::<f64, N, N>::identity())
+        let l = &self.l;
+        let mut x = SMatrix::<f64, N, N>::identity();
+        for m in 0..N {
+            for i in m..N {
+                let c = x[(i, m)] / l[(i, i)];
+                x[(i, m)] = c;
+                for k in (i + 1)..N {
+                    x[(k, m)] += -c * l[(k, i)];
+                }
+            }
+            for i in (0..N).rev() {
+                let mut dot = 0.0;
+                for k in (i + 1)..N {
+                    dot += l[(k, i)] * x[(k, m)];
+                }
+                x[(i, m)] = (x[(i, m)] - dot) / l[(i, i)];
+            }
+        }
+        x
     }
 }
 
@@ -156,12 +176,23 @@ mod tests {
     }
 
     /// The same numbers as nalgebra's Cholesky, bit for bit, on random SPD matrices of
-    /// the sizes the planner and the robot use, and the same refusals.
+    /// the sizes the planner and the robot use (dense, and block-diagonal, whose inverses
+    /// hold exact zeros), and the same refusals.
     #[test]
     fn cholesky_is_nalgebras_to_the_bit() {
         fn check<const N: usize>(r: &mut crate::rng::Rng) {
             let a = SMatrix::<f64, N, N>::from_fn(|_, _| r.normal());
-            let g = a * a.transpose() + SMatrix::<f64, N, N>::identity() * (0.01 * r.uniform());
+            let mut g = a * a.transpose() + SMatrix::<f64, N, N>::identity() * (0.01 * r.uniform());
+            if r.uniform() < 0.3 {
+                // Uncoupled halves (each diagonal block of an SPD matrix is SPD).
+                g = SMatrix::from_fn(|i, j| {
+                    if (i < N / 2) == (j < N / 2) {
+                        g[(i, j)]
+                    } else {
+                        0.0
+                    }
+                });
+            }
             let b = SMatrix::<f64, N, 3>::from_fn(|_, _| r.normal());
             let (ours, theirs) = (Cholesky::new(&g).unwrap(), g.cholesky().unwrap());
             let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
