@@ -200,7 +200,7 @@ pub trait ContinuousDynamics<const NX: usize, const NU: usize>: Sync {
 /// `a s` for the state Jacobian `a = [[0, I], [·, ·]]` of a second-order plant: the upper
 /// half is the lower half of `s`; the lower half sums `a_ik s_kj` over `k` in order, as
 /// nalgebra's product does, so that every entry is the same number as the full product's.
-#[inline]
+#[inline(always)]
 fn second_order_mul<const NX: usize, const C: usize>(
     a: &SMatrix<f64, NX, NX>,
     s: &SMatrix<f64, NX, C>,
@@ -468,18 +468,25 @@ where
             // Stage derivatives with respect to the sub-step's start state and the control
             // (for a second-order plant, the products with its Jacobian's known half
             // skipped: the same numbers).
-            let d1x = a1;
-            let d1u = b1;
+            let (d1x, d1u) = (&a1, &b1);
             let d2x = stage_mul(second_order, &a2, &(id + d1x * (0.5 * h)));
-            let d2u = stage_mul(second_order, &a2, &d1u) * (0.5 * h) + b2;
+            let d2u = stage_mul(second_order, &a2, d1u) * (0.5 * h) + b2;
             let d3x = stage_mul(second_order, &a3, &(id + d2x * (0.5 * h)));
             let d3u = stage_mul(second_order, &a3, &d2u) * (0.5 * h) + b3;
             let d4x = stage_mul(second_order, &a4, &(id + d3x * h));
             let d4u = stage_mul(second_order, &a4, &d3u) * h + b4;
             let step_x = id + (d1x + d2x * 2.0 + d3x * 2.0 + d4x) * (h / 6.0);
             let step_u = (d1u + d2u * 2.0 + d3u * 2.0 + d4u) * (h / 6.0);
+            x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
             // The first sub-step's derivatives are the step's (products with I and 0
-            // skipped: the same numbers).
+            // skipped: the same numbers), returned as they are when it is the only one.
+            if first && self.substeps == 1 {
+                return Linearisation {
+                    a_mat: step_x,
+                    b_mat: step_u,
+                    next: x,
+                };
+            }
             if first {
                 (sx, su) = (step_x, step_u);
                 first = false;
@@ -487,7 +494,6 @@ where
                 su = step_x * su + step_u;
                 sx = step_x * sx;
             }
-            x += (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
         }
         Linearisation {
             a_mat: sx,
