@@ -371,6 +371,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     /// `cost` (a staged plan: soft torque limits first, then hard ones): the same plan as a
     /// new solver's `solve` from there, without linearising the model again where the
     /// point is the same (a change of cost or bounds leaves the model's linearisation).
+    /// `model` must be the one the last solve planned on.
     pub fn resolve<D, C>(
         &mut self,
         settings: AicoSettings,
