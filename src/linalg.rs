@@ -113,25 +113,7 @@ impl<const N: usize> Cholesky<N> {
     /// Solves `G X = B` for every column of `B`: `L Y = B` forwards, then `Lᵀ X = Y`.
     #[inline]
     pub fn solve<const M: usize>(&self, b: &SMatrix<f64, N, M>) -> SMatrix<f64, N, M> {
-        let l = &self.l;
-        let mut x = *b;
-        for m in 0..M {
-            for i in 0..N {
-                let c = x[(i, m)] / l[(i, i)];
-                x[(i, m)] = c;
-                for k in (i + 1)..N {
-                    x[(k, m)] += -c * l[(k, i)];
-                }
-            }
-            for i in (0..N).rev() {
-                let mut dot = 0.0;
-                for k in (i + 1)..N {
-                    dot += l[(k, i)] * x[(k, m)];
-                }
-                x[(i, m)] = (x[(i, m)] - dot) / l[(i, i)];
-            }
-        }
-        x
+        self.substitute(*b, |_| 0)
     }
 
     /// `G⁻¹`: [`Self::solve`] of the identity, whose forward pass leaves column `m`'s
@@ -139,10 +121,20 @@ impl<const N: usize> Cholesky<N> {
     /// diagonal, so the skipped operations add `±0` to `+0` and `1`: the same numbers).
     #[inline]
     pub fn inverse(&self) -> SMatrix<f64, N, N> {
+        self.substitute(SMatrix::<f64, N, N>::identity(), |m| m)
+    }
+
+    /// `L Y = X` forwards, column `m` from its row `first(m)` (the rows above it stay as
+    /// they are), then `Lᵀ X = Y`.
+    #[inline]
+    fn substitute<const M: usize>(
+        &self,
+        mut x: SMatrix<f64, N, M>,
+        first: impl Fn(usize) -> usize,
+    ) -> SMatrix<f64, N, M> {
         let l = &self.l;
-        let mut x = SMatrix::<f64, N, N>::identity();
-        for m in 0..N {
-            for i in m..N {
+        for m in 0..M {
+            for i in first(m)..N {
                 let c = x[(i, m)] / l[(i, i)];
                 x[(i, m)] = c;
                 for k in (i + 1)..N {
