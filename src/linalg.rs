@@ -4,8 +4,47 @@
 //! name; [`Lu`] is a plain LU with partial pivoting for the planner's `(I + P Q)` solves.
 //! [`Cholesky`] is nalgebra's Cholesky factorisation and solves, operation for operation
 //! (the same numbers to the bit, test), on fixed-size loops instead of dynamic views.
+//! [`mul`] and [`tr_mul`] are nalgebra's products in the same order of operations,
+//! inlined into the planner's Riccati pass.
 
 use nalgebra::SMatrix;
+
+/// `a b`, every entry summed as nalgebra's product sums it: `Σ_k a_ik b_kj` with `k` in
+/// order from the first product (no fused multiply-adds: the same numbers, test
+/// `products_are_nalgebras_to_the_bit`), on loops the compiler unrolls and vectorises.
+#[inline(always)]
+pub fn mul<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, R, K>,
+    b: &SMatrix<f64, K, C>,
+) -> SMatrix<f64, R, C> {
+    let mut out = SMatrix::<f64, R, C>::zeros();
+    if K == 0 {
+        return out;
+    }
+    for j in 0..C {
+        let b0 = b[(0, j)];
+        for i in 0..R {
+            out[(i, j)] = a[(i, 0)] * b0;
+        }
+        for k in 1..K {
+            let bkj = b[(k, j)];
+            for i in 0..R {
+                out[(i, j)] += a[(i, k)] * bkj;
+            }
+        }
+    }
+    out
+}
+
+/// `aᵀ b` as nalgebra's `a.transpose() * b` (not its `tr_mul`, whose sums are dot
+/// products in another order).
+#[inline(always)]
+pub fn tr_mul<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, K, R>,
+    b: &SMatrix<f64, K, C>,
+) -> SMatrix<f64, R, C> {
+    mul(&a.transpose(), b)
+}
 
 /// The LU factorisation `P G = L U` of a square matrix (L unit lower, U upper, packed).
 #[derive(Clone, Copy, Debug)]
@@ -157,6 +196,44 @@ impl<const N: usize> Cholesky<N> {
 mod tests {
     use super::*;
     use nalgebra::{Matrix3, Matrix3x2};
+
+    /// [`mul`] and [`tr_mul`] give nalgebra's numbers bit for bit, signed zeros and all,
+    /// at the planner's shapes.
+    #[test]
+    fn products_are_nalgebras_to_the_bit() {
+        fn entry(r: &mut crate::rng::Rng) -> f64 {
+            match (r.uniform() * 10.0) as u32 {
+                0 => 0.0,
+                1 => -0.0,
+                2 => 1e100 * r.normal(),
+                _ => r.normal(),
+            }
+        }
+        fn check<const R: usize, const K: usize, const C: usize>(r: &mut crate::rng::Rng) {
+            let a = SMatrix::<f64, R, K>::from_fn(|_, _| entry(r));
+            let at = SMatrix::<f64, K, R>::from_fn(|_, _| entry(r));
+            let b = SMatrix::<f64, K, C>::from_fn(|_, _| entry(r));
+            let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(mul(&a, &b).as_slice()), bits((a * b).as_slice()));
+            assert_eq!(
+                bits(tr_mul(&at, &b).as_slice()),
+                bits((at.transpose() * b).as_slice())
+            );
+        }
+        let mut r = crate::rng::stream(5, &[]);
+        for _ in 0..300 {
+            check::<8, 8, 8>(&mut r);
+            check::<8, 8, 4>(&mut r);
+            check::<4, 8, 4>(&mut r);
+            check::<4, 8, 8>(&mut r);
+            check::<8, 4, 8>(&mut r);
+            check::<8, 4, 4>(&mut r);
+            check::<8, 8, 1>(&mut r);
+            check::<4, 8, 1>(&mut r);
+            check::<8, 4, 1>(&mut r);
+            check::<2, 2, 1>(&mut r);
+        }
+    }
 
     #[test]
     fn solves_with_pivoting() {

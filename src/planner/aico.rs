@@ -21,7 +21,7 @@
 
 use super::{LinearFeedback, Plan, PlanError, StageCost, rollout_model_into, total_cost};
 use crate::dynamics::Dynamics;
-use crate::linalg::{Cholesky, Lu};
+use crate::linalg::{Cholesky, Lu, mul, tr_mul};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
@@ -629,19 +629,20 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let (mut d1, mut d2) = (0.0, 0.0);
         for k in (0..steps).rev() {
             let (a, b) = (&self.m.a_mats[k], &self.m.b_mats[k]);
+            let (at, bt) = (a.transpose(), b.transpose());
             let vxx = &self.m.v_prec[k + 1];
             // The cost-to-go's gradient where the model lands, across a gap.
-            let vx = self.m.v_info[k + 1] + vxx * self.m.gaps[k];
-            let qx = self.m.r_hat[k] * self.m.xhat[k] - self.m.r_lin[k] + a.transpose() * vx;
-            let qu = self.m.h_hat[k] * self.m.uhat[k] - self.m.h_lin[k] + b.transpose() * vx;
-            let vb = vxx * b;
-            let va = vxx * a;
-            let mut quu = sym(self.m.h_hat[k] + b.transpose() * vb);
+            let vx = self.m.v_info[k + 1] + mul(vxx, &self.m.gaps[k]);
+            let qx = mul(&self.m.r_hat[k], &self.m.xhat[k]) - self.m.r_lin[k] + mul(&at, &vx);
+            let qu = mul(&self.m.h_hat[k], &self.m.uhat[k]) - self.m.h_lin[k] + mul(&bt, &vx);
+            let vb = mul(vxx, b);
+            let va = mul(vxx, a);
+            let mut quu = sym(self.m.h_hat[k] + mul(&bt, &vb));
             for i in 0..NU {
                 quu[(i, i)] *= 1.0 + mu;
             }
-            let qux = vb.transpose() * a;
-            let qxx = self.m.r_hat[k] + a.transpose() * va;
+            let qux = tr_mul(&vb, a);
+            let qxx = self.m.r_hat[k] + mul(&at, &va);
             let (kff, gain) = match &self.bounds {
                 None => {
                     let chol = Cholesky::new(&quu)?;
@@ -666,12 +667,13 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             };
             d1 += kff.dot(&qu);
             d2 += 0.5 * kff.dot(&(quu * kff));
-            let kt_quu = gain.transpose() * quu;
-            self.m.v_info[k] = qx + kt_quu * kff + gain.transpose() * qu + qux.transpose() * kff;
+            let gt = gain.transpose();
+            let kt_quu = mul(&gt, &quu);
+            self.m.v_info[k] = qx + mul(&kt_quu, &kff) + mul(&gt, &qu) + tr_mul(&qux, &kff);
             // `qux' K` is `K' qux` transposed, term for term in the same order: the same
             // numbers as the product.
-            let kt_qux = gain.transpose() * qux;
-            self.m.v_prec[k] = sym(qxx + kt_quu * gain + kt_qux + kt_qux.transpose());
+            let kt_qux = mul(&gt, &qux);
+            self.m.v_prec[k] = sym(qxx + mul(&kt_quu, &gain) + kt_qux + kt_qux.transpose());
             self.m.kff[k] = kff;
             self.m.controller.gains[k] = gain;
         }
