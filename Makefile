@@ -19,7 +19,7 @@ endif
 endif
 endif
 
-.PHONY: all build run test test-slurm lint figures figures-quick figures-balance figure9 bench docs-images clean
+.PHONY: all build run test test-slurm lint figures figures-quick figures-balance figure9 bench count docs-images clean
 
 all: build
 
@@ -87,6 +87,21 @@ figure9: build
 
 bench:
 	$(CARGO) bench --bench engine
+
+# Speed by instructions rather than time (callgrind; needs valgrind): plan b, and a PMP
+# training of 1 run x 20 episodes on one thread without its output. Counts are the same
+# from one run and one day to the next, where a shared VM's times vary 2-3x; the README
+# ("Speed") and docs/notes/speed.md give the counts of each change.
+count: build
+	@command -v valgrind >/dev/null || { echo "make count needs valgrind (e.g. apt-get install valgrind)"; exit 1; }
+	@d=$$(mktemp -d) && trap 'rm -rf "$$d"' EXIT && \
+	count() { what=$$1 fn=$$2; shift 2; \
+	  valgrind --tool=callgrind --callgrind-out-file=$$d/cg.out "--toggle-collect=$$fn" "$$@" >$$d/log 2>&1 || { cat $$d/log; exit 1; }; \
+	  printf '%-62s %s instructions\n' "$$what" "$$(sed -n 's/.*refs: *//p' $$d/log)"; }; \
+	count "plan b (pmp plan --task balance, planner_b_upright.json)" '*plan_constrained*' \
+	  $(PMP) plan --task balance --policy experiments/planner_b_upright.json --out $$d/plan && \
+	count "PMP training, 1 run x 20 episodes (balance_train.toml)" '*train::run_one*' \
+	  $(PMP) train --config experiments/balance_train.toml --runs 1 --episodes 20 --threads 1 --out $$d/train
 
 # The README's pictures, regenerated from the code as it is.
 docs-images: figures

@@ -251,6 +251,23 @@ fn main() {
         median_time("  plan b, coarse to fine", 10, || {
             black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &coarse).unwrap());
         });
+        // Linearisations kept where a step's point moved by at most 1e-9
+        // (`AicoSettings::reuse_linearisation`).
+        let reuse = pmp::planner::AicoSettings {
+            reuse_linearisation: 1e-9,
+            ..quiet.clone()
+        };
+        let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &reuse).unwrap();
+        println!(
+            "plan b keeping linearisations within 1e-9: cost {:.6}, {} sweeps, converged {}, max |u|/limit {:.4}",
+            p.cost,
+            p.sweeps,
+            p.converged,
+            btask.torque_ratio(&p.controls)
+        );
+        median_time("  plan b, linearisations kept within 1e-9", 10, || {
+            black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &reuse).unwrap());
+        });
         median_time("  plan b, warm start", 10, || {
             black_box(
                 plan_constrained(

@@ -252,6 +252,50 @@ fn the_hard_stage_on_the_soft_stages_solver_is_a_new_solvers_plan() {
 }
 
 #[test]
+fn linearisations_kept_within_a_tolerance_reach_the_same_optimum() {
+    // `reuse_linearisation`: a step whose point moved by at most 1e-9 (relative) keeps
+    // its linearisation's Jacobians. Plan b then takes the same sweeps to the same cost
+    // (to 1e-12), its controller the same to 1e-6, inside the hard limits; the plan is
+    // not the exact one's (linearisations were kept); tolerances outside [0, 1] refused.
+    let task = BalanceTask::default();
+    let pmp = BalancePmp::upright_example(&task);
+    let exact = pmp
+        .plan(&task, 0.1, TorqueLimits::Hard, &settings())
+        .unwrap();
+    let with = |tol: f64| AicoSettings {
+        reuse_linearisation: tol,
+        ..settings()
+    };
+    let plan = pmp
+        .plan(&task, 0.1, TorqueLimits::Hard, &with(1e-9))
+        .unwrap();
+    assert!(
+        plan.converged && plan.sweeps == exact.sweeps,
+        "{}",
+        plan.sweeps
+    );
+    assert!(
+        (plan.cost / exact.cost - 1.0).abs() < 1e-12,
+        "{}",
+        plan.cost
+    );
+    assert!(task.torque_ratio(&plan.controls) <= 1.0 + 1e-12);
+    assert!(plan.controls != exact.controls);
+    let largest =
+        |m: &[nalgebra::SMatrix<f64, 4, 8>]| m.iter().map(|g| g.amax()).fold(0.0, f64::max);
+    let gap: Vec<_> = (0..plan.controller.gains.len())
+        .map(|k| plan.controller.gains[k] - exact.controller.gains[k])
+        .collect();
+    assert!(largest(&gap) < 1e-6 * largest(&exact.controller.gains));
+    for bad in [-1e-9, 2.0, f64::NAN] {
+        assert!(
+            pmp.plan(&task, 0.1, TorqueLimits::Hard, &with(bad))
+                .is_err()
+        );
+    }
+}
+
+#[test]
 fn a_warm_start_from_a_nearby_plan_reaches_the_cold_plan() {
     let task = BalanceTask::default();
     let pmp = BalancePmp::upright_example(&task);

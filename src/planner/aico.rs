@@ -56,6 +56,18 @@ pub struct AicoSettings {
     /// not). Read by the pipelines that plan from such a start (the balancing PMP's);
     /// README, "Speed", has what it saves and where it does not pay.
     pub coarse: usize,
+    /// Roll-out mode: a step whose point `(x̂_t, û_t)` has moved by at most this much
+    /// since the model was linearised there (in the max norm, relative to 1 + the
+    /// point's) keeps that linearisation's Jacobians, with its offset and gap taken at
+    /// the new point; the cost is quadratised anew. 0, the default: only a point that has
+    /// not moved keeps its linearisation (the same numbers as linearising it again).
+    /// README, "Speed", has what it saves and what it changes.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub reuse_linearisation: f64,
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Where AICO re-linearises after a sweep.
@@ -86,6 +98,7 @@ impl Default for AicoSettings {
             stop: 1e-9,
             covariance: true,
             coarse: 1,
+            reuse_linearisation: 0.0,
         }
     }
 }
@@ -197,9 +210,13 @@ struct Memory<const NX: usize, const NU: usize> {
     /// True when `a_mats`, `b_mats`, `a_off` and `gaps` are the model's linearisation at
     /// the current point `(x̂, û)` (roll-out mode), which [`Aico::resolve`] keeps.
     linearised: bool,
-    /// Per step, whether [`Aico::resolve`]'s first linearisation keeps the step's model
-    /// linearisation (its point unchanged).
-    kept: Vec<bool>,
+    /// Roll-out mode, per step: the point `(x, u)` where the model's linearisation in
+    /// `a_mats` and `b_mats` was made and the step it predicted, while `made` (cleared by
+    /// every [`Aico::solve`], since its model may be another).
+    made_x: Vec<SVector<f64, NX>>,
+    made_u: Vec<SVector<f64, NU>>,
+    made_next: Vec<SVector<f64, NX>>,
+    made: Vec<bool>,
     best: Best<NX, NU>,
 }
 
@@ -243,8 +260,11 @@ impl<const NX: usize, const NU: usize> Memory<NX, NU> {
         zeros(&mut self.gaps, steps);
         zeros(&mut self.kff, steps);
         self.linearised = false;
-        self.kept.clear();
-        self.kept.resize(steps, false);
+        zeros(&mut self.made_x, steps);
+        zeros(&mut self.made_u, steps);
+        zeros(&mut self.made_next, steps);
+        self.made.clear();
+        self.made.resize(steps, false);
         self.best.resize(horizon);
     }
 }
@@ -308,6 +328,12 @@ fn check_settings(settings: &AicoSettings) -> Result<(), PlanError> {
         return Err(PlanError::BadProblem(
             "transition noise must be >= 0 and max_sweeps >= 1".into(),
         ));
+    }
+    if !(0.0..=1.0).contains(&settings.reuse_linearisation) {
+        return Err(PlanError::BadProblem(format!(
+            "reuse_linearisation must be in [0, 1], not {}",
+            settings.reuse_linearisation
+        )));
     }
     Ok(())
 }
@@ -449,6 +475,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         self.m.xhat.copy_from_slice(init);
         self.m.uhat.copy_from_slice(init_controls);
         self.m.linearised = false;
+        self.m.made.fill(false);
         self.alpha = self.settings.step;
         self.m.best.cost = f64::INFINITY;
         let x1 = init[0];
@@ -509,8 +536,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let mut unchanged = true;
         for k in 0..steps {
             let u = self.clamp(self.m.uhat[k]);
-            self.m.kept[k] = reuse && u == self.m.uhat[k];
-            unchanged &= self.m.kept[k];
+            unchanged &= u == self.m.uhat[k];
             self.m.uhat[k] = u;
         }
         // A first point the model follows is a roll-out already: its cost is comparable.
@@ -532,12 +558,11 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         // A sweep after a failed line search or backward pass is at the same point: its
         // linearisation is the one already made (only `mu` changed).
         let mut moved = true;
-        let mut keep = reuse;
         while sweeps < self.settings.max_sweeps {
             sweeps += 1;
             if moved {
-                self.linearise_keeping(model, cost, false, keep)?;
-                (moved, keep) = (false, false);
+                self.linearise_keeping(model, cost, false)?;
+                moved = false;
             }
             let Some(Expected(e)) = self.riccati(mu) else {
                 mu = (mu * 10.0).max(1e-6);
@@ -766,17 +791,19 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         D: Dynamics<NX, NU> + ?Sized,
         C: StageCost<NX, NU> + ?Sized,
     {
-        self.linearise_keeping(model, cost, messages, false)
+        self.m.made.fill(false);
+        self.linearise_keeping(model, cost, messages)
     }
 
-    /// [`Self::linearise`]; with `keep`, the model's linearisation of each step marked
-    /// kept (its point unchanged since it was made) is the one already there.
+    /// [`Self::linearise`]; in roll-out mode (no `messages`) a step whose point has moved
+    /// by at most [`AicoSettings::reuse_linearisation`] since the model was linearised
+    /// there keeps that linearisation's Jacobians (at 0: a point that has not moved, as
+    /// [`Self::resolve`]'s steps whose controls need no clamping).
     fn linearise_keeping<D, C>(
         &mut self,
         model: &D,
         cost: &C,
         messages: bool,
-        keep: bool,
     ) -> Result<(), PlanError>
     where
         D: Dynamics<NX, NU> + ?Sized,
@@ -794,12 +821,40 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             self.m.r_hat[k] = sym(quad.r_mat) * 2.0;
             self.m.r_lin[k] = quad.r_vec * 2.0;
             if k < steps {
-                if !(keep && self.m.kept[k]) {
-                    let lin = model.linearise_at(k, &self.m.xhat[k], &self.m.uhat[k]);
-                    self.m.a_off[k] = lin.offset(&self.m.xhat[k], &self.m.uhat[k]);
+                let (x, u) = (&self.m.xhat[k], &self.m.uhat[k]);
+                let tol = self.settings.reuse_linearisation;
+                // (A NaN or an infinite point is never near.)
+                let near = |p: &[f64], q: &[f64]| {
+                    let size = p.iter().fold(0.0f64, |s, a| s.max(a.abs()));
+                    size.is_finite()
+                        && p.iter()
+                            .zip(q)
+                            .all(|(a, b)| (a - b).abs() <= tol * (1.0 + size))
+                };
+                let keep = !messages
+                    && self.m.made[k]
+                    && if tol == 0.0 {
+                        *x == self.m.made_x[k] && *u == self.m.made_u[k]
+                    } else {
+                        near(x.as_slice(), self.m.made_x[k].as_slice())
+                            && near(u.as_slice(), self.m.made_u[k].as_slice())
+                    };
+                if !keep {
+                    let lin = model.linearise_at(k, x, u);
+                    self.m.a_off[k] = lin.offset(x, u);
                     self.m.gaps[k] = lin.next - self.m.xhat[k + 1];
                     self.m.a_mats[k] = lin.a_mat;
                     self.m.b_mats[k] = lin.b_mat;
+                    self.m.made[k] = !messages;
+                    (self.m.made_x[k], self.m.made_u[k]) = (*x, *u);
+                    self.m.made_next[k] = lin.next;
+                } else if *x == self.m.made_x[k] && *u == self.m.made_u[k] {
+                    self.m.gaps[k] = self.m.made_next[k] - self.m.xhat[k + 1];
+                } else {
+                    // Moved within the tolerance: the step from the new point, exact.
+                    let next = model.step_at(k, x, u);
+                    self.m.gaps[k] = next - self.m.xhat[k + 1];
+                    self.m.a_off[k] = next - self.m.a_mats[k] * x - self.m.b_mats[k] * u;
                 }
                 let hh = sym(quad.h_mat) * 2.0;
                 if messages {
