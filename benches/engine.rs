@@ -235,39 +235,43 @@ fn main() {
             "plan b warm-started from a nearby plan: {} sweeps (cold {}), cost {:.6} (cold {:.6})",
             warm.sweeps, cold.sweeps, warm.cost, cold.cost
         );
-        // Coarse to fine: the first plan on a grid twice as coarse (`AicoSettings::coarse`).
-        let coarse = pmp::planner::AicoSettings {
-            coarse: 2,
-            ..quiet.clone()
-        };
-        let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &coarse).unwrap();
-        println!(
-            "plan b coarse to fine (2x): cost {:.6}, {} sweeps (both grids), converged {}, max |u|/limit {:.4}",
-            p.cost,
-            p.sweeps,
-            p.converged,
-            btask.torque_ratio(&p.controls)
-        );
-        median_time("  plan b, coarse to fine", 10, || {
-            black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &coarse).unwrap());
-        });
-        // Linearisations kept where a step's point moved by at most 1e-9
-        // (`AicoSettings::reuse_linearisation`).
-        let reuse = pmp::planner::AicoSettings {
-            reuse_linearisation: 1e-9,
-            ..quiet.clone()
-        };
-        let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &reuse).unwrap();
-        println!(
-            "plan b keeping linearisations within 1e-9: cost {:.6}, {} sweeps, converged {}, max |u|/limit {:.4}",
-            p.cost,
-            p.sweeps,
-            p.converged,
-            btask.torque_ratio(&p.controls)
-        );
-        median_time("  plan b, linearisations kept within 1e-9", 10, || {
-            black_box(bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &reuse).unwrap());
-        });
+        // Plan b's variants that are off by default: coarse to fine (the first plan on a
+        // grid twice as coarse, `AicoSettings::coarse`) and linearisations kept where a
+        // step's point moved by at most 1e-9 (`AicoSettings::reuse_linearisation`).
+        let variants = [
+            (
+                "coarse to fine (2x; sweeps of both grids)",
+                pmp::planner::AicoSettings {
+                    coarse: 2,
+                    ..quiet.clone()
+                },
+            ),
+            (
+                "keeping linearisations within 1e-9",
+                pmp::planner::AicoSettings {
+                    reuse_linearisation: 1e-9,
+                    ..quiet.clone()
+                },
+            ),
+        ];
+        for (what, settings) in &variants {
+            let p = bpmp
+                .plan(&btask, 0.1, TorqueLimits::Hard, settings)
+                .unwrap();
+            println!(
+                "plan b {what}: cost {:.6}, {} sweeps, converged {}, max |u|/limit {:.4}",
+                p.cost,
+                p.sweeps,
+                p.converged,
+                btask.torque_ratio(&p.controls)
+            );
+            median_time(&format!("  plan b, {what}"), 10, || {
+                black_box(
+                    bpmp.plan(&btask, 0.1, TorqueLimits::Hard, settings)
+                        .unwrap(),
+                );
+            });
+        }
         median_time("  plan b, warm start", 10, || {
             black_box(
                 plan_constrained(
