@@ -19,7 +19,7 @@ endif
 endif
 endif
 
-.PHONY: all build run test test-slurm lint figures figures-quick figures-balance figure9 bench count docs-images clean
+.PHONY: all build run test test-slurm lint figures figures-quick figures-balance figure9 bench count speedup docs-images clean
 
 all: build
 
@@ -92,6 +92,12 @@ bench:
 # training of 1 run x 20 episodes on one thread without its output. Counts are the same
 # from one run and one day to the next, where a shared VM's times vary 2-3x; the README
 # ("Speed") and docs/notes/speed.md give the counts of each change.
+# Issue 9's time goals as speed-ups over the code the issue measured (commit 794d944),
+# both built and timed on this machine in alternating rounds: a figure no day's machine
+# changes (scripts/speedup says how; `make speedup ROUNDS=12` for more rounds).
+speedup:
+	scripts/speedup $(ROUNDS)
+
 count: build
 	@command -v valgrind >/dev/null || { echo "make count needs valgrind (e.g. apt-get install valgrind)"; exit 1; }
 	@d=$$(mktemp -d) && trap 'rm -rf "$$d"' EXIT && \
