@@ -92,12 +92,6 @@ bench:
 # training of 1 run x 20 episodes on one thread without its output. Counts are the same
 # from one run and one day to the next, where a shared VM's times vary 2-3x; the README
 # ("Speed") and docs/notes/speed.md give the counts of each change.
-# Issue 9's time goals as speed-ups over the code the issue measured (commit 794d944),
-# both built and timed on this machine in alternating rounds: a figure no day's machine
-# changes (scripts/speedup says how; `make speedup ROUNDS=12` for more rounds).
-speedup:
-	scripts/speedup $(ROUNDS)
-
 count: build
 	@command -v valgrind >/dev/null || { echo "make count needs valgrind (e.g. apt-get install valgrind)"; exit 1; }
 	@d=$$(mktemp -d) && trap 'rm -rf "$$d"' EXIT && \
@@ -108,6 +102,12 @@ count: build
 	  $(PMP) plan --task balance --policy experiments/planner_b_upright.json --out $$d/plan && \
 	count "PMP training, 1 run x 20 episodes (balance_train.toml)" '*train::run_one*' \
 	  $(PMP) train --config experiments/balance_train.toml --runs 1 --episodes 20 --threads 1 --out $$d/train
+
+# Issue 9's time goals as speed-ups over the code the issue measured (commit 794d944),
+# both built and timed on this machine in alternating rounds: a figure no day's machine
+# changes (scripts/speedup says how; `make speedup ROUNDS=12` for more rounds).
+speedup:
+	scripts/speedup $(ROUNDS)
 
 # The README's pictures, regenerated from the code as it is.
 docs-images: figures
