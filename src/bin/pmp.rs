@@ -286,21 +286,8 @@ struct GeneralizeArgs {
     /// `optimal`, `imitation` (DMP only) or a policy file [default: optimal].
     #[arg(long, value_name = "optimal|imitation|FILE")]
     policy: Option<String>,
-    /// Balance PMP: plan on the model a PMP-M training learned (its
-    /// `models/run_XX_model.csv`) instead of the analytic one.
-    #[arg(long, value_name = "FILE")]
-    model: Option<PathBuf>,
-    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
-    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
-    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
-    with: Vec<String>,
-    /// Balance PMP: re-plan from the measured state every K control steps (the via-points
-    /// keep their times; warm-started from the rest of the last plan) [default: plan once].
-    #[arg(long, value_name = "K")]
-    replan_every: Option<usize>,
-    /// Balance: a second, unexpected push during the movement: its time (s) and F (N s).
-    #[arg(long, value_names = ["S", "F"], num_args = 2, allow_negative_numbers = true)]
-    second_push: Option<Vec<f64>>,
+    #[command(flatten)]
+    robot: RobotControllerArgs,
     /// New start positions φ_1.
     #[arg(long, value_name = "PHI", num_args = 1.., allow_negative_numbers = true)]
     start: Option<Vec<f64>>,
@@ -333,6 +320,74 @@ struct GeneralizeArgs {
     ankle_range: Option<f64>,
     #[command(flatten)]
     common: Common,
+}
+
+/// The balancing PMP's planning flags of `plan`, `evaluate` and `generalize`.
+#[derive(Args, Debug)]
+struct PlanOnArgs {
+    /// Balance PMP: plan on the model a PMP-M training learned (its
+    /// `models/run_XX_model.csv`) instead of the analytic one.
+    #[arg(long, value_name = "FILE")]
+    model: Option<PathBuf>,
+    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
+    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
+    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
+    with: Vec<String>,
+}
+
+impl PlanOnArgs {
+    /// An error naming the first flag given when the task is not the robot.
+    fn only_on_balance(&self, balance: bool) -> Result<()> {
+        if self.model.is_some() && !balance {
+            anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
+        }
+        if !self.with.is_empty() && !balance {
+            anyhow::bail!("--with applies to the balance task's PMPs");
+        }
+        Ok(())
+    }
+}
+
+/// How `evaluate` and `generalize` run a balancing controller: [`PlanOnArgs`], re-planning
+/// and a second push.
+#[derive(Args, Debug)]
+struct RobotControllerArgs {
+    #[command(flatten)]
+    plan_on: PlanOnArgs,
+    /// Balance PMP: re-plan from the measured state every K control steps (the via-points
+    /// keep their times; warm-started from the rest of the last plan) [default: plan once].
+    #[arg(long, value_name = "K")]
+    replan_every: Option<usize>,
+    /// Balance: a second, unexpected push during the movement: its time (s) and F (N s).
+    #[arg(long, value_names = ["S", "F"], num_args = 2, allow_negative_numbers = true)]
+    second_push: Option<Vec<f64>>,
+}
+
+impl RobotControllerArgs {
+    /// An error naming the first flag given when the task is not the robot.
+    fn only_on_balance(&self, balance: bool) -> Result<()> {
+        self.plan_on.only_on_balance(balance)?;
+        if (self.replan_every.is_some() || self.second_push.is_some()) && !balance {
+            anyhow::bail!("--replan-every and --second-push belong to the balance task");
+        }
+        Ok(())
+    }
+
+    /// The flags given, over the settings of a config file (or the defaults).
+    fn apply(&self, s: &mut BalanceSettings) {
+        if self.plan_on.model.is_some() {
+            s.model = self.plan_on.model.clone();
+        }
+        if !self.plan_on.with.is_empty() {
+            s.with = self.plan_on.with.clone();
+        }
+        if self.replan_every.is_some() {
+            s.replan_every = self.replan_every;
+        }
+        if let Some(v) = &self.second_push {
+            s.second_push = Some([v[0], v[1]]);
+        }
+    }
 }
 
 #[derive(Args, Debug)]
@@ -468,21 +523,8 @@ struct EvaluateArgs {
     /// about upright) and `extrinsic` (AICO on eq. 6).
     #[arg(long, value_name = "optimal|imitation|linear|extrinsic|FILE")]
     policy: Option<String>,
-    /// Balance PMP: plan on the model a PMP-M training learned (its
-    /// `models/run_XX_model.csv`) instead of the analytic one.
-    #[arg(long, value_name = "FILE")]
-    model: Option<PathBuf>,
-    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
-    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
-    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
-    with: Vec<String>,
-    /// Balance PMP: re-plan from the measured state every K control steps (the via-points
-    /// keep their times; warm-started from the rest of the last plan) [default: plan once].
-    #[arg(long, value_name = "K")]
-    replan_every: Option<usize>,
-    /// Balance: a second, unexpected push during the movement: its time (s) and F (N s).
-    #[arg(long, value_names = ["S", "F"], num_args = 2, allow_negative_numbers = true)]
-    second_push: Option<Vec<f64>>,
+    #[command(flatten)]
+    robot: RobotControllerArgs,
     /// Number of roll-outs [default: via-point 1000, balance 100].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     rollouts: Option<usize>,
@@ -526,14 +568,8 @@ struct PlanArgs {
     /// PMP) or a policy file [default: optimal].
     #[arg(long, value_name = "optimal|FILE")]
     policy: Option<String>,
-    /// Balance PMP: plan on the model a PMP-M training learned (its
-    /// `models/run_XX_model.csv`) instead of the analytic one.
-    #[arg(long, value_name = "FILE")]
-    model: Option<PathBuf>,
-    /// Balance PMP: add another PMP's intrinsic cost to the policy's, `FILE[:WEIGHT]`
-    /// (weight 1 by default; repeatable): one plan for both primitives (composition).
-    #[arg(long = "with", value_name = "FILE[:WEIGHT]")]
-    with: Vec<String>,
+    #[command(flatten)]
+    plan_on: PlanOnArgs,
     /// Via-point: task noise σ, for the expected cost in the summary [default: 20].
     #[arg(long, value_name = "SIGMA", allow_hyphen_values = true)]
     noise: Option<f64>,
@@ -810,15 +846,7 @@ fn task_of(flag: Option<TaskKind>, config: &Option<PathBuf>) -> Result<Option<Ta
 
 fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     let balance = task_of(a.task, &a.config)? == Some(TaskKind::Balance);
-    if a.model.is_some() && !balance {
-        anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
-    }
-    if !a.with.is_empty() && !balance {
-        anyhow::bail!("--with applies to the balance task's PMPs");
-    }
-    if (a.replan_every.is_some() || a.second_push.is_some()) && !balance {
-        anyhow::bail!("--replan-every and --second-push belong to the balance task");
-    }
+    a.robot.only_on_balance(balance)?;
     if balance {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
@@ -838,18 +866,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
                 "--kappa applies to the via-point task; a balance policy file carries its own κ"
             );
         }
-        if a.model.is_some() {
-            s.model = a.model.clone();
-        }
-        if !a.with.is_empty() {
-            s.with = a.with.clone();
-        }
-        if a.replan_every.is_some() {
-            s.replan_every = a.replan_every;
-        }
-        if let Some(v) = &a.second_push {
-            s.second_push = Some([v[0], v[1]]);
-        }
+        a.robot.apply(&mut s);
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
         }
@@ -915,12 +932,7 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
     }
     s.check()?;
     let dir = OutDir::staged(s.out_dir())?;
-    if a.model.is_some() && s.task != TaskKind::Balance {
-        anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
-    }
-    if !a.with.is_empty() && s.task != TaskKind::Balance {
-        anyhow::bail!("--with applies to the balance task's PMPs");
-    }
+    a.plan_on.only_on_balance(s.task == TaskKind::Balance)?;
     if s.task == TaskKind::Balance {
         let policy = if s.policy == "optimal" {
             balance::DEFAULT_POLICY.to_string()
@@ -931,12 +943,12 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         let (pmp, kappa) = balance::load_policy(&policy, &task)?;
         let model = balance::SharedModel::of(
             &BalanceSettings {
-                model: a.model.clone(),
+                model: a.plan_on.model.clone(),
                 ..BalanceSettings::default()
             },
             &task,
         )?;
-        let with = balance::load_parts(&a.with, &task)?;
+        let with = balance::load_parts(&a.plan_on.with, &task)?;
         let plan =
             balance::plan_with(&pmp, s.kappa.unwrap_or(kappa), &with, &task, model.as_ref())?;
         let summary = balance::write_plan(&task, &plan, &dir)?;
@@ -951,15 +963,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     let balance_flags = a.arm_target.is_some() || a.arm_start.is_some();
     let task = task_of(a.task, &a.config)?;
     let balance = task == Some(TaskKind::Balance) || (task.is_none() && balance_flags);
-    if a.model.is_some() && !balance {
-        anyhow::bail!("--model applies to the balance task (a PMP-M training's model)");
-    }
-    if !a.with.is_empty() && !balance {
-        anyhow::bail!("--with applies to the balance task's PMPs");
-    }
-    if (a.replan_every.is_some() || a.second_push.is_some()) && !balance {
-        anyhow::bail!("--replan-every and --second-push belong to the balance task");
-    }
+    a.robot.only_on_balance(balance)?;
     if balance {
         let mut s = balance_settings(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
@@ -981,18 +985,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
                 "--start and --target belong to the via-point task; the robot takes --arm-start and --arm-target"
             );
         }
-        if a.model.is_some() {
-            s.model = a.model.clone();
-        }
-        if !a.with.is_empty() {
-            s.with = a.with.clone();
-        }
-        if a.replan_every.is_some() {
-            s.replan_every = a.replan_every;
-        }
-        if let Some(v) = &a.second_push {
-            s.second_push = Some([v[0], v[1]]);
-        }
+        a.robot.apply(&mut s);
         if a.policy.is_none() && a.config.is_none() {
             s.policy = balance::default_policy(s.method).to_string();
         }
