@@ -7,7 +7,7 @@
 //! set is re-estimated at every sweep, as the rest of the cost is re-linearised. The
 //! penalty is the planner's, not part of any extrinsic cost.
 
-use super::{StageCost, StageQuad};
+use super::{StageCost, StageQuad, penalised_bound};
 use nalgebra::SVector;
 
 /// A stage cost with control limits.
@@ -37,11 +37,7 @@ where
     }
 
     fn lower_bound(&self) -> f64 {
-        if self.stiffness >= 0.0 {
-            self.inner.lower_bound()
-        } else {
-            f64::NEG_INFINITY
-        }
+        penalised_bound(self.inner.lower_bound(), self.stiffness >= 0.0)
     }
 
     fn quadratise(
@@ -109,11 +105,7 @@ where
     }
 
     fn lower_bound(&self) -> f64 {
-        if self.stiffness >= 0.0 {
-            self.inner.lower_bound()
-        } else {
-            f64::NEG_INFINITY
-        }
+        penalised_bound(self.inner.lower_bound(), self.stiffness >= 0.0)
     }
 
     fn quadratise(

@@ -81,6 +81,16 @@ pub trait StageCost<const NX: usize, const NU: usize> {
     }
 }
 
+/// [`StageCost::lower_bound`] of a cost plus a penalty term that is never negative times
+/// its weights: the cost's own bound when no weight is negative, else none.
+pub(crate) fn penalised_bound(inner: f64, weights_non_negative: bool) -> f64 {
+    if weights_non_negative {
+        inner
+    } else {
+        f64::NEG_INFINITY
+    }
+}
+
 /// What a planner returns.
 #[derive(Clone, Debug)]
 pub struct Plan<const NX: usize, const NU: usize> {

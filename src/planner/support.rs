@@ -7,7 +7,7 @@
 //! each state pays `Σ_i w_i (x_{k,i} − x̄_{k,i})²` for leaving a reference trajectory, a
 //! trust region on where the model has data rather than on the torques.
 
-use super::{StageCost, StageQuad};
+use super::{StageCost, StageQuad, penalised_bound};
 use crate::dynamics::DataSupport;
 use nalgebra::{SMatrix, SVector};
 
@@ -35,11 +35,7 @@ where
     }
 
     fn lower_bound(&self) -> f64 {
-        if self.weight >= 0.0 {
-            self.inner.lower_bound()
-        } else {
-            f64::NEG_INFINITY
-        }
+        penalised_bound(self.inner.lower_bound(), self.weight >= 0.0)
     }
 
     fn quadratise(
@@ -85,11 +81,10 @@ where
     }
 
     fn lower_bound(&self) -> f64 {
-        if self.weights.iter().all(|w| *w >= 0.0) {
-            self.inner.lower_bound()
-        } else {
-            f64::NEG_INFINITY
-        }
+        penalised_bound(
+            self.inner.lower_bound(),
+            self.weights.iter().all(|w| *w >= 0.0),
+        )
     }
 
     fn quadratise(
@@ -137,11 +132,7 @@ where
     }
 
     fn lower_bound(&self) -> f64 {
-        if self.weight >= 0.0 {
-            self.inner.lower_bound()
-        } else {
-            f64::NEG_INFINITY
-        }
+        penalised_bound(self.inner.lower_bound(), self.weight >= 0.0)
     }
 
     fn quadratise(
