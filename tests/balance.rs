@@ -626,28 +626,48 @@ fn the_planner_keeps_balance_from_new_arm_starts() {
 
 #[test]
 fn pmp_plan_solves_problem_b_from_its_config() {
-    let out = std::env::temp_dir().join(format!("pmp-plan-b-{}", std::process::id()));
-    let o = pmp_bin(&[
-        "plan",
-        "--task",
-        "balance",
-        "--policy",
-        concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/experiments/planner_b_upright.json"
+    // With the default planner and with `pmp plan`'s options (coarse to fine, kept
+    // linearisations): each plan converges to the optimum inside the limits, and its
+    // summary says which planner made it.
+    for (extra, coarse, keep) in [
+        (&[][..], 1, 0.0),
+        (
+            &["--coarse", "2", "--keep-linearisations", "1e-6"][..],
+            2,
+            1e-6,
         ),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    let cost = s["intrinsic_cost"].as_f64().unwrap();
-    assert!((cost - OPTIMUM_B).abs() <= 1e-3 * OPTIMUM_B, "cost {cost}");
-    assert_eq!(s["converged"], true);
-    assert!(s["largest_planned_torque_over_limit"].as_f64().unwrap() <= 1.0);
-    assert_eq!(s["noise_free_rollout"]["fallen"], false);
-    let _ = std::fs::remove_dir_all(&out);
+    ] {
+        let out = std::env::temp_dir().join(format!("pmp-plan-b-{}-{coarse}", std::process::id()));
+        let mut args = vec![
+            "plan",
+            "--task",
+            "balance",
+            "--policy",
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/experiments/planner_b_upright.json"
+            ),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = pmp_bin(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        let cost = s["intrinsic_cost"].as_f64().unwrap();
+        assert!(
+            (cost - OPTIMUM_B).abs() <= 1e-3 * OPTIMUM_B,
+            "{extra:?}: cost {cost}"
+        );
+        assert_eq!(s["converged"], true);
+        assert!(s["largest_planned_torque_over_limit"].as_f64().unwrap() <= 1.0);
+        assert_eq!(s["noise_free_rollout"]["fallen"], false);
+        assert_eq!(s["planner"]["coarse"], coarse);
+        assert_eq!(s["planner"]["keep_linearisations"], keep);
+        let _ = std::fs::remove_dir_all(&out);
+    }
 }
 
 #[test]

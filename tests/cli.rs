@@ -301,6 +301,21 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
     refuses(&["train", "--noise", "-inf"], "--noise");
     refuses(&["train", "--noise", "nan"], "--noise");
     refuses(&["plan", "--task", "balance", "--kappa", "-1"], "--kappa");
+    refuses(&["plan", "--coarse", "2"], "--coarse is a balance setting");
+    refuses(
+        &["plan", "--task", "balance", "--coarse", "0"],
+        "--coarse must",
+    );
+    refuses(
+        &[
+            "plan",
+            "--task",
+            "balance",
+            "--keep-linearisations",
+            "-1e-6",
+        ],
+        "--keep-linearisations must",
+    );
     refuses(&["evaluate", "--policy", "/dev/zero"], "/dev/zero");
     refuses(&["train", "--config", "/dev/zero"], "/dev/zero");
     refuses(&["simulate", "--controls", "/dev/zero"], "/dev/zero");

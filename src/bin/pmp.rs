@@ -588,6 +588,16 @@ struct PlanArgs {
     /// Balance: the ankle's valid range is [-A, A] rad [default: 0.6].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
+    /// Balance: coarse to fine, a first plan on a grid F times coarser in time whose
+    /// controller gives the fine plan its first trajectory (F = 2 halves plan b's time;
+    /// README, "Speed") [default: 1, off].
+    #[arg(long, value_name = "F")]
+    coarse: Option<usize>,
+    /// Balance: a step keeps its model's linearisation where its point has moved by at
+    /// most TOL (relative, max norm) since it was made (1e-6 saves plan b a further
+    /// sixth) [default: 0, only where it has not moved].
+    #[arg(long, value_name = "TOL", allow_hyphen_values = true)]
+    keep_linearisations: Option<f64>,
     #[command(flatten)]
     common: Common,
 }
@@ -920,7 +930,16 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         None => plan::PlanSettings::default(),
     };
     macro_rules! set { ($($f:ident),*) => { $( if a.$f.is_some() { s.$f = a.$f.clone(); } )* } }
-    set!(noise, kappa, force, arm_start, arm_target, ankle_range);
+    set!(
+        noise,
+        kappa,
+        force,
+        arm_start,
+        arm_target,
+        ankle_range,
+        coarse,
+        keep_linearisations
+    );
     if let Some(t) = a.task {
         s.task = t;
     }
@@ -949,9 +968,16 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
             &task,
         )?;
         let with = balance::load_parts(&a.plan_on.with, &task)?;
-        let plan =
-            balance::plan_with(&pmp, s.kappa.unwrap_or(kappa), &with, &task, model.as_ref())?;
-        let summary = balance::write_plan(&task, &plan, &dir)?;
+        let planner = s.planner();
+        let plan = balance::plan_with_planner(
+            &pmp,
+            s.kappa.unwrap_or(kappa),
+            &with,
+            &task,
+            model.as_ref(),
+            &planner,
+        )?;
+        let summary = balance::write_plan(&task, &plan, &planner, &dir)?;
         return finish(summary, &a.common, dir);
     }
     let (p, task, source) = plan::run(&s.policy, s.kappa, s.noise.unwrap_or(20.0))?;

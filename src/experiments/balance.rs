@@ -6,7 +6,7 @@ use super::simulate::write_trajectory;
 use super::{MethodKind, Provenance, TaskKind};
 use crate::dynamics::Controller;
 use crate::output::{OutDir, mean_std, num, plot};
-use crate::planner::Plan;
+use crate::planner::{AicoSettings, Plan};
 use crate::planner::{CostSum, ViaPointCost};
 use crate::primitives::balance_pmp::{
     MAX_PHASES, Replanning, Weighted, extrinsic_stage_cost, plan_sum_on,
@@ -355,8 +355,28 @@ pub fn plan_with(
     task: &BalanceTask,
     model: Option<&SharedModel>,
 ) -> Result<Plan<8, 4>> {
+    let settings = BalancePmpPrimitive::planner_settings();
+    plan_with_planner(pmp, kappa, with, task, model, &settings)
+}
+
+/// [`plan_with`] with the planner's `settings` (`pmp plan`'s options) instead of the
+/// balancing PMP's.
+pub fn plan_with_planner(
+    pmp: &BalancePmp,
+    kappa: f64,
+    with: &[Weighted],
+    task: &BalanceTask,
+    model: Option<&SharedModel>,
+    settings: &AicoSettings,
+) -> Result<Plan<8, 4>> {
     if with.is_empty() {
-        return plan(pmp, kappa, task, model);
+        let prim = BalancePmpPrimitive {
+            aico: settings.clone(),
+            model: model.map(|m| m.0.clone()),
+            trust: model.and_then(|m| m.1.clone()),
+            ..BalancePmpPrimitive::new(kappa)
+        };
+        return Ok(prim.plan(&pmp.theta, task)?);
     }
     let mut parts = vec![Weighted {
         weight: 1.0,
@@ -364,11 +384,10 @@ pub fn plan_with(
         kappa,
     }];
     parts.extend(with.iter().cloned());
-    let settings = BalancePmpPrimitive::planner_settings();
     let limits = BalancePmpPrimitive::new(kappa).torque_limits;
     Ok(match model {
-        Some(m) => plan_sum_on(&*m.0, &parts, task, limits, &settings)?,
-        None => plan_sum_on(&task.planning_model(), &parts, task, limits, &settings)?,
+        Some(m) => plan_sum_on(&*m.0, &parts, task, limits, settings)?,
+        None => plan_sum_on(&task.planning_model(), &parts, task, limits, settings)?,
     })
 }
 
@@ -402,12 +421,7 @@ pub fn plan(
     task: &BalanceTask,
     model: Option<&SharedModel>,
 ) -> Result<Plan<8, 4>> {
-    let prim = BalancePmpPrimitive {
-        model: model.map(|m| m.0.clone()),
-        trust: model.and_then(|m| m.1.clone()),
-        ..BalancePmpPrimitive::new(kappa)
-    };
-    Ok(prim.plan(&pmp.theta, task)?)
+    plan_with(pmp, kappa, &[], task, model)
 }
 
 /// A learned model shared by the plans of one command (equal when it is the same one).
@@ -856,7 +870,12 @@ pub fn write_evaluation(
 }
 
 /// Writes the plan: `controller.csv` (`O_i_j`, `o_i`), `trajectory.csv`, `summary.json`.
-pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result<Value> {
+pub fn write_plan(
+    task: &BalanceTask,
+    plan: &Plan<8, 4>,
+    settings: &AicoSettings,
+    dir: &OutDir,
+) -> Result<Value> {
     let mut header = vec!["t".to_string()];
     for i in 0..4 {
         for j in 0..8 {
@@ -935,6 +954,11 @@ pub fn write_plan(task: &BalanceTask, plan: &Plan<8, 4>, dir: &OutDir) -> Result
         "converged": plan.converged,
         "expected_decrease_relative": plan.expected_decrease,
         "intrinsic_cost": plan.cost,
+        "planner": {
+            "max_sweeps_per_stage": settings.max_sweeps,
+            "coarse": settings.coarse,
+            "keep_linearisations": settings.reuse_linearisation,
+        },
         "planned_torques_within_limits": within,
         "largest_planned_torque_over_limit": torque_ratio,
         "planned_mean_fallen": plan.mean.iter().any(|x| task.fallen(x)),

@@ -3,6 +3,7 @@
 use super::{Provenance, TaskKind, load_via_point_pmp};
 use crate::output::{OutDir, num, plot};
 use crate::planner::{AicoSettings, Plan};
+use crate::primitives::BalancePmpPrimitive;
 use crate::tasks::{BalanceTask, ViaPointTask};
 use anyhow::{Result, bail};
 use serde::{Deserialize, Serialize};
@@ -30,6 +31,13 @@ pub struct PlanSettings {
     pub arm_target: Option<f64>,
     /// Balance: the ankle's valid range `[-A, A]` (default 0.6).
     pub ankle_range: Option<f64>,
+    /// Balance: coarse to fine, a first plan on a grid this many times coarser
+    /// ([`AicoSettings::coarse`]; default 1, not).
+    pub coarse: Option<usize>,
+    /// Balance: a step keeps its linearisation where its point has moved by at most this
+    /// (relative; [`AicoSettings::reuse_linearisation`]; default 0, only where it has not
+    /// moved).
+    pub keep_linearisations: Option<f64>,
     /// Output folder; `None`: `results/plan-<task>`.
     pub out: Option<PathBuf>,
 }
@@ -45,6 +53,8 @@ impl Default for PlanSettings {
             arm_start: None,
             arm_target: None,
             ankle_range: None,
+            coarse: None,
+            keep_linearisations: None,
             out: None,
         }
     }
@@ -66,7 +76,25 @@ impl PlanSettings {
             ("--arm-start", self.arm_start.is_some()),
             ("--arm-target", self.arm_target.is_some()),
             ("--ankle-range", self.ankle_range.is_some()),
+            ("--coarse", self.coarse.is_some()),
+            ("--keep-linearisations", self.keep_linearisations.is_some()),
         ];
+        if let Some(f) = self.coarse
+            && !(1..=Self::COARSE_MAX).contains(&f)
+        {
+            bail!(
+                "--coarse must be between 1 and {}, not {f}",
+                Self::COARSE_MAX
+            );
+        }
+        if let Some(t) = self.keep_linearisations
+            && !(0.0..=1.0).contains(&t)
+        {
+            bail!(
+                "--keep-linearisations must be a number in [0, 1], not {}",
+                crate::text::show(t)
+            );
+        }
         match self.task {
             TaskKind::ViaPoint => {
                 if let Some((flag, _)) = balance_only.iter().find(|f| f.1) {
@@ -82,6 +110,20 @@ impl PlanSettings {
             }
         }
         Ok(())
+    }
+
+    /// The coarsest grid `--coarse` takes: 50 times coarser leaves the robot's 500 steps
+    /// 11 coarse ones.
+    pub const COARSE_MAX: usize = 50;
+
+    /// The balancing PMP's planner with these settings' options (README, "Speed").
+    pub fn planner(&self) -> AicoSettings {
+        let d = BalancePmpPrimitive::planner_settings();
+        AicoSettings {
+            coarse: self.coarse.unwrap_or(d.coarse),
+            reuse_linearisation: self.keep_linearisations.unwrap_or(d.reuse_linearisation),
+            ..d
+        }
     }
 
     /// The balancing task these settings describe.
