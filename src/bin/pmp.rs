@@ -838,10 +838,13 @@ fn slurm_cmd(a: SlurmArgs) -> Result<()> {
     ))
 }
 
-fn balance_settings(config: &Option<PathBuf>) -> Result<BalanceSettings> {
+/// A command's settings: its config file's, else the defaults.
+fn config_or_default<T: Default + for<'de> serde::Deserialize<'de>>(
+    config: &Option<PathBuf>,
+) -> Result<T> {
     match config {
         Some(p) => read_config(p),
-        None => Ok(BalanceSettings::default()),
+        None => Ok(T::default()),
     }
 }
 
@@ -858,7 +861,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
     let balance = task_of(a.task, &a.config)? == Some(TaskKind::Balance);
     a.robot.only_on_balance(balance)?;
     if balance {
-        let mut s = balance_settings(&a.config)?;
+        let mut s: BalanceSettings = config_or_default(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
         set!(
             method,
@@ -906,10 +909,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
             anyhow::bail!("{flag} is a balance setting; the via-point task has none");
         }
     }
-    let mut s: evaluate::EvaluateSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => evaluate::EvaluateSettings::default(),
-    };
+    let mut s: evaluate::EvaluateSettings = config_or_default(&a.config)?;
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
     set!(task, method, policy, rollouts, noise, seed);
     if a.kappa.is_some() {
@@ -925,10 +925,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
 }
 
 fn plan_cmd(a: PlanArgs) -> Result<()> {
-    let mut s: plan::PlanSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => plan::PlanSettings::default(),
-    };
+    let mut s: plan::PlanSettings = config_or_default(&a.config)?;
     macro_rules! set { ($($f:ident),*) => { $( if a.$f.is_some() { s.$f = a.$f.clone(); } )* } }
     set!(
         noise,
@@ -991,7 +988,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
     let balance = task == Some(TaskKind::Balance) || (task.is_none() && balance_flags);
     a.robot.only_on_balance(balance)?;
     if balance {
-        let mut s = balance_settings(&a.config)?;
+        let mut s: BalanceSettings = config_or_default(&a.config)?;
         macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
         set!(
             method,
@@ -1032,10 +1029,7 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
             "--arm-target, --arm-start, --rollouts, --seed, --ankle-range and --sine belong to the balance task"
         );
     }
-    let mut s: generalize::GeneralizeSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => generalize::GeneralizeSettings::default(),
-    };
+    let mut s: generalize::GeneralizeSettings = config_or_default(&a.config)?;
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f { s.$f = v; } )* } }
     set!(task, method, policy, start, target, noise);
     if a.common.out.is_some() {
@@ -1092,10 +1086,7 @@ fn reproduce_cmd(a: ReproduceArgs) -> Result<()> {
 
 fn compose_cmd(a: ComposeArgs) -> Result<()> {
     use pmp::experiments::compose::{self, ComposeSettings};
-    let mut s: ComposeSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => ComposeSettings::default(),
-    };
+    let mut s: ComposeSettings = config_or_default(&a.config)?;
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
     set!(policy, arm_time, arm_precision, weight, rollouts, seed);
     if let Some(v) = a.arm_target.clone() {
@@ -1116,10 +1107,7 @@ fn compose_cmd(a: ComposeArgs) -> Result<()> {
 
 fn replan_cmd(a: ReplanArgs) -> Result<()> {
     use pmp::experiments::replan::{self, ReplanSettings};
-    let mut s: ReplanSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => ReplanSettings::default(),
-    };
+    let mut s: ReplanSettings = config_or_default(&a.config)?;
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
     set!(policy, dmp_policy, every, rollouts, seed);
     if a.common.out.is_some() {
@@ -1137,10 +1125,7 @@ fn replan_cmd(a: ReplanArgs) -> Result<()> {
 
 fn model_cmd(a: ModelArgs) -> Result<()> {
     use pmp::experiments::model::{self, ModelCheckSettings};
-    let mut s: ModelCheckSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => ModelCheckSettings::default(),
-    };
+    let mut s: ModelCheckSettings = config_or_default(&a.config)?;
     if let Some(seed) = a.seed {
         s.seed = seed;
     }
@@ -1207,10 +1192,7 @@ fn compare_cmd(a: CompareArgs) -> Result<()> {
 fn simulate_cmd(a: SimulateArgs) -> Result<()> {
     use pmp::experiments::simulate::{self, SimulateSettings};
     use pmp::tasks::BalanceTask;
-    let mut s: SimulateSettings = match &a.config {
-        Some(p) => read_config(p)?,
-        None => SimulateSettings::default(),
-    };
+    let mut s: SimulateSettings = config_or_default(&a.config)?;
     macro_rules! set { ($($f:ident),*) => { $( if let Some(v) = a.$f.clone() { s.$f = v; } )* } }
     set!(task, force, arm_start, controls);
     if a.common.out.is_some() {
