@@ -236,8 +236,9 @@ fn main() {
             warm.sweeps, cold.sweeps, warm.cost, cold.cost
         );
         // Plan b's variants that are off by default: coarse to fine (the first plan on a
-        // grid twice as coarse, `AicoSettings::coarse`) and linearisations kept where a
-        // step's point moved by at most 1e-9 (`AicoSettings::reuse_linearisation`).
+        // grid twice as coarse, `AicoSettings::coarse`), linearisations kept where a
+        // step's point moved by at most 1e-9 (`AicoSettings::reuse_linearisation`), and
+        // both as `pmp plan --coarse 2 --keep-linearisations 1e-6` runs them.
         let variants = [
             (
                 "coarse to fine (2x; sweeps of both grids)",
@@ -250,6 +251,14 @@ fn main() {
                 "keeping linearisations within 1e-9",
                 pmp::planner::AicoSettings {
                     reuse_linearisation: 1e-9,
+                    ..quiet.clone()
+                },
+            ),
+            (
+                "coarse to fine and linearisations kept within 1e-6 (pmp plan's options)",
+                pmp::planner::AicoSettings {
+                    coarse: 2,
+                    reuse_linearisation: 1e-6,
                     ..quiet.clone()
                 },
             ),
