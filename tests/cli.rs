@@ -476,3 +476,38 @@ fn the_planner_sweeps_flag_is_the_configs_setting() {
     assert_eq!(by_flag, by_config);
     assert_ne!(by_flag, by_default);
 }
+
+/// `pmp plan` says in one line what the plan came to: a plan that stops short of the
+/// stopping rule, or whose controller lets the robot fall, is named so, not only written.
+#[test]
+fn plan_says_whether_it_converged_and_whether_the_robot_stands() {
+    let policy = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/experiments/planner_b_upright.json"
+    );
+    let line = |extra: &[&str], name: &str| {
+        let out = scratch(name);
+        let mut args = vec!["plan", "--task", "balance", "--policy", policy];
+        args.extend_from_slice(extra);
+        args.extend(["--out", out.to_str().unwrap()]);
+        let o = pmp(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value = json(&out.join("summary.json"));
+        let _ = std::fs::remove_dir_all(&out);
+        (String::from_utf8_lossy(&o.stderr).to_string(), s)
+    };
+    let (ok, s) = line(&[], "headline-b");
+    assert_eq!(s["converged"], true);
+    assert!(
+        ok.contains("converged;") && ok.contains("keeps balance"),
+        "{ok}"
+    );
+    // A push the torques cannot recover from: the plan runs to its caps and falls.
+    let (bad, s) = line(&["--force", "1000"], "headline-push");
+    assert_eq!(s["converged"], false);
+    assert_eq!(s["noise_free_rollout"]["fallen"], true);
+    assert!(
+        bad.contains("NOT converged") && bad.contains("FALLS"),
+        "{bad}"
+    );
+}

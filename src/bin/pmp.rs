@@ -975,11 +975,55 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
             &planner,
         )?;
         let summary = balance::write_plan(&task, &plan, &planner, &dir)?;
+        if !a.common.json {
+            say(&plan_headline(&summary));
+        }
         return finish(summary, &a.common, dir);
     }
     let (p, task, source) = plan::run(&s.policy, s.kappa, s.noise.unwrap_or(20.0))?;
     let summary = plan::write(&p, &task, &source, &dir)?;
+    if !a.common.json {
+        say(&plan_headline(&summary));
+    }
     finish(summary, &a.common, dir)
+}
+
+/// What a plan came to, in one line of its summary's figures: its cost and sweeps,
+/// whether the stopping rule was met, and on the robot its torques against their limits
+/// and whether the controller keeps the robot up without noise.
+fn plan_headline(s: &serde_json::Value) -> String {
+    let f = |key: &str| s[key].as_f64().unwrap_or(f64::NAN);
+    let short = |x: f64| {
+        if x != 0.0 && !(1e-3..1e5).contains(&x.abs()) {
+            format!("{x:.4e}")
+        } else {
+            format!("{x:.6}")
+        }
+    };
+    let stop = if s["converged"] == true {
+        "converged".to_string()
+    } else {
+        "NOT converged (stopped at the cap on sweeps or a stall)".to_string()
+    };
+    let sweeps = s["sweeps"].as_u64().unwrap_or(0);
+    let mut line = format!(
+        "planned: intrinsic cost {} in {sweeps} sweep{}, {stop}",
+        short(f("intrinsic_cost")),
+        if sweeps == 1 { "" } else { "s" }
+    );
+    if let Some(r) = s["largest_planned_torque_over_limit"].as_f64() {
+        line += &format!("; largest planned torque {r:.3}x its limit");
+    }
+    let rollout = &s["noise_free_rollout"];
+    if rollout["fallen"] == true {
+        line += &format!("; the noise-free roll-out FALLS (t_s = {})", rollout["t_s"]);
+    } else if rollout["fallen"] == false {
+        line += "; the noise-free roll-out keeps balance";
+    }
+    if let Some(c) = s["expected_extrinsic_cost"].as_f64() {
+        line += &format!("; expected extrinsic cost {}", short(c));
+    }
+    line
 }
 
 fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
