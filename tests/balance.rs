@@ -627,17 +627,22 @@ fn the_planner_keeps_balance_from_new_arm_starts() {
 #[test]
 fn pmp_plan_solves_problem_b_from_its_config() {
     // With the default planner and with `pmp plan`'s options (coarse to fine, kept
-    // linearisations): each plan converges to the optimum inside the limits, and its
-    // summary says which planner made it.
-    for (extra, coarse, keep) in [
-        (&[][..], 1, 0.0),
+    // linearisations, short first): each plan converges to the optimum inside the
+    // limits, and its summary says which planner made it.
+    for (extra, coarse, keep, short) in [
+        (&[][..], 1, 0.0, 0),
         (
             &["--coarse", "2", "--keep-linearisations", "1e-6"][..],
             2,
             1e-6,
+            0,
         ),
+        (&["--short-first", "1.2"][..], 1, 0.0, 121),
     ] {
-        let out = std::env::temp_dir().join(format!("pmp-plan-b-{}-{coarse}", std::process::id()));
+        let out = std::env::temp_dir().join(format!(
+            "pmp-plan-b-{}-{coarse}-{short}",
+            std::process::id()
+        ));
         let mut args = vec![
             "plan",
             "--task",
@@ -666,6 +671,7 @@ fn pmp_plan_solves_problem_b_from_its_config() {
         assert_eq!(s["noise_free_rollout"]["fallen"], false);
         assert_eq!(s["planner"]["coarse"], coarse);
         assert_eq!(s["planner"]["keep_linearisations"], keep);
+        assert_eq!(s["planner"]["short_first_states"], short);
         let _ = std::fs::remove_dir_all(&out);
     }
 }

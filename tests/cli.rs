@@ -316,6 +316,28 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
         ],
         "--keep-linearisations must",
     );
+    refuses(
+        &["plan", "--short-first", "1.2"],
+        "--short-first is a balance setting",
+    );
+    let b = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/experiments/planner_b_upright.json"
+    );
+    for bad in ["0", "-1", "4.99", "nan"] {
+        refuses(
+            &[
+                "plan",
+                "--task",
+                "balance",
+                "--policy",
+                b,
+                "--short-first",
+                bad,
+            ],
+            "--short-first must be a time in (0, 4.99) s",
+        );
+    }
     refuses(&["evaluate", "--policy", "/dev/zero"], "/dev/zero");
     refuses(&["train", "--config", "/dev/zero"], "/dev/zero");
     refuses(&["simulate", "--controls", "/dev/zero"], "/dev/zero");

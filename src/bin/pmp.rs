@@ -598,6 +598,12 @@ struct PlanArgs {
     /// sixth) [default: 0, only where it has not moved].
     #[arg(long, value_name = "TOL", allow_hyphen_values = true)]
     keep_linearisations: Option<f64>,
+    /// Balance: short first, a first plan over the first S seconds only, its last state
+    /// paying the final via-point's cost, then the whole plan from it (S a little past
+    /// the end of the movement: 1.2 for plan b, whose first phase ends at 1 s, more than
+    /// halves its time; takes the place of --coarse) [default: off].
+    #[arg(long, value_name = "S", allow_hyphen_values = true)]
+    short_first: Option<f64>,
     #[command(flatten)]
     common: Common,
 }
@@ -935,7 +941,8 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         arm_target,
         ankle_range,
         coarse,
-        keep_linearisations
+        keep_linearisations,
+        short_first
     );
     if let Some(t) = a.task {
         s.task = t;
@@ -965,7 +972,7 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
             &task,
         )?;
         let with = balance::load_parts(&a.plan_on.with, &task)?;
-        let planner = s.planner();
+        let planner = s.planner(&task)?;
         let plan = balance::plan_with_planner(
             &pmp,
             s.kappa.unwrap_or(kappa),

@@ -958,6 +958,7 @@ pub fn write_plan(
             "max_sweeps_per_stage": settings.max_sweeps,
             "coarse": settings.coarse,
             "keep_linearisations": settings.reuse_linearisation,
+            "short_first_states": settings.short_first,
         },
         "planned_torques_within_limits": within,
         "largest_planned_torque_over_limit": torque_ratio,

@@ -38,6 +38,10 @@ pub struct PlanSettings {
     /// (relative; [`AicoSettings::reuse_linearisation`]; default 0, only where it has not
     /// moved).
     pub keep_linearisations: Option<f64>,
+    /// Balance: short first, a first plan over the first this many seconds of the
+    /// horizon, its last state paying the final cost ([`AicoSettings::short_first`];
+    /// default: not).
+    pub short_first: Option<f64>,
     /// Output folder; `None`: `results/plan-<task>`.
     pub out: Option<PathBuf>,
 }
@@ -55,6 +59,7 @@ impl Default for PlanSettings {
             ankle_range: None,
             coarse: None,
             keep_linearisations: None,
+            short_first: None,
             out: None,
         }
     }
@@ -78,6 +83,7 @@ impl PlanSettings {
             ("--ankle-range", self.ankle_range.is_some()),
             ("--coarse", self.coarse.is_some()),
             ("--keep-linearisations", self.keep_linearisations.is_some()),
+            ("--short-first", self.short_first.is_some()),
         ];
         if let Some(f) = self.coarse
             && !(1..=Self::COARSE_MAX).contains(&f)
@@ -116,14 +122,27 @@ impl PlanSettings {
     /// 11 coarse ones.
     pub const COARSE_MAX: usize = 50;
 
-    /// The balancing PMP's planner with these settings' options (README, "Speed").
-    pub fn planner(&self) -> AicoSettings {
+    /// The balancing PMP's planner on `task` with these settings' options (README,
+    /// "Speed"); an error names a short-first horizon that is not inside the task's.
+    pub fn planner(&self, task: &BalanceTask) -> Result<AicoSettings> {
         let d = BalancePmpPrimitive::planner_settings();
-        AicoSettings {
+        let mut short_first = d.short_first;
+        if let Some(s) = self.short_first {
+            let whole = (task.horizon - 1) as f64 * task.dt;
+            if !(s > 0.0 && s < whole) {
+                bail!(
+                    "--short-first must be a time in (0, {whole}) s, inside the horizon, not {}",
+                    crate::text::show(s)
+                );
+            }
+            short_first = (s / task.dt).round() as usize + 1;
+        }
+        Ok(AicoSettings {
             coarse: self.coarse.unwrap_or(d.coarse),
             reuse_linearisation: self.keep_linearisations.unwrap_or(d.reuse_linearisation),
+            short_first,
             ..d
-        }
+        })
     }
 
     /// The balancing task these settings describe.

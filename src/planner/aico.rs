@@ -64,6 +64,16 @@ pub struct AicoSettings {
     /// README, "Speed", has what it saves and what it changes.
     #[serde(skip_serializing_if = "is_zero")]
     pub reuse_linearisation: f64,
+    /// Short first ([`crate::planner::prefix`]): a plan from a start the model cannot
+    /// follow first solves the problem over its first this many states, the last of them
+    /// paying the final cost (0, the default: not). Read by the pipelines that plan from
+    /// such a start (the balancing PMP's); README, "Speed", has what it saves.
+    #[serde(skip_serializing_if = "is_zero_steps")]
+    pub short_first: usize,
+}
+
+fn is_zero_steps(v: &usize) -> bool {
+    *v == 0
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -99,6 +109,7 @@ impl Default for AicoSettings {
             covariance: true,
             coarse: 1,
             reuse_linearisation: 0.0,
+            short_first: 0,
         }
     }
 }

@@ -9,6 +9,7 @@ pub mod box_qp;
 pub mod coarse;
 pub mod limits;
 pub mod phase_cost;
+pub mod prefix;
 pub mod sum;
 pub mod support;
 
@@ -17,6 +18,7 @@ pub use aico::{AicoSettings, plan, plan_around};
 pub use coarse::{Coarsened, refine};
 pub use limits::{ControlLimited, StateLimited};
 pub use phase_cost::{Phase, PhaseBoundary, ViaPointCost};
+pub use prefix::Truncated;
 pub use sum::{CostSum, Shifted};
 pub use support::{Imitating, Supported, Tracking};
 

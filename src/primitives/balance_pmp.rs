@@ -562,6 +562,42 @@ where
     if warm {
         return hard(init, controls);
     }
+    let n = settings.short_first;
+    if n >= 2
+        && n < horizon
+        && let Some((xs, us, short_sweeps)) =
+            short_guess(model, task, &inner, settings, init, controls)
+    {
+        // Coarse to fine is for the held start; from the short plan's guess it only costs.
+        let rest = AicoSettings {
+            short_first: 0,
+            coarse: 1,
+            ..settings.clone()
+        };
+        let from_short =
+            plan_constrained_on(model, task, inner.clone(), limits, &rest, &xs, &us, false);
+        if let Ok(mut plan) = from_short {
+            plan.sweeps += short_sweeps;
+            if plan.converged {
+                return Ok(plan);
+            }
+            // Never worse than without: the plan from the given guess too, the cheaper kept.
+            return Ok(
+                match plan_constrained_on(model, task, inner, limits, &rest, init, controls, false)
+                {
+                    Ok(mut cold) if cold.cost < plan.cost => {
+                        cold.sweeps += plan.sweeps;
+                        cold
+                    }
+                    Ok(cold) => {
+                        plan.sweeps += cold.sweeps;
+                        plan
+                    }
+                    Err(_) => plan,
+                },
+            );
+        }
+    }
     if settings.coarse > 1
         && let Some(plan) = coarse_first(model, task, &inner, settings, init, controls, &hard)
     {
@@ -589,6 +625,49 @@ where
     let mut plan = solver.resolve(settings.clone(), Some((-l, l)), model, &cost)?;
     plan.sweeps += soft.sweeps;
     Ok(plan)
+}
+
+/// [`AicoSettings::short_first`]'s first guess: the soft-limit problem over the first
+/// `n` states ([`crate::planner::Truncated`]: the last pays the final cost) from the
+/// guess's first `n`, its plan then held still to the horizon's end ([`held_from`]), with
+/// the sweeps it took. `None` when that plan fails.
+fn short_guess<D, C>(
+    model: &D,
+    task: &BalanceTask,
+    inner: &C,
+    settings: &AicoSettings,
+    init: &[State],
+    controls: &[Torques],
+) -> Option<(Vec<State>, Vec<Torques>, usize)>
+where
+    D: Dynamics<8, 4> + ?Sized,
+    C: crate::planner::StageCost<8, 4> + Clone,
+{
+    let n = settings.short_first;
+    let cost = crate::planner::Truncated {
+        inner: constrained(
+            task,
+            inner.clone(),
+            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
+        ),
+        last: controls.len(),
+    };
+    let short_settings = AicoSettings {
+        stop: 1e-4,
+        covariance: false,
+        short_first: 0,
+        ..settings.clone()
+    };
+    let plan = Aico::new(n, short_settings)
+        .ok()?
+        .solve(model, &cost, &init[..n], &controls[..n - 1])
+        .ok()?;
+    let (tail_x, tail_u) = held_from(task, &plan.mean[n - 1], init.len() - n + 1);
+    let mut xs = plan.mean;
+    xs.extend_from_slice(&tail_x[1..]);
+    let mut us = plan.controls;
+    us.extend_from_slice(&tail_u);
+    Some((xs, us, plan.sweeps))
 }
 
 /// The fine stage [`coarse_first`] hands its refined guess to.
