@@ -235,10 +235,11 @@ fn main() {
             "plan b warm-started from a nearby plan: {} sweeps (cold {}), cost {:.6} (cold {:.6})",
             warm.sweeps, cold.sweeps, warm.cost, cold.cost
         );
-        // Plan b's variants that are off by default: coarse to fine (the first plan on a
-        // grid twice as coarse, `AicoSettings::coarse`), linearisations kept where a
-        // step's point moved by at most 1e-9 (`AicoSettings::reuse_linearisation`), and
-        // both as `pmp plan --coarse 2 --keep-linearisations 1e-6` runs them.
+        // Plan b's variants that are off by default (`pmp plan`'s options): coarse to fine
+        // (the first plan on a grid twice as coarse, `AicoSettings::coarse`),
+        // linearisations kept where a step's point moved by at most 1e-9
+        // (`AicoSettings::reuse_linearisation`), short first (a first plan over 1.2 s,
+        // `AicoSettings::short_first`), and pairs of them.
         let variants = [
             (
                 "coarse to fine (2x; sweeps of both grids)",
@@ -255,9 +256,24 @@ fn main() {
                 },
             ),
             (
-                "coarse to fine and linearisations kept within 1e-6 (pmp plan's options)",
+                "coarse to fine and linearisations kept within 1e-6",
                 pmp::planner::AicoSettings {
                     coarse: 2,
+                    reuse_linearisation: 1e-6,
+                    ..quiet.clone()
+                },
+            ),
+            (
+                "short first (1.2 s)",
+                pmp::planner::AicoSettings {
+                    short_first: 121,
+                    ..quiet.clone()
+                },
+            ),
+            (
+                "short first (1.2 s) and linearisations kept within 1e-6",
+                pmp::planner::AicoSettings {
+                    short_first: 121,
                     reuse_linearisation: 1e-6,
                     ..quiet.clone()
                 },
