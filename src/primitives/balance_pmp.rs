@@ -605,19 +605,11 @@ where
     }
     // The soft stage, then the hard one from its plan, on one solver: the model's
     // linearisation where the soft stage ended is the hard stage's first.
-    let soft_settings = AicoSettings {
-        stop: 1e-4,
-        covariance: false,
-        ..settings.clone()
-    };
+    let soft_settings = first_stage(settings);
     let mut solver = Aico::new(horizon, soft_settings)?;
     let soft = solver.solve(
         model,
-        &constrained(
-            task,
-            inner.clone(),
-            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
-        ),
+        &soft_limited(task, inner.clone()),
         init,
         controls,
     )?;
@@ -625,6 +617,27 @@ where
     let mut plan = solver.resolve(settings.clone(), Some((-l, l)), model, &cost)?;
     plan.sweeps += soft.sweeps;
     Ok(plan)
+}
+
+/// `inner` with the torque limits as the soft penalty: the problem of a plan's first
+/// stage, which must find a movement within the limits from a start the model cannot
+/// follow (see [`plan_constrained`]).
+fn soft_limited<C>(task: &BalanceTask, inner: C) -> Constrained<C> {
+    constrained(
+        task,
+        inner,
+        TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
+    )
+}
+
+/// A first stage's planner: `settings` stopping at a relative expected decrease of 1e-4,
+/// without covariances (the next stage refines it).
+fn first_stage(settings: &AicoSettings) -> AicoSettings {
+    AicoSettings {
+        stop: 1e-4,
+        covariance: false,
+        ..settings.clone()
+    }
 }
 
 /// [`AicoSettings::short_first`]'s first guess: the soft-limit problem over the first
@@ -645,19 +658,10 @@ where
 {
     let n = settings.short_first;
     let cost = crate::planner::Truncated {
-        inner: constrained(
-            task,
-            inner.clone(),
-            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
-        ),
+        inner: soft_limited(task, inner.clone()),
         last: controls.len(),
     };
-    let short_settings = AicoSettings {
-        stop: 1e-4,
-        covariance: false,
-        short_first: 0,
-        ..settings.clone()
-    };
+    let short_settings = first_stage(settings);
     let plan = Aico::new(n, short_settings)
         .ok()?
         .solve(model, &cost, &init[..n], &controls[..n - 1])
@@ -694,11 +698,7 @@ where
     let f = settings.coarse;
     let coarse_model = model.coarsened(f)?;
     let cost = crate::planner::Coarsened {
-        inner: constrained(
-            task,
-            inner.clone(),
-            TorqueLimits::Soft(BalancePmpPrimitive::STIFFNESS),
-        ),
+        inner: soft_limited(task, inner.clone()),
         factor: f,
         fine_steps: controls.len(),
     };
@@ -707,11 +707,7 @@ where
     let cu: Vec<Torques> = (0..n - 1)
         .map(|j| controls[(f * j).min(controls.len() - 1)])
         .collect();
-    let coarse_settings = AicoSettings {
-        stop: 1e-4,
-        covariance: false,
-        ..settings.clone()
-    };
+    let coarse_settings = first_stage(settings);
     let plan = Aico::new(n, coarse_settings)
         .ok()?
         .solve(&*coarse_model, &cost, &ci, &cu)
