@@ -607,12 +607,7 @@ where
     // linearisation where the soft stage ended is the hard stage's first.
     let soft_settings = first_stage(settings);
     let mut solver = Aico::new(horizon, soft_settings)?;
-    let soft = solver.solve(
-        model,
-        &soft_limited(task, inner.clone()),
-        init,
-        controls,
-    )?;
+    let soft = solver.solve(model, &soft_limited(task, inner.clone()), init, controls)?;
     let cost = constrained(task, inner, limits);
     let mut plan = solver.resolve(settings.clone(), Some((-l, l)), model, &cost)?;
     plan.sweeps += soft.sweeps;
