@@ -324,7 +324,7 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
         env!("CARGO_MANIFEST_DIR"),
         "/experiments/planner_b_upright.json"
     );
-    for bad in ["0", "-1", "4.99", "nan"] {
+    for bad in ["0", "0.004", "-1", "4.99", "nan"] {
         refuses(
             &[
                 "plan",
@@ -335,7 +335,7 @@ fn bad_input_gets_a_one_line_error_and_writes_nothing() {
                 "--short-first",
                 bad,
             ],
-            "--short-first must be a time in (0, 4.99) s",
+            "--short-first must be a time in [0.01, 4.99) s",
         );
     }
     refuses(&["evaluate", "--policy", "/dev/zero"], "/dev/zero");

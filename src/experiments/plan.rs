@@ -128,10 +128,12 @@ impl PlanSettings {
         let d = BalancePmpPrimitive::planner_settings();
         let mut short_first = d.short_first;
         if let Some(s) = self.short_first {
+            // At least one step, and short of the whole horizon.
             let whole = (task.horizon - 1) as f64 * task.dt;
-            if !(s > 0.0 && s < whole) {
+            if !(s >= task.dt && s < whole) {
                 bail!(
-                    "--short-first must be a time in (0, {whole}) s, inside the horizon, not {}",
+                    "--short-first must be a time in [{}, {whole}) s, inside the horizon, not {}",
+                    task.dt,
                     crate::text::show(s)
                 );
             }

@@ -68,16 +68,12 @@ pub struct AicoSettings {
     /// follow first solves the problem over its first this many states, the last of them
     /// paying the final cost (0, the default: not). Read by the pipelines that plan from
     /// such a start (the balancing PMP's); README, "Speed", has what it saves.
-    #[serde(skip_serializing_if = "is_zero_steps")]
+    #[serde(skip_serializing_if = "is_zero")]
     pub short_first: usize,
 }
 
-fn is_zero_steps(v: &usize) -> bool {
-    *v == 0
-}
-
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
+fn is_zero<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 
 /// Where AICO re-linearises after a sweep.
