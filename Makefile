@@ -105,9 +105,10 @@ count: build
 
 # Issue 9's time goals as speed-ups over the code the issue measured (commit 794d944),
 # both built and timed on this machine in alternating rounds: a figure no day's machine
-# changes (scripts/speedup says how; `make speedup ROUNDS=12` for more rounds).
+# changes (scripts/speedup says how; `make speedup ROUNDS=12` for more rounds, `TRAINING=1`
+# to time a real training of each build as well).
 speedup:
-	scripts/speedup $(ROUNDS)
+	scripts/speedup $(or $(ROUNDS),6) $(if $(TRAINING),training)
 
 # The README's pictures, regenerated from the code as it is.
 docs-images: figures
