@@ -11,12 +11,17 @@ use nalgebra::SMatrix;
 
 /// `a b`, every entry summed as nalgebra's product sums it: `Σ_k a_ik b_kj` with `k` in
 /// order from the first product (no fused multiply-adds: the same numbers, test
-/// `products_are_nalgebras_to_the_bit`), on loops the compiler unrolls and vectorises.
+/// `products_are_nalgebras_to_the_bit`), on loops the compiler unrolls and vectorises;
+/// with AVX and `R` a multiple of 4, four rows to a register ([`avx::mul`]).
 #[inline(always)]
 pub fn mul<const R: usize, const K: usize, const C: usize>(
     a: &SMatrix<f64, R, K>,
     b: &SMatrix<f64, K, C>,
 ) -> SMatrix<f64, R, C> {
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+    if R.is_multiple_of(4) && K > 0 {
+        return avx::mul(a, b);
+    }
     let mut out = SMatrix::<f64, R, C>::zeros();
     if K == 0 {
         return out;
@@ -34,6 +39,68 @@ pub fn mul<const R: usize, const K: usize, const C: usize>(
         }
     }
     out
+}
+
+/// [`mul`] on AVX registers.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+mod avx {
+    use nalgebra::SMatrix;
+    use std::arch::x86_64::{
+        __m256d, _mm256_add_pd, _mm256_broadcast_sd, _mm256_loadu_pd, _mm256_mul_pd,
+        _mm256_storeu_pd,
+    };
+
+    /// `a b` for `R` a multiple of 4 and `K > 0`: each column of the product four rows
+    /// to a register, `a_{·0} b_0j` first and then `+ a_{·k} b_kj` for `k` in order, a
+    /// multiply and an add each (never fused): every entry [`super::mul`]'s sum. Two
+    /// blocks of four run side by side, so that their sums' additions overlap (about
+    /// twice the speed of the compiler's loops on 8 × 8 × 8).
+    #[inline(always)]
+    pub fn mul<const R: usize, const K: usize, const C: usize>(
+        a: &SMatrix<f64, R, K>,
+        b: &SMatrix<f64, K, C>,
+    ) -> SMatrix<f64, R, C> {
+        debug_assert!(R.is_multiple_of(4) && K > 0);
+        let mut out = SMatrix::<f64, R, C>::zeros();
+        let (ap, bp, op) = (a.as_ptr(), b.as_ptr(), out.as_mut_ptr());
+        let blocks = R / 4;
+        let tiles = C * blocks;
+        // Tile `t`: the rows `r..r + 4` of column `j`.
+        let place = |t: usize| (t / blocks, 4 * (t % blocks));
+        // SAFETY: the matrices are stored column by column, `R × K`, `K × C` and `R × C`
+        // contiguous numbers; every tile has `r + 3 < R` and `j < C`, and `k < K`, so
+        // every load and store is inside them. AVX is enabled at compile time (the
+        // `cfg` above).
+        unsafe {
+            let term = |j: usize, r: usize, k: usize| {
+                _mm256_mul_pd(
+                    _mm256_loadu_pd(ap.add(R * k + r)),
+                    _mm256_broadcast_sd(&*bp.add(K * j + k)),
+                )
+            };
+            let mut t = 0;
+            while t + 1 < tiles {
+                let ((j0, r0), (j1, r1)) = (place(t), place(t + 1));
+                let (mut x, mut y): (__m256d, __m256d) = (term(j0, r0, 0), term(j1, r1, 0));
+                for k in 1..K {
+                    x = _mm256_add_pd(x, term(j0, r0, k));
+                    y = _mm256_add_pd(y, term(j1, r1, k));
+                }
+                _mm256_storeu_pd(op.add(R * j0 + r0), x);
+                _mm256_storeu_pd(op.add(R * j1 + r1), y);
+                t += 2;
+            }
+            if t < tiles {
+                let (j, r) = place(t);
+                let mut x = term(j, r, 0);
+                for k in 1..K {
+                    x = _mm256_add_pd(x, term(j, r, k));
+                }
+                _mm256_storeu_pd(op.add(R * j + r), x);
+            }
+        }
+        out
+    }
 }
 
 /// `aᵀ b` as nalgebra's `a.transpose() * b` (not its `tr_mul`, whose sums are dot
