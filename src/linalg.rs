@@ -12,36 +12,55 @@ use nalgebra::SMatrix;
 /// `a b`, every entry summed as nalgebra's product sums it: `Σ_k a_ik b_kj` with `k` in
 /// order from the first product (no fused multiply-adds: the same numbers, test
 /// `products_are_nalgebras_to_the_bit`), on loops the compiler unrolls and vectorises;
-/// with AVX and `R` a multiple of 4, four rows to a register ([`avx::mul`]).
+/// with AVX and `R` a multiple of 4, four rows to a register ([`avx::mul_rows_into`]).
 #[inline(always)]
 pub fn mul<const R: usize, const K: usize, const C: usize>(
     a: &SMatrix<f64, R, K>,
     b: &SMatrix<f64, K, C>,
 ) -> SMatrix<f64, R, C> {
-    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
-    if R.is_multiple_of(4) && K > 0 {
-        return avx::mul(a, b);
-    }
     let mut out = SMatrix::<f64, R, C>::zeros();
+    mul_rows_into(a, b, 0, &mut out);
+    out
+}
+
+/// The rows `from..R` of [`mul`]`(a, b)` written into `out`, each entry [`mul`]'s sum; the
+/// rows above `from` left as they are (the lower half of a product with a second-order
+/// plant's Jacobian, whose upper half is known).
+#[inline(always)]
+pub fn mul_rows_into<const R: usize, const K: usize, const C: usize>(
+    a: &SMatrix<f64, R, K>,
+    b: &SMatrix<f64, K, C>,
+    from: usize,
+    out: &mut SMatrix<f64, R, C>,
+) {
     if K == 0 {
-        return out;
+        for j in 0..C {
+            for i in from..R {
+                out[(i, j)] = 0.0;
+            }
+        }
+        return;
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+    if R.is_multiple_of(4) && from.is_multiple_of(4) && from <= R {
+        avx::mul_rows_into(a, b, from, out);
+        return;
     }
     for j in 0..C {
         let b0 = b[(0, j)];
-        for i in 0..R {
+        for i in from..R {
             out[(i, j)] = a[(i, 0)] * b0;
         }
         for k in 1..K {
             let bkj = b[(k, j)];
-            for i in 0..R {
+            for i in from..R {
                 out[(i, j)] += a[(i, k)] * bkj;
             }
         }
     }
-    out
 }
 
-/// [`mul`] on AVX registers.
+/// [`mul_rows_into`] on AVX registers.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
 mod avx {
     use nalgebra::SMatrix;
@@ -50,27 +69,28 @@ mod avx {
         _mm256_storeu_pd,
     };
 
-    /// `a b` for `R` a multiple of 4 and `K > 0`: each column of the product four rows
-    /// to a register, `a_{·0} b_0j` first and then `+ a_{·k} b_kj` for `k` in order, a
-    /// multiply and an add each (never fused): every entry [`super::mul`]'s sum. Two
-    /// blocks of four run side by side, so that their sums' additions overlap (about
-    /// twice the speed of the compiler's loops on 8 × 8 × 8).
+    /// The rows `from..R` of `a b`, for `R` and `from` multiples of 4 and `K > 0`: each
+    /// column four rows to a register, `a_{·0} b_0j` first and then `+ a_{·k} b_kj` for
+    /// `k` in order, a multiply and an add each (never fused): every entry
+    /// [`super::mul`]'s sum. Two blocks of four run side by side, so that their sums'
+    /// additions overlap (about twice the speed of the compiler's loops on 8 × 8 × 8).
     #[inline(always)]
-    pub fn mul<const R: usize, const K: usize, const C: usize>(
+    pub fn mul_rows_into<const R: usize, const K: usize, const C: usize>(
         a: &SMatrix<f64, R, K>,
         b: &SMatrix<f64, K, C>,
-    ) -> SMatrix<f64, R, C> {
-        debug_assert!(R.is_multiple_of(4) && K > 0);
-        let mut out = SMatrix::<f64, R, C>::zeros();
+        from: usize,
+        out: &mut SMatrix<f64, R, C>,
+    ) {
+        assert!(R.is_multiple_of(4) && from.is_multiple_of(4) && from <= R && K > 0);
         let (ap, bp, op) = (a.as_ptr(), b.as_ptr(), out.as_mut_ptr());
-        let blocks = R / 4;
+        let blocks = (R - from) / 4;
         let tiles = C * blocks;
         // Tile `t`: the rows `r..r + 4` of column `j`.
-        let place = |t: usize| (t / blocks, 4 * (t % blocks));
+        let place = |t: usize| (t / blocks, from + 4 * (t % blocks));
         // SAFETY: the matrices are stored column by column, `R × K`, `K × C` and `R × C`
         // contiguous numbers; every tile has `r + 3 < R` and `j < C`, and `k < K`, so
-        // every load and store is inside them. AVX is enabled at compile time (the
-        // `cfg` above).
+        // every load and store is inside them (the assertion above). AVX is enabled at
+        // compile time (the `cfg` above).
         unsafe {
             let term = |j: usize, r: usize, k: usize| {
                 _mm256_mul_pd(
@@ -99,7 +119,6 @@ mod avx {
                 _mm256_storeu_pd(op.add(R * j + r), x);
             }
         }
-        out
     }
 }
 

@@ -211,17 +211,8 @@ fn second_order_mul<const NX: usize, const C: usize>(
         for i in 0..half {
             out[(i, j)] = s[(half + i, j)];
         }
-        let s0 = s[(0, j)];
-        for i in half..NX {
-            out[(i, j)] = a[(i, 0)] * s0;
-        }
-        for k in 1..NX {
-            let skj = s[(k, j)];
-            for i in half..NX {
-                out[(i, j)] += a[(i, k)] * skj;
-            }
-        }
     }
+    crate::linalg::mul_rows_into(a, s, half, &mut out);
     out
 }
 
