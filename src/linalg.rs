@@ -69,6 +69,61 @@ mod avx {
         _mm256_storeu_pd,
     };
 
+    /// [`super::Cholesky::solve`] of four columns at once for a 4 × 4 factor: the columns
+    /// `x[0..16]` (four rows each) transposed into one register a row, the forward and
+    /// backward substitutions made on the registers in the order of operations of
+    /// `Cholesky::substitute` (each lane one column's numbers), transposed back.
+    ///
+    /// # Safety
+    /// `l` points to the 16 numbers of the factor and `x` to 16 writable numbers, both
+    /// column by column; AVX is enabled (the `cfg` above).
+    #[inline(always)]
+    pub unsafe fn solve4(l: *const f64, x: *mut f64) {
+        use std::arch::x86_64::{
+            _mm256_div_pd, _mm256_permute2f128_pd, _mm256_set1_pd, _mm256_setzero_pd,
+            _mm256_sub_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd, _mm256_xor_pd,
+        };
+        // SAFETY: the caller's promise.
+        unsafe {
+            let lk = |k: usize, i: usize| _mm256_set1_pd(*l.add(4 * i + k));
+            let transpose = |c: [__m256d; 4]| {
+                let t0 = _mm256_unpacklo_pd(c[0], c[1]);
+                let t1 = _mm256_unpackhi_pd(c[0], c[1]);
+                let t2 = _mm256_unpacklo_pd(c[2], c[3]);
+                let t3 = _mm256_unpackhi_pd(c[2], c[3]);
+                [
+                    _mm256_permute2f128_pd::<0x20>(t0, t2),
+                    _mm256_permute2f128_pd::<0x20>(t1, t3),
+                    _mm256_permute2f128_pd::<0x31>(t0, t2),
+                    _mm256_permute2f128_pd::<0x31>(t1, t3),
+                ]
+            };
+            let mut r = transpose([0, 1, 2, 3].map(|m| _mm256_loadu_pd(x.add(4 * m))));
+            let sign = _mm256_set1_pd(-0.0);
+            // L Y = X: `c = x_i / l_ii`, then `x_k += -c l_ki` below it.
+            for i in 0..4 {
+                let c = _mm256_div_pd(r[i], lk(i, i));
+                r[i] = c;
+                let neg = _mm256_xor_pd(c, sign);
+                for (k, rk) in r.iter_mut().enumerate().skip(i + 1) {
+                    *rk = _mm256_add_pd(*rk, _mm256_mul_pd(neg, lk(k, i)));
+                }
+            }
+            // Lᵀ X = Y: `x_i = (x_i − Σ_{k>i} l_ki x_k) / l_ii`, the sum from 0 in k's order.
+            for i in (0..4).rev() {
+                let mut dot = _mm256_setzero_pd();
+                for (k, rk) in r.iter().enumerate().skip(i + 1) {
+                    dot = _mm256_add_pd(dot, _mm256_mul_pd(lk(k, i), *rk));
+                }
+                r[i] = _mm256_div_pd(_mm256_sub_pd(r[i], dot), lk(i, i));
+            }
+            let c = transpose(r);
+            for (m, col) in c.iter().enumerate() {
+                _mm256_storeu_pd(x.add(4 * m), *col);
+            }
+        }
+    }
+
     /// The rows `from..R` of `a b`, for `R` and `from` multiples of 4 and `K > 0`: each
     /// column four rows to a register, `a_{·0} b_0j` first and then `+ a_{·k} b_kj` for
     /// `k` in order, a multiply and an add each (never fused): every entry
@@ -235,9 +290,30 @@ impl<const N: usize> Cholesky<N> {
         Some(Self { l })
     }
 
-    /// Solves `G X = B` for every column of `B`: `L Y = B` forwards, then `Lᵀ X = Y`.
+    /// Solves `G X = B` for every column of `B`: `L Y = B` forwards, then `Lᵀ X = Y`; with
+    /// AVX and `N = 4`, four columns at a time ([`avx::solve4`]).
     #[inline]
     pub fn solve<const M: usize>(&self, b: &SMatrix<f64, N, M>) -> SMatrix<f64, N, M> {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+        if N == 4 && M >= 4 {
+            let mut x = *b;
+            let whole = M - M % 4;
+            // SAFETY: `l` is 4 × 4 and `x` 4 × M, stored column by column; the blocks of
+            // four columns from 0 to `whole` lie inside `x`.
+            unsafe {
+                for m in (0..whole).step_by(4) {
+                    avx::solve4(self.l.as_ptr(), x.as_mut_ptr().add(4 * m));
+                }
+            }
+            for m in whole..M {
+                let col = SMatrix::<f64, N, 1>::from_fn(|i, _| x[(i, m)]);
+                let col = self.substitute(col, |_| 0);
+                for i in 0..N {
+                    x[(i, m)] = col[i];
+                }
+            }
+            return x;
+        }
         self.substitute(*b, |_| 0)
     }
 
@@ -363,6 +439,23 @@ mod tests {
             assert_eq!(
                 bits(ours.solve(&v).as_slice()),
                 bits(theirs.solve(&v).as_slice())
+            );
+            // Four columns at a time and the rest one by one (the Riccati pass's `Q_ux`
+            // has 8), zeros of both signs among them.
+            let entry = |r: &mut crate::rng::Rng| match (r.uniform() * 8.0) as u32 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => r.normal(),
+            };
+            let b8 = SMatrix::<f64, N, 8>::from_fn(|_, _| entry(r));
+            let b5 = SMatrix::<f64, N, 5>::from_fn(|_, _| entry(r));
+            assert_eq!(
+                bits(ours.solve(&b8).as_slice()),
+                bits(theirs.solve(&b8).as_slice())
+            );
+            assert_eq!(
+                bits(ours.solve(&b5).as_slice()),
+                bits(theirs.solve(&b5).as_slice())
             );
         }
         let mut r = crate::rng::stream(3, &[]);
