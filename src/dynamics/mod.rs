@@ -34,7 +34,7 @@ pub struct Linearisation<const NX: usize, const NU: usize> {
 impl<const NX: usize, const NU: usize> Linearisation<NX, NU> {
     /// The affine offset `a = f(x̂, û) - A x̂ - B û`.
     pub fn offset(&self, x: &SVector<f64, NX>, u: &SVector<f64, NU>) -> SVector<f64, NX> {
-        self.next - self.a_mat * x - self.b_mat * u
+        self.next - crate::linalg::mul(&self.a_mat, x) - crate::linalg::mul(&self.b_mat, u)
     }
 }
 

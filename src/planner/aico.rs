@@ -698,7 +698,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 }
             };
             d1 += kff.dot(&qu);
-            d2 += 0.5 * kff.dot(&(quu * kff));
+            d2 += 0.5 * kff.dot(&mul(&quu, &kff));
             let gt = gain.transpose();
             let kt_quu = mul(&gt, &quu);
             self.m.v_info[k] = qx + mul(&kt_quu, &kff) + mul(&gt, &qu) + tr_mul(&qux, &kff);
@@ -733,7 +733,8 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
             let mut x = *x1;
             let mut c = 0.0;
             for k in 0..steps {
-                let du = self.m.kff[k] * a + self.m.controller.gains[k] * (x - self.m.xhat[k]);
+                let du =
+                    self.m.kff[k] * a + mul(&self.m.controller.gains[k], &(x - self.m.xhat[k]));
                 let u = self.clamp(self.m.uhat[k] + du);
                 c += cost.cost(k, &x, Some(&u));
                 // Steps k + 1 ..= T − 1 cost at least `floor` each: stop a trial that
@@ -769,14 +770,14 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
         let mut out = vec![SMatrix::from_element(f64::NAN); self.horizon];
         let mut s_cov = SMatrix::<f64, NX, NX>::zeros();
         for (k, out_k) in out.iter_mut().enumerate() {
-            let Some(lu) = Lu::new(&(id_x + s_cov * self.m.v_prec[k])) else {
+            let Some(lu) = Lu::new(&(id_x + mul(&s_cov, &self.m.v_prec[k]))) else {
                 break;
             };
             *out_k = sym(lu.solve(&s_cov));
             if k + 1 == self.horizon {
                 break;
             }
-            let Some(lu) = Lu::new(&(id_x + s_cov * self.m.r_hat[k])) else {
+            let Some(lu) = Lu::new(&(id_x + mul(&s_cov, &self.m.r_hat[k]))) else {
                 break;
             };
             let c = sym(lu.solve(&s_cov));
@@ -784,8 +785,9 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                 break;
             };
             let b = &self.m.b_mats[k];
-            let q = sym(w + b * chol.solve(&b.transpose()));
-            s_cov = sym(self.m.a_mats[k] * c * self.m.a_mats[k].transpose() + q);
+            let q = sym(w + mul(b, &chol.solve(&b.transpose())));
+            let a = &self.m.a_mats[k];
+            s_cov = sym(mul(&mul(a, &c), &a.transpose()) + q);
         }
         out
     }
@@ -861,7 +863,7 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                     // Moved within the tolerance: the step from the new point, exact.
                     let next = model.step_at(k, x, u);
                     self.m.gaps[k] = next - self.m.xhat[k + 1];
-                    self.m.a_off[k] = next - self.m.a_mats[k] * x - self.m.b_mats[k] * u;
+                    self.m.a_off[k] = next - mul(&self.m.a_mats[k], x) - mul(&self.m.b_mats[k], u);
                 }
                 let hh = sym(quad.h_mat) * 2.0;
                 if messages {
