@@ -5,7 +5,9 @@
 //! [`Cholesky`] is nalgebra's Cholesky factorisation and solves, operation for operation
 //! (the same numbers to the bit, test), on fixed-size loops instead of dynamic views.
 //! [`mul`] and [`tr_mul`] are nalgebra's products in the same order of operations,
-//! inlined into the planner's Riccati pass.
+//! inlined into the planner's Riccati pass. With AVX (`make`'s build), products whose rows
+//! come in fours and a 4 × 4 factor's solves against four or more columns run on its
+//! registers, each lane the same operations as the loops (module `avx`).
 
 use nalgebra::SMatrix;
 
