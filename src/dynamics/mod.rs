@@ -63,7 +63,8 @@ pub trait Dynamics<const NX: usize, const NU: usize>: Sync {
         let _ = k;
         self.step(x, u)
     }
-    /// [`Dynamics::linearise`] at control step `k` (see [`Dynamics::step_at`]).
+    /// [`Dynamics::linearise`] at control step `k` (see [`Dynamics::step_at`]). A planner
+    /// may take step `k − 1`'s linearisation for a step at the same point.
     fn linearise_at(
         &self,
         k: usize,

@@ -820,6 +820,9 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     {
         let steps = self.steps();
         let w = self.w();
+        // Whether the model's linearisation kept at the step before was made at exactly
+        // that step's point (in this pass or, kept, in an earlier one).
+        let mut before_exact = false;
         for k in 0..self.horizon {
             let u = if k < steps {
                 Some(&self.m.uhat[k])
@@ -848,7 +851,18 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                         near(x.as_slice(), self.m.made_x[k].as_slice())
                             && near(u.as_slice(), self.m.made_u[k].as_slice())
                     };
-                if !keep {
+                if !keep && before_exact && repeats(&self.m.xhat, &self.m.uhat, k) {
+                    // The step before's point again (a held guess): a model's linearisation
+                    // depends on the point only ([`Dynamics::linearise_at`]), so it is that
+                    // step's, bit for bit.
+                    self.m.a_off[k] = self.m.a_off[k - 1];
+                    self.m.a_mats[k] = self.m.a_mats[k - 1];
+                    self.m.b_mats[k] = self.m.b_mats[k - 1];
+                    self.m.made_next[k] = self.m.made_next[k - 1];
+                    self.m.gaps[k] = self.m.made_next[k] - self.m.xhat[k + 1];
+                    self.m.made[k] = !messages;
+                    (self.m.made_x[k], self.m.made_u[k]) = (*x, *u);
+                } else if !keep {
                     let lin = model.linearise_at(k, x, u);
                     self.m.a_off[k] = lin.offset(x, u);
                     self.m.gaps[k] = lin.next - self.m.xhat[k + 1];
@@ -857,9 +871,13 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
                     self.m.made[k] = !messages;
                     (self.m.made_x[k], self.m.made_u[k]) = (*x, *u);
                     self.m.made_next[k] = lin.next;
+                    before_exact = true;
                 } else if *x == self.m.made_x[k] && *u == self.m.made_u[k] {
                     self.m.gaps[k] = self.m.made_next[k] - self.m.xhat[k + 1];
+                    before_exact = same_bits(x.as_slice(), self.m.made_x[k].as_slice())
+                        && same_bits(u.as_slice(), self.m.made_u[k].as_slice());
                 } else {
+                    before_exact = false;
                     // Moved within the tolerance: the step from the new point, exact.
                     let next = model.step_at(k, x, u);
                     self.m.gaps[k] = next - self.m.xhat[k + 1];
@@ -1054,6 +1072,22 @@ impl<const NX: usize, const NU: usize> Aico<NX, NU> {
     }
 }
 
+/// Whether two slices hold the same numbers to the bit (signed zeros told apart).
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits())
+}
+
+/// Whether step `k`'s point `(x̂_k, û_k)` is step `k − 1`'s to the bit.
+fn repeats<const NX: usize, const NU: usize>(
+    xhat: &[SVector<f64, NX>],
+    uhat: &[SVector<f64, NU>],
+    k: usize,
+) -> bool {
+    k > 0
+        && same_bits(xhat[k].as_slice(), xhat[k - 1].as_slice())
+        && same_bits(uhat[k].as_slice(), uhat[k - 1].as_slice())
+}
+
 /// The best sweep so far: its outputs and the linearisation point that produced them
 /// (made by [`Best::resize`]).
 #[derive(Default)]
@@ -1100,5 +1134,69 @@ impl<const NX: usize, const NU: usize> Best<NX, NU> {
         self.xhat.copy_from_slice(xhat);
         self.uhat.copy_from_slice(uhat);
         self.cost = cost;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::Linearisation;
+    use crate::primitives::balance_pmp::{BalancePmp, held_start};
+    use crate::tasks::BalanceTask;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    /// A model that counts its linearisations.
+    struct Counting<D> {
+        inner: D,
+        calls: AtomicUsize,
+    }
+
+    impl<D: Dynamics<8, 4>> Dynamics<8, 4> for Counting<D> {
+        fn dt(&self) -> f64 {
+            self.inner.dt()
+        }
+        fn step(&self, x: &SVector<f64, 8>, u: &SVector<f64, 4>) -> SVector<f64, 8> {
+            self.inner.step(x, u)
+        }
+        fn linearise(&self, x: &SVector<f64, 8>, u: &SVector<f64, 4>) -> Linearisation<8, 4> {
+            self.calls.fetch_add(1, Ordering::Relaxed);
+            self.inner.linearise(x, u)
+        }
+    }
+
+    /// A held guess repeats one point: the model is linearised there once, and every step
+    /// holds what a linearisation of its own would give, to the bit. A point that differs
+    /// from the one before only in the sign of a zero is linearised again.
+    #[test]
+    fn a_repeated_point_is_linearised_once_to_the_bit() {
+        let task = BalanceTask::default();
+        let model = Counting {
+            inner: task.planning_model(),
+            calls: AtomicUsize::new(0),
+        };
+        let cost = BalancePmp::upright_example(&task).cost(&task, 0.1);
+        let (mut xs, us) = held_start(&task);
+        assert_eq!(xs[5][7].to_bits(), 0.0f64.to_bits());
+        xs[5][7] = -0.0;
+        for messages in [false, true] {
+            let mut solver = Aico::new(xs.len(), AicoSettings::default()).unwrap();
+            solver.m.xhat.copy_from_slice(&xs);
+            solver.m.uhat.copy_from_slice(&us);
+            model.calls.store(0, Ordering::Relaxed);
+            solver.linearise(&model, &cost, messages).unwrap();
+            // Steps 0 and 1 (the start differs from the held posture), 5 and 6 (-0).
+            assert_eq!(model.calls.load(Ordering::Relaxed), 4);
+            let bits = |v: &[f64]| v.iter().map(|a| a.to_bits()).collect::<Vec<_>>();
+            for k in 0..xs.len() - 1 {
+                let lin = model.inner.linearise(&xs[k], &us[k]);
+                let m = &solver.m;
+                assert_eq!(bits(m.a_mats[k].as_slice()), bits(lin.a_mat.as_slice()));
+                assert_eq!(bits(m.b_mats[k].as_slice()), bits(lin.b_mat.as_slice()));
+                let offset = lin.offset(&xs[k], &us[k]);
+                assert_eq!(bits(m.a_off[k].as_slice()), bits(offset.as_slice()));
+                let gap = lin.next - xs[k + 1];
+                assert_eq!(bits(m.gaps[k].as_slice()), bits(gap.as_slice()), "step {k}");
+            }
+        }
     }
 }
