@@ -321,9 +321,14 @@ impl<const N: usize> Cholesky<N> {
 
     /// `G⁻¹`: [`Self::solve`] of the identity, whose forward pass leaves column `m`'s
     /// first `m` entries at zero: they are skipped (a factor that exists is finite off its
-    /// diagonal, so the skipped operations add `±0` to `+0` and `1`: the same numbers).
+    /// diagonal, so the skipped operations add `±0` to `+0` and `1`: the same numbers),
+    /// except with AVX and `N = 4`, where all four columns go through [`avx::solve4`] at once.
     #[inline]
     pub fn inverse(&self) -> SMatrix<f64, N, N> {
+        #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
+        if N == 4 {
+            return self.solve(&SMatrix::<f64, N, N>::identity());
+        }
         self.substitute(SMatrix::<f64, N, N>::identity(), |m| m)
     }
 
