@@ -400,6 +400,8 @@ mod tests {
             check::<8, 8, 1>(&mut r);
             check::<4, 8, 1>(&mut r);
             check::<8, 4, 1>(&mut r);
+            check::<4, 4, 8>(&mut r);
+            check::<4, 4, 1>(&mut r);
             check::<2, 2, 1>(&mut r);
         }
     }

@@ -19,7 +19,7 @@ use super::ContinuousDynamics;
 use super::dual::{Dual, Head, Scalar, Tail};
 use super::lanes::{LANES, Lanes};
 use super::sine::Sine;
-use crate::linalg::Cholesky;
+use crate::linalg::{Cholesky, mul};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 use std::marker::PhantomData;
@@ -607,7 +607,7 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let minv = Cholesky::new(&m)
             .map(|c| c.inverse())
             .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
-        let qdd = minv * (u - SVector::<f64, 4>::from(bias));
+        let qdd = mul(&minv, &(u - SVector::<f64, 4>::from(bias)));
         // Angles are inputs 0-3, velocities 4-7: `Head` and `Tail` carry only their own.
         let v = |i: usize, val: f64| Dual::<4>::var(val, i);
         let q = chain([v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])]);
@@ -622,7 +622,7 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
         let id = chain(self.rnea_at::<Derivatives>(&trig_d, &qd, &acc, self.gravity));
         let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| id[i].d[j]);
-        let d_qdd = -(minv * d_id);
+        let d_qdd = -mul(&minv, &d_id);
         let mut fx = SMatrix::<f64, 8, 8>::zeros();
         let mut fu = SMatrix::<f64, 8, 4>::zeros();
         for i in 0..4 {
