@@ -4,6 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+mod common;
+
 fn pmp_in(dir: &Path, args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_pmp"))
         .current_dir(dir)
@@ -397,6 +399,41 @@ fn a_figure_alone_makes_only_its_trainings_and_reuses_them() {
         report.lines().filter(|l| l.starts_with("| ")).count(),
         1 + 10
     );
+
+    // The eight trainings ran on one pool of threads: each is the training run alone
+    // (its config at the quick sizes), to the byte: a CMA-ES and a PI² one here.
+    for (config, folder) in [
+        (
+            "balance_train_negative_push",
+            "train-balance-pmp-cma-negative-push",
+        ),
+        ("balance_train_dmp_pi2", "train-balance-dmp-pi2"),
+    ] {
+        let text = std::fs::read_to_string(Path::new(exp).join(format!("{config}.toml"))).unwrap();
+        let kept: Vec<&str> = text
+            .lines()
+            .filter(|l| {
+                !["runs", "episodes", "out"]
+                    .iter()
+                    .any(|k| l.starts_with(&format!("{k} =")))
+            })
+            .collect();
+        let quick = format!(
+            "runs = 2\nepisodes = 30\n{}\n[selection]\nrollouts = 20\n",
+            kept.join("\n")
+        );
+        let file = dir.join(format!("{config}.toml"));
+        std::fs::write(&file, quick).unwrap();
+        // In a folder of its own with the same relative `--out`, which its summary names.
+        let alone = dir.join("alone");
+        std::fs::create_dir_all(&alone).unwrap();
+        let out = format!("results/{folder}");
+        ok(&pmp_in(
+            &alone,
+            &["train", "--config", file.to_str().unwrap(), "--out", &out],
+        ));
+        common::same_tree(&res.join(folder), &alone.join(&out));
+    }
 
     let mut again = args.to_vec();
     again.push("--reuse");

@@ -66,20 +66,22 @@ pub(super) fn study_shard(
 ) -> Result<Value> {
     let offsets = offsets(all);
     let mut runs = 0;
+    let mut mine = vec![];
     for (t, offset) in trainings.iter().zip(offsets) {
         if let Some(t) = t {
-            let mine = shard.runs(offset, t.runs).len();
-            if progress && mine > 0 {
+            let here = shard.runs(offset, t.runs).len();
+            if progress && here > 0 {
                 crate::note!(
-                    "{}: {mine} of its {} runs, in shard {shard}",
+                    "{}: {here} of its {} runs, in shard {shard}",
                     t.out_dir().display(),
                     t.runs
                 );
             }
-            train::train_shard(t, shard, offset, progress)?;
-            runs += mine;
+            mine.push((t, offset));
+            runs += here;
         }
     }
+    train::train_shards(&mine, shard, progress)?;
     Ok(json!({ "shard": shard.to_string(), "runs": runs }))
 }
 
@@ -398,7 +400,7 @@ pub fn via_point(s: &ReproduceSettings) -> Result<Value> {
     match s.split {
         Split::Shard(shard) => return study_shard(&some, &all, shard, s.progress),
         Split::Merge(count) => gather_study(&some, &all, count)?,
-        Split::Whole => {}
+        Split::Whole => train::compute_trainings(&all.iter().collect::<Vec<_>>(), s.progress)?,
     }
     let root = OutDir::new(&s.out);
 

@@ -378,6 +378,29 @@ fn training(
     Ok(super::reproduce::study_training(t, s.split, offset, s.progress)?.1)
 }
 
+/// The runs of the trainings `only` that `reuse` does not keep, computed on one pool of
+/// threads ([`super::train::compute_trainings`]) before [`training`] publishes each; a
+/// merge takes its runs from the shards instead.
+fn pool(s: &ReproduceSettings, all: &[TrainSettings], only: &[usize], reuse: bool) -> Result<()> {
+    if s.split != Split::Whole {
+        return Ok(());
+    }
+    let mut pending = vec![];
+    for &i in only {
+        if reused(TRAININGS[i].0, &all[i], reuse)?.is_none() {
+            pending.push(&all[i]);
+        }
+    }
+    if s.progress && !pending.is_empty() {
+        let runs: usize = pending.iter().map(|t| t.runs).sum();
+        crate::note!(
+            "the runs of {} trainings ({runs} runs) on one pool of threads",
+            pending.len()
+        );
+    }
+    super::train::compute_trainings(&pending, s.progress)
+}
+
 /// Reads a balance config with its paths moved into the results folder.
 fn settings(s: &ReproduceSettings, name: &str) -> Result<(BalanceSettings, PathBuf)> {
     let mut b: BalanceSettings = read_config(&s.experiments.join(format!("{name}.toml")))?;
@@ -821,6 +844,7 @@ pub fn balance_figure(s: &ReproduceSettings, figure: LearningFigure, reuse: bool
         return Ok(shard);
     }
     let all = trainings(s)?;
+    pool(s, &all, &only, reuse)?;
     let mut trained = Trained(vec![None; TRAININGS.len()]);
     for &i in &only {
         trained.0[i] = Some(training(s, &all, i, reuse)?);
@@ -851,6 +875,7 @@ pub fn balance_study(s: &ReproduceSettings, reuse: bool) -> Result<Value> {
     let (linear, _) = evaluation(s, "balance_baseline_linear")?;
     let (extrinsic, _) = evaluation(s, "balance_baseline_extrinsic")?;
     let all = trainings(s)?;
+    pool(s, &all, &every, reuse)?;
     let mut trained = vec![];
     for i in 0..TRAININGS.len() {
         trained.push(Some(training(s, &all, i, reuse)?));

@@ -51,8 +51,9 @@ pub struct RunResult {
     pub final_mean: Vec<f64>,
     /// Episodes until the best cost came within 1 % of the optimum.
     pub episodes_to_1pct: Option<usize>,
-    /// Balance (CMA-ES): the learned policy judged with what the run learned (see
-    /// [`TrainResult::assessed`]).
+    /// Balance: the learned policy judged (CMA-ES: with what the run learned; see
+    /// [`TrainResult::assessed`]); `None` in runs kept by a version before PI²'s runs
+    /// judged their own.
     pub assessment: Option<Assessment>,
     /// What the run learned besides its parameters (PMP-M: its model's data, and the
     /// reference of its trust region if it has one).
@@ -123,7 +124,14 @@ fn run_pi2(
     );
     let mut final_mean = weights;
     final_mean.extend_from_slice(&init[k..]);
-    finish_run(obj, rec, final_mean, |z| z.iter().copied().collect())
+    let mut result = finish_run(obj, rec, final_mean, |z| z.iter().copied().collect());
+    if registry::assesses_learned_policies(settings.task) {
+        let a = choose_learned_policy(&mut result, |theta| {
+            obj.assess(theta, ASSESS_ROLLOUTS, seed, &[])
+        });
+        result.assessment = Some(a);
+    }
+    result
 }
 
 /// A run's result from its recorded curve and its final parameters.
@@ -320,8 +328,7 @@ pub fn train_into(
 }
 
 /// One shard's share of a training split across machines
-/// ([`super::checkpoint::Split`]): its runs computed into its store
-/// `<out>.shards/K-of-N`, which a re-run resumes; nothing else is written.
+/// ([`super::checkpoint::Split`]): [`train_shards`] of this training alone.
 /// `offset` is the place of the training's first run in its study (0 alone).
 pub fn train_shard(
     settings: &TrainSettings,
@@ -329,21 +336,7 @@ pub fn train_shard(
     offset: usize,
     show_progress: bool,
 ) -> Result<()> {
-    settings.validate()?;
-    let target = settings.out_dir();
-    crate::output::check_target(&target)?;
-    let store = RunStore::open_shard(&target, shard, &deciding(settings))?;
-    let mine = shard.runs(offset, settings.runs);
-    let note = format!(
-        "shard {shard}: finished runs are kept in {}; the same command resumes from them",
-        store.dir().display()
-    );
-    crate::output::on_interrupt(note.clone());
-    let learner = super::learner(settings)?;
-    let done = compute_runs(settings, &learner, show_progress, Some(&store), &mine)
-        .and_then(|_| store.complete(&mine));
-    crate::output::forget_interrupt_note(&note);
-    done
+    train_shards(&[(settings, offset)], shard, show_progress)
 }
 
 /// The merge of a training split into `count` shards: their runs checked and gathered
@@ -450,14 +443,70 @@ fn compute_runs(
     store: Option<&RunStore>,
     which: &[usize],
 ) -> Result<Vec<RunResult>> {
-    let obj = learner.objective.as_ref();
     let threads = settings
         .threads
-        .unwrap_or_else(super::limits::default_threads)
-        .min(which.len())
-        .max(1);
+        .unwrap_or_else(super::limits::default_threads);
+    let job = Job {
+        settings,
+        learner,
+        store,
+        which,
+    };
+    let mut runs = compute_pool(&[job], threads, true, show_progress)?;
+    Ok(runs.pop().unwrap_or_default())
+}
+
+/// One training's share of a pool of learning runs ([`compute_pool`]).
+struct Job<'a> {
+    settings: &'a TrainSettings,
+    learner: &'a Learner,
+    store: Option<&'a RunStore>,
+    which: &'a [usize],
+}
+
+/// A run's expected time in roll-outs, for the order of a pool only (the longest first,
+/// so that a pool ends on short runs while every thread is busy); no result depends on
+/// it. A rough estimate: a PMP's plan counts as 60 of its task's roll-outs, a plan on a
+/// learned model (PMP-M) as 3,000, and a re-planning roll-out as 20 for every re-plan.
+fn run_weight(s: &TrainSettings) -> f64 {
+    let rollouts = s.rollouts() as f64;
+    let replans = s
+        .replan_every
+        .map_or(0.0, |k| 500.0 / k.max(1) as f64 * 20.0);
+    let plan = match (s.method, &s.model_learning) {
+        (MethodKind::Dmp, _) => 0.0,
+        (MethodKind::Pmp, None) => 60.0,
+        (MethodKind::Pmp, Some(_)) => 3000.0,
+    };
+    s.episodes as f64 * (plan + rollouts * (1.0 + replans))
+}
+
+/// The runs of `jobs` on one pool of `threads` threads (at most one per run), with one
+/// progress bar: each run taken from its job's store when it is there, else computed and
+/// kept there; the longest runs first ([`run_weight`]). Returns each job's runs in its
+/// order (with `keep`; else none are held); at the first failing run the pool stops and
+/// the first failure in that order is returned. The threads and the order change no
+/// result.
+fn compute_pool(
+    jobs: &[Job<'_>],
+    threads: usize,
+    keep: bool,
+    show_progress: bool,
+) -> Result<Vec<Vec<RunResult>>> {
+    let mut items: Vec<(usize, usize)> = jobs
+        .iter()
+        .enumerate()
+        .flat_map(|(j, job)| (0..job.which.len()).map(move |k| (j, k)))
+        .collect();
+    let weights: Vec<f64> = jobs.iter().map(|j| run_weight(j.settings)).collect();
+    items.sort_by(|a, b| weights[b.0].total_cmp(&weights[a.0]));
+    let threads = threads.min(items.len()).max(1);
+    let total: usize = jobs
+        .iter()
+        .map(|j| j.which.len() * j.settings.episodes)
+        .sum();
     let bar = if show_progress {
-        let b = indicatif::ProgressBar::new((which.len() * settings.episodes) as u64);
+        let b = indicatif::ProgressBar::new(total as u64);
         b.set_style(
             indicatif::ProgressStyle::with_template(
                 "train {bar:40} {pos}/{len} episodes [{elapsed} < {eta}]",
@@ -469,15 +518,19 @@ fn compute_runs(
         indicatif::ProgressBar::hidden()
     };
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<RunResult>>>> =
-        Mutex::new(which.iter().map(|_| None).collect());
+    // Per job and run: not started, or its outcome (the run itself only with `keep`).
+    type Outcome = Option<Result<Option<RunResult>>>;
+    let results: Mutex<Vec<Vec<Outcome>>> = Mutex::new(
+        jobs.iter()
+            .map(|j| j.which.iter().map(|_| None).collect())
+            .collect(),
+    );
     let done = std::sync::atomic::AtomicBool::new(false);
     std::thread::scope(|s| {
         // Without a terminal (a batch job's log), a line every PMP_PROGRESS_SECONDS.
         if let Some(every) = progress_log_interval().filter(|_| !show_progress) {
             let (bar, done) = (&bar, &done);
             let started = std::time::Instant::now();
-            let total = which.len() * settings.episodes;
             s.spawn(move || {
                 let mut last = std::time::Instant::now();
                 while !done.load(Ordering::Relaxed) {
@@ -498,30 +551,15 @@ fn compute_runs(
                 s.spawn(|| {
                     loop {
                         let i = next.fetch_add(1, Ordering::SeqCst);
-                        let Some(&r) = which.get(i) else {
+                        let Some(&(j, k)) = items.get(i) else {
                             break;
                         };
-                        let kept = store.map(|st| st.load(r)).transpose();
-                        let res = match kept.map(Option::flatten) {
-                            Ok(Some(done)) => {
-                                bar.inc(settings.episodes as u64);
-                                Ok(done)
-                            }
-                            Ok(None) => {
-                                let res = match settings.algorithm {
-                                    Algorithm::Pi2 => run_pi2(learner, settings, r, &bar),
-                                    Algorithm::Cma => run_one(obj, settings, r, &bar),
-                                };
-                                check_run(&res, r)
-                                    .and_then(|()| store.map_or(Ok(()), |st| st.save(r, &res)))
-                                    .map(|()| res)
-                            }
-                            Err(e) => Err(e),
-                        };
+                        let res = one_run(&jobs[j], jobs[j].which[k], &bar)
+                            .map(|run| keep.then_some(run));
                         let failed = res.is_err();
-                        results.lock().expect("no worker panics")[i] = Some(res);
+                        results.lock().expect("no worker panics")[j][k] = Some(res);
                         if failed {
-                            next.store(which.len(), Ordering::SeqCst);
+                            next.store(items.len(), Ordering::SeqCst);
                         }
                     }
                 })
@@ -536,16 +574,122 @@ fn compute_runs(
         }
     });
     bar.finish_and_clear();
-    let mut runs = Vec::with_capacity(which.len());
-    for r in results.into_inner().expect("no worker panics") {
-        match r {
-            Some(Ok(run)) => runs.push(run),
-            Some(Err(e)) => return Err(e),
-            // Not started: an earlier run failed.
-            None => {}
+    let mut all = Vec::with_capacity(jobs.len());
+    for job in results.into_inner().expect("no worker panics") {
+        let mut runs = Vec::with_capacity(job.len());
+        for r in job {
+            match r {
+                Some(Ok(Some(run))) => runs.push(run),
+                Some(Err(e)) => return Err(e),
+                // Not held (`keep` off), or not started: an earlier run failed.
+                Some(Ok(None)) | None => {}
+            }
         }
+        all.push(runs);
     }
-    Ok(runs)
+    Ok(all)
+}
+
+/// Run `r` of `job`: from its store when it is there, else computed, checked and kept.
+fn one_run(job: &Job<'_>, r: usize, bar: &indicatif::ProgressBar) -> Result<RunResult> {
+    let settings = job.settings;
+    if let Some(done) = job.store.map(|st| st.load(r)).transpose()?.flatten() {
+        bar.inc(settings.episodes as u64);
+        return Ok(done);
+    }
+    let res = match settings.algorithm {
+        Algorithm::Pi2 => run_pi2(job.learner, settings, r, bar),
+        Algorithm::Cma => run_one(job.learner.objective.as_ref(), settings, r, bar),
+    };
+    check_run(&res, r)?;
+    if let Some(st) = job.store {
+        st.save(r, &res)?;
+    }
+    Ok(res)
+}
+
+/// What a pool computes for one training: its settings, its learner, the store its
+/// runs go to and which runs.
+type Part<'a> = (&'a TrainSettings, Learner, RunStore, Vec<usize>);
+
+/// Training `t`'s part of a pool with `runs`: its settings and folder checked, its store
+/// opened by `open` (from its folder and the settings that decide its runs).
+fn part<'a>(
+    t: &'a TrainSettings,
+    runs: Vec<usize>,
+    open: impl FnOnce(&std::path::Path, &TrainSettings) -> Result<RunStore>,
+) -> Result<Part<'a>> {
+    t.validate()?;
+    let target = t.out_dir();
+    crate::output::check_target(&target)?;
+    let store = open(&target, &deciding(t))?;
+    Ok((t, super::learner(t)?, store, runs))
+}
+
+/// [`compute_pool`] over `parts` into their stores, on as many threads as the most any
+/// of them asks for; an interruption says where the finished runs are (after `what`).
+fn pool_into(parts: &[Part<'_>], what: &str, show_progress: bool) -> Result<()> {
+    let threads = parts
+        .iter()
+        .map(|p| p.0.threads.unwrap_or_else(super::limits::default_threads))
+        .max()
+        .unwrap_or(1);
+    let jobs: Vec<Job<'_>> = parts
+        .iter()
+        .map(|(settings, learner, store, which)| Job {
+            settings,
+            learner,
+            store: Some(store),
+            which,
+        })
+        .collect();
+    let dirs: Vec<String> = parts
+        .iter()
+        .map(|p| p.2.dir().display().to_string())
+        .collect();
+    let note = format!(
+        "{what}finished runs are kept in {}; the same command resumes from them",
+        dirs.join(", ")
+    );
+    crate::output::on_interrupt(note.clone());
+    let done = compute_pool(&jobs, threads, false, show_progress).map(|_| ());
+    crate::output::forget_interrupt_note(&note);
+    done
+}
+
+/// The runs of several trainings on one pool of threads, each kept in its
+/// `<out>.partial` ([`RunStore`]) and none published: a study's trainings then publish
+/// in turn from their finished runs ([`train_into`]), and no thread waits at the end of
+/// one training while another has runs to do.
+pub fn compute_trainings(trainings: &[&TrainSettings], show_progress: bool) -> Result<()> {
+    let parts = trainings
+        .iter()
+        .map(|&t| part(t, (0..t.runs).collect(), RunStore::open))
+        .collect::<Result<Vec<_>>>()?;
+    pool_into(&parts, "", show_progress)
+}
+
+/// Shard `shard`'s runs of several trainings (each with the place of its first run in
+/// its study; 0 alone) on one pool of threads, each training's into its store
+/// `<out>.shards/K-of-N`, which a re-run resumes; nothing else is written.
+pub fn train_shards(
+    trainings: &[(&TrainSettings, usize)],
+    shard: Shard,
+    show_progress: bool,
+) -> Result<()> {
+    let parts = trainings
+        .iter()
+        .map(|&(t, offset)| {
+            part(t, shard.runs(offset, t.runs), |target, deciding| {
+                RunStore::open_shard(target, shard, deciding)
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    pool_into(&parts, &format!("shard {shard}: "), show_progress)?;
+    for (_, _, store, mine) in &parts {
+        store.complete(mine)?;
+    }
+    Ok(())
 }
 
 /// [`run`], taking finished runs from `store` and keeping each new one there.

@@ -1,5 +1,8 @@
 //! What the integration tests share.
 
+// Each test crate that includes this module uses a part of it.
+#![allow(dead_code)]
+
 use std::path::{Path, PathBuf};
 
 /// Every file under `root` with its bytes, by relative path.
