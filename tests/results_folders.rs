@@ -362,7 +362,11 @@ fn a_figure_alone_makes_only_its_trainings_and_reuses_them() {
         "--out",
         "results",
     ];
-    ok(&pmp_in(&dir, &args));
+    let first = pmp_in(&dir, &args);
+    ok(&first);
+    // A fresh study resumes nothing: its trainings publish the runs its pool just made.
+    let err = String::from_utf8_lossy(&first.stderr);
+    assert!(!err.contains("resuming"), "{err}");
     let res = dir.join("results");
     let mut made: Vec<String> = std::fs::read_dir(&res)
         .unwrap()

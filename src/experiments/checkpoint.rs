@@ -203,7 +203,15 @@ impl RunStore {
 
     /// How many runs are finished.
     pub fn finished(&self, runs: usize) -> usize {
-        (0..runs).filter(|&r| self.run_file(r).is_file()).count()
+        self.finished_of(&(0..runs).collect::<Vec<_>>())
+    }
+
+    /// How many of the runs `which` are finished.
+    pub fn finished_of(&self, which: &[usize]) -> usize {
+        which
+            .iter()
+            .filter(|&&r| self.run_file(r).is_file())
+            .count()
     }
 
     /// Run `run`, if it is finished.

@@ -395,13 +395,8 @@ fn publish(
     if let Some((count, offset)) = merge {
         gather_into(&store, dir.target(), settings, count, offset)?;
     }
-    let done = store.finished(settings.runs);
-    if done > 0 && merge.is_none() {
-        crate::note!(
-            "resuming: {done} of {} runs already finished in {}",
-            settings.runs,
-            store.dir().display()
-        );
+    if merge.is_none() {
+        note_resuming(&store, &(0..settings.runs).collect::<Vec<_>>());
     }
     let note = format!(
         "finished runs are kept in {}; the same command resumes from them",
@@ -623,7 +618,22 @@ fn part<'a>(
     let target = t.out_dir();
     crate::output::check_target(&target)?;
     let store = open(&target, &deciding(t))?;
+    note_resuming(&store, &runs);
     Ok((t, super::learner(t)?, store, runs))
+}
+
+/// Says that a training resumes: some of its runs `which` are already finished in
+/// `store`, and some are left (so a study's trainings, published from the runs its pool
+/// has just finished, say nothing).
+fn note_resuming(store: &RunStore, which: &[usize]) {
+    let done = store.finished_of(which);
+    if done > 0 && done < which.len() {
+        crate::note!(
+            "resuming: {done} of {} runs already finished in {}",
+            which.len(),
+            store.dir().display()
+        );
+    }
 }
 
 /// [`compute_pool`] over `parts` into their stores, on as many threads as the most any
