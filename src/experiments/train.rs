@@ -603,9 +603,15 @@ fn one_run(job: &Job<'_>, r: usize, bar: &indicatif::ProgressBar) -> Result<RunR
     Ok(res)
 }
 
-/// What a pool computes for one training: its settings, its learner, the store its
-/// runs go to and which runs.
-type Part<'a> = (&'a TrainSettings, Learner, RunStore, Vec<usize>);
+/// What a pool computes for one training.
+struct Part<'a> {
+    settings: &'a TrainSettings,
+    learner: Learner,
+    /// Where its runs go.
+    store: RunStore,
+    /// Which of its runs.
+    runs: Vec<usize>,
+}
 
 /// Training `t`'s part of a pool with `runs`: its settings and folder checked, its store
 /// opened by `open` (from its folder and the settings that decide its runs).
@@ -619,7 +625,12 @@ fn part<'a>(
     crate::output::check_target(&target)?;
     let store = open(&target, &deciding(t))?;
     note_resuming(&store, &runs);
-    Ok((t, super::learner(t)?, store, runs))
+    Ok(Part {
+        settings: t,
+        learner: super::learner(t)?,
+        store,
+        runs,
+    })
 }
 
 /// Says that a training resumes: some of its runs `which` are already finished in
@@ -641,21 +652,25 @@ fn note_resuming(store: &RunStore, which: &[usize]) {
 fn pool_into(parts: &[Part<'_>], what: &str, show_progress: bool) -> Result<()> {
     let threads = parts
         .iter()
-        .map(|p| p.0.threads.unwrap_or_else(super::limits::default_threads))
+        .map(|p| {
+            p.settings
+                .threads
+                .unwrap_or_else(super::limits::default_threads)
+        })
         .max()
         .unwrap_or(1);
     let jobs: Vec<Job<'_>> = parts
         .iter()
-        .map(|(settings, learner, store, which)| Job {
-            settings,
-            learner,
-            store: Some(store),
-            which,
+        .map(|p| Job {
+            settings: p.settings,
+            learner: &p.learner,
+            store: Some(&p.store),
+            which: &p.runs,
         })
         .collect();
     let dirs: Vec<String> = parts
         .iter()
-        .map(|p| p.2.dir().display().to_string())
+        .map(|p| p.store.dir().display().to_string())
         .collect();
     let note = format!(
         "{what}finished runs are kept in {}; the same command resumes from them",
@@ -696,8 +711,8 @@ pub fn train_shards(
         })
         .collect::<Result<Vec<_>>>()?;
     pool_into(&parts, &format!("shard {shard}: "), show_progress)?;
-    for (_, _, store, mine) in &parts {
-        store.complete(mine)?;
+    for p in &parts {
+        p.store.complete(&p.runs)?;
     }
     Ok(())
 }
