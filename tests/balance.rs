@@ -627,20 +627,28 @@ fn the_planner_keeps_balance_from_new_arm_starts() {
 #[test]
 fn pmp_plan_solves_problem_b_from_its_config() {
     // With the default planner and with `pmp plan`'s options (coarse to fine, kept
-    // linearisations, short first): each plan converges to the optimum inside the
-    // limits, and its summary says which planner made it.
-    for (extra, coarse, keep, short) in [
-        (&[][..], 1, 0.0, 0),
+    // linearisations, short first, the closed-form Jacobians): each plan converges to the
+    // optimum inside the limits, and its summary says which planner made it.
+    for (extra, coarse, keep, short, jacobians) in [
+        (&[][..], 1, 0.0, 0, "duals"),
         (
             &["--coarse", "2", "--keep-linearisations", "1e-6"][..],
             2,
             1e-6,
             0,
+            "duals",
         ),
-        (&["--short-first", "1.2"][..], 1, 0.0, 121),
+        (&["--short-first", "1.2"][..], 1, 0.0, 121, "duals"),
+        (
+            &["--jacobians", "closed-form"][..],
+            1,
+            0.0,
+            0,
+            "closed-form",
+        ),
     ] {
         let out = std::env::temp_dir().join(format!(
-            "pmp-plan-b-{}-{coarse}-{short}",
+            "pmp-plan-b-{}-{coarse}-{short}-{jacobians}",
             std::process::id()
         ));
         let mut args = vec![
@@ -672,6 +680,7 @@ fn pmp_plan_solves_problem_b_from_its_config() {
         assert_eq!(s["planner"]["coarse"], coarse);
         assert_eq!(s["planner"]["keep_linearisations"], keep);
         assert_eq!(s["planner"]["short_first_states"], short);
+        assert_eq!(s["planner"]["jacobians"], jacobians);
         let _ = std::fs::remove_dir_all(&out);
     }
 }

@@ -315,6 +315,10 @@ struct GeneralizeArgs {
     /// platform, within an ulp of glibc's) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
+    /// Balance: how the planner's linearisations differentiate the robot: `duals` (the
+    /// default) or `closed-form` (see `pmp train --help`) [default: duals].
+    #[arg(long, value_enum, value_name = "FORM")]
+    jacobians: Option<pmp::dynamics::Jacobians>,
     /// Balance: the ankle's valid range is [-A, A] rad, leaving it a fall [default: 0.6].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     ankle_range: Option<f64>,
@@ -496,6 +500,12 @@ struct TrainArgs {
     /// platform, within an ulp of glibc's) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
+    /// Balance: how the planner's linearisations differentiate the robot: `duals`, the
+    /// Newton-Euler pass on dual numbers (the default, with which every published result
+    /// was made), or `closed-form`, the Lagrangian's derivatives by hand (the same
+    /// Jacobians up to rounding, in less time; every plan's last bits differ) [default: duals].
+    #[arg(long, value_enum, value_name = "FORM")]
+    jacobians: Option<pmp::dynamics::Jacobians>,
     /// Balance PMP: the planner's cap on sweeps per stage (soft, then hard limits) in the
     /// training's plans, 1..=10000 [default: 10; `pmp evaluate`, `generalize` and `plan` use 20].
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
@@ -549,6 +559,10 @@ struct EvaluateArgs {
     /// platform, within an ulp of glibc's) [default: libm].
     #[arg(long, value_enum, value_name = "SINE")]
     sine: Option<pmp::dynamics::Sine>,
+    /// Balance: how the planner's linearisations differentiate the robot: `duals` (the
+    /// default) or `closed-form` (see `pmp train --help`) [default: duals].
+    #[arg(long, value_enum, value_name = "FORM")]
+    jacobians: Option<pmp::dynamics::Jacobians>,
     /// Balance: the arm's angle before the push [default: 0].
     #[arg(long, value_name = "A", allow_hyphen_values = true)]
     arm_start: Option<f64>,
@@ -604,6 +618,10 @@ struct PlanArgs {
     /// halves its time; takes the place of --coarse) [default: off].
     #[arg(long, value_name = "S", allow_hyphen_values = true)]
     short_first: Option<f64>,
+    /// Balance: how the planner's linearisations differentiate the robot: `duals` (the
+    /// default) or `closed-form` (see `pmp train --help`) [default: duals].
+    #[arg(long, value_enum, value_name = "FORM")]
+    jacobians: Option<pmp::dynamics::Jacobians>,
     #[command(flatten)]
     common: Common,
 }
@@ -686,7 +704,8 @@ fn train_settings(a: &TrainArgs) -> Result<train::TrainSettings> {
         force,
         ankle_range,
         phases,
-        sine
+        sine,
+        jacobians
     );
     if a.replan_every.is_some() {
         s.replan_every = a.replan_every;
@@ -878,7 +897,8 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
             force,
             arm_start,
             ankle_range,
-            sine
+            sine,
+            jacobians
         );
         if a.kappa.is_some() {
             anyhow::bail!(
@@ -910,6 +930,7 @@ fn evaluate_cmd(a: EvaluateArgs) -> Result<()> {
         ("--ankle-range", a.ankle_range.is_some()),
         ("--arm-start", a.arm_start.is_some()),
         ("--sine", a.sine.is_some()),
+        ("--jacobians", a.jacobians.is_some()),
     ] {
         if given {
             anyhow::bail!("{flag} is a balance setting; the via-point task has none");
@@ -942,7 +963,8 @@ fn plan_cmd(a: PlanArgs) -> Result<()> {
         ankle_range,
         coarse,
         keep_linearisations,
-        short_first
+        short_first,
+        jacobians
     );
     if let Some(t) = a.task {
         s.task = t;
@@ -1049,7 +1071,8 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
             ankle_range,
             rollouts,
             seed,
-            sine
+            sine,
+            jacobians
         );
         if let Some(v) = a.arm_start.clone() {
             s.arm_starts = v;
@@ -1075,9 +1098,10 @@ fn generalize_cmd(a: GeneralizeArgs) -> Result<()> {
         || a.seed.is_some()
         || a.ankle_range.is_some()
         || a.sine.is_some()
+        || a.jacobians.is_some()
     {
         anyhow::bail!(
-            "--arm-target, --arm-start, --rollouts, --seed, --ankle-range and --sine belong to the balance task"
+            "--arm-target, --arm-start, --rollouts, --seed, --ankle-range, --sine and --jacobians belong to the balance task"
         );
     }
     let mut s: generalize::GeneralizeSettings = config_or_default(&a.config)?;

@@ -10,7 +10,9 @@
 //! The dynamics are computed by the recursive Newton-Euler algorithm (inverse dynamics;
 //! its four passes at unit accelerations, with their zero terms left out, give the mass
 //! matrix), generic over the numbers of a pass (`Pass`), so that evaluating them on
-//! dual numbers gives their exact Jacobians.
+//! dual numbers gives their exact Jacobians. The planner's linearisations may instead take
+//! the Jacobians of the chain's Lagrangian in absolute link angles in closed form
+//! ([`Jacobians::ClosedForm`]): the same derivatives up to rounding, in less time.
 
 // Index loops over joints read as the recursions they implement.
 #![allow(clippy::needless_range_loop)]
@@ -51,6 +53,32 @@ pub struct FourLink {
     /// same on every platform ([`Sine`]).
     #[serde(default, skip_serializing_if = "Sine::is_libm")]
     pub sine: Sine,
+    /// How the planner's linearisations differentiate the dynamics: the Newton-Euler pass
+    /// on dual numbers (the default) or the Lagrangian's closed form ([`Jacobians`]).
+    #[serde(default, skip_serializing_if = "Jacobians::is_duals")]
+    pub jacobians: Jacobians,
+}
+
+/// How [`FourLink`]'s Jacobians `∂ẋ/∂(x, u)` are computed. Both are exact; their last
+/// bits differ, so every plan's do too. The forward dynamics (the simulator, the planner's
+/// roll-outs) are the same either way.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Jacobians {
+    /// The Newton-Euler pass on dual numbers: the default, with which every result so far
+    /// was made.
+    #[default]
+    Duals,
+    /// The Lagrangian in absolute link angles, differentiated by hand
+    /// ([`FourLink::xdot_and_jacobians`]'s closed form).
+    ClosedForm,
+}
+
+impl Jacobians {
+    /// True for the default, [`Jacobians::Duals`] (settings leave it unwritten).
+    pub fn is_duals(&self) -> bool {
+        *self == Jacobians::Duals
+    }
 }
 
 impl Default for FourLink {
@@ -71,6 +99,7 @@ impl Default for FourLink {
             ],
             gravity: 9.81,
             sine: Sine::Libm,
+            jacobians: Jacobians::Duals,
         }
     }
 }
@@ -594,6 +623,9 @@ impl ContinuousDynamics<8, 4> for FourLink {
         x: &SVector<f64, 8>,
         u: &SVector<f64, 4>,
     ) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
+        if self.jacobians == Jacobians::ClosedForm {
+            return self.xdot_and_jacobians_closed(x, u);
+        }
         let qc = chain([x[0], x[1], x[2], x[3]]);
         let trig = self.trig(&qc);
         let mc = self.mass_matrix_at(&trig);
@@ -636,6 +668,163 @@ impl ContinuousDynamics<8, 4> for FourLink {
     }
 }
 
+impl FourLink {
+    /// The constants of the chain's kinetic and potential energy in absolute link angles
+    /// `φ_j = q_0 + … + q_j` (chain order): `A_jk = Σ_i m_i d_ij d_ik` and `G_j = Σ_i m_i
+    /// d_ij`, where `d_ij` is how far link `i`'s centre of mass moves per radian of link
+    /// `j` (`l_j` below it, `c_i` itself, 0 above), so that `T = ½ Σ_jk (A_jk cos(φ_j − φ_k)
+    /// + δ_jk I_j) φ̇_j φ̇_k` and `V = g Σ_j G_j cos φ_j`. In closed form, with `μ_j` the
+    /// mass above link `j`: `G_j = m_j c_j + l_j μ_j`, `A_jj = m_j c_j² + l_j² μ_j` and
+    /// `A_jk = l_j G_k` for `j < k`.
+    #[inline]
+    fn lagrangian_constants(&self) -> ([[f64; 4]; 4], [f64; 4]) {
+        let l = &self.links;
+        let above = [
+            l[1].mass + l[2].mass + l[3].mass,
+            l[2].mass + l[3].mass,
+            l[3].mass,
+            0.0,
+        ];
+        let g: [f64; 4] = std::array::from_fn(|j| l[j].mass * l[j].com + l[j].length * above[j]);
+        let mut a = [[0.0; 4]; 4];
+        for j in 0..4 {
+            a[j][j] = l[j].mass * l[j].com * l[j].com + l[j].length * l[j].length * above[j];
+            for k in (j + 1)..4 {
+                a[j][k] = l[j].length * g[k];
+                a[k][j] = a[j][k];
+            }
+        }
+        (a, g)
+    }
+
+    /// [`ContinuousDynamics::xdot_and_jacobians`] from the Lagrangian in absolute angles
+    /// ([`Self::lagrangian_constants`]) in closed form, instead of the Newton-Euler pass on
+    /// dual numbers: with `c_jk = cos(φ_j − φ_k)`, `s_jk = sin(φ_j − φ_k)`, the generalised
+    /// forces on the absolute angles are
+    /// `Q_j = Σ_k D_jk φ̈_k + Σ_k A_jk s_jk φ̇_k² − g G_j sin φ_j`, `D_jk = A_jk c_jk + δ_jk I_j`;
+    /// the joint torques are `τ_i = Σ_{j ≥ i} Q_j` (`τ = Sᵀ Q`, `φ = S q`), so `M = Sᵀ D S`.
+    /// Held at the forward dynamics' `φ̈`, `∂Q_j/∂φ_m = A_jm (s_jm φ̈_m − c_jm φ̇_m²)` for
+    /// `m ≠ j`, the diagonal minus the row's other entries and `g G_j cos φ_j`, and
+    /// `∂Q_j/∂φ̇_m = 2 A_jm s_jm φ̇_m`; then `∂q̈/∂(q, q̇) = −M⁻¹ Sᵀ ∂Q/∂(φ, φ̇) S`. The same
+    /// derivatives as the dual pass's up to rounding.
+    fn xdot_and_jacobians_closed(
+        &self,
+        x: &SVector<f64, 8>,
+        u: &SVector<f64, 4>,
+    ) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
+        let qc = chain([x[0], x[1], x[2], x[3]]);
+        let qdc = chain([x[4], x[5], x[6], x[7]]);
+        let trig = self.trig(&qc);
+        let (a, gm) = self.lagrangian_constants();
+        // Absolute angular velocities.
+        let mut w = [0.0; 4];
+        let mut sum = 0.0;
+        for i in 0..4 {
+            sum += qdc[i];
+            w[i] = sum;
+        }
+        let mut cd = [[1.0; 4]; 4];
+        let mut sd = [[0.0; 4]; 4];
+        for j in 0..4 {
+            for k in (j + 1)..4 {
+                let ((sj, cj), (sk, ck)) = (trig[j], trig[k]);
+                let c = cj * ck + sj * sk;
+                let s = sj * ck - cj * sk;
+                cd[j][k] = c;
+                cd[k][j] = c;
+                sd[j][k] = s;
+                sd[k][j] = -s;
+            }
+        }
+        // D and the bias h on the absolute angles; M = Sᵀ D S and b = Sᵀ h by suffix sums.
+        let mut h = [0.0; 4];
+        let mut d = [[0.0; 4]; 4];
+        for j in 0..4 {
+            let mut hj = -self.gravity * gm[j] * trig[j].0;
+            for k in 0..4 {
+                d[j][k] = a[j][k] * cd[j][k];
+                if k != j {
+                    hj += a[j][k] * sd[j][k] * (w[k] * w[k]);
+                }
+            }
+            d[j][j] += self.links[j].inertia;
+            h[j] = hj;
+        }
+        let mc = suffix_both(&d);
+        let bc = suffix(&h);
+        let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
+        let bias = SVector::<f64, 4>::from(chain(bc));
+        let minv = Cholesky::new(&m)
+            .map(|c| c.inverse())
+            .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
+        let qdd = mul(&minv, &(u - bias));
+        // Absolute angular accelerations.
+        let qddc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
+        let mut al = [0.0; 4];
+        let mut sum = 0.0;
+        for i in 0..4 {
+            sum += qddc[i];
+            al[i] = sum;
+        }
+        let mut dq = [[0.0; 4]; 4];
+        let mut dv = [[0.0; 4]; 4];
+        for j in 0..4 {
+            let mut diag = -self.gravity * gm[j] * trig[j].1;
+            for m in 0..4 {
+                if m != j {
+                    let p = a[j][m] * (sd[j][m] * al[m] - cd[j][m] * (w[m] * w[m]));
+                    dq[j][m] = p;
+                    diag -= p;
+                    dv[j][m] = 2.0 * a[j][m] * sd[j][m] * w[m];
+                }
+            }
+            dq[j][j] = diag;
+        }
+        let (jq, jv) = (suffix_both(&dq), suffix_both(&dv));
+        let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| {
+            if j < 4 {
+                jq[3 - i][3 - j]
+            } else {
+                jv[3 - i][7 - j]
+            }
+        });
+        let d_qdd = -mul(&minv, &d_id);
+        let mut fx = SMatrix::<f64, 8, 8>::zeros();
+        let mut fu = SMatrix::<f64, 8, 4>::zeros();
+        for i in 0..4 {
+            fx[(i, 4 + i)] = 1.0;
+        }
+        fx.fixed_view_mut::<4, 8>(4, 0).copy_from(&d_qdd);
+        fu.fixed_view_mut::<4, 4>(4, 0).copy_from(&minv);
+        let xdot =
+            SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
+        (xdot, fx, fu)
+    }
+}
+
+/// `Sᵀ v`: entry `i` is `Σ_{j ≥ i} v_j`.
+fn suffix(v: &[f64; 4]) -> [f64; 4] {
+    let mut out = *v;
+    for i in (0..3).rev() {
+        out[i] += out[i + 1];
+    }
+    out
+}
+
+/// `Sᵀ X S`: entry `(i, m)` is `Σ_{j ≥ i, k ≥ m} X_jk`.
+fn suffix_both(x: &[[f64; 4]; 4]) -> [[f64; 4]; 4] {
+    let mut out = *x;
+    for i in (0..3).rev() {
+        for k in 0..4 {
+            out[i][k] += out[i + 1][k];
+        }
+    }
+    for row in &mut out {
+        *row = suffix(row);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -672,6 +861,37 @@ mod tests {
             for (a, b) in fast.iter().zip(&slow) {
                 assert!(a.v == b.v && a.d == b.d, "{x:?}: {a:?} against {b:?}");
             }
+        }
+    }
+
+    /// The Lagrangian's closed-form Jacobians are the dual pass's up to rounding, at random
+    /// states and torques and at upright and still.
+    #[test]
+    fn closed_form_jacobians_are_the_dual_pass() {
+        let robot = FourLink::default();
+        let mut r = crate::rng::stream(10, &[]);
+        let mut states = vec![(SVector::<f64, 8>::zeros(), SVector::<f64, 4>::zeros())];
+        for _ in 0..2000 {
+            let x = SVector::<f64, 8>::from_fn(|i, _| {
+                (if i < 4 { 3.0 } else { 6.0 }) * (2.0 * r.uniform() - 1.0)
+            });
+            let u = SVector::<f64, 4>::from_fn(|_, _| 200.0 * r.normal());
+            states.push((x, u));
+        }
+        for (x, u) in states {
+            let (f0, a0, b0) = robot.xdot_and_jacobians(&x, &u);
+            let (f1, a1, b1) = robot.xdot_and_jacobians_closed(&x, &u);
+            let rel = |p: &[f64], q: &[f64]| {
+                let scale = p.iter().fold(1.0f64, |s, v| s.max(v.abs()));
+                p.iter()
+                    .zip(q)
+                    .fold(0.0f64, |s, (a, b)| s.max((a - b).abs()))
+                    / scale
+            };
+            let e = rel(f0.as_slice(), f1.as_slice())
+                .max(rel(a0.as_slice(), a1.as_slice()))
+                .max(rel(b0.as_slice(), b1.as_slice()));
+            assert!(e < 1e-11, "{x:?}, {u:?}: {e:e}");
         }
     }
 

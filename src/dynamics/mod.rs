@@ -13,7 +13,7 @@ pub mod lwr;
 mod point_mass;
 pub mod sine;
 
-pub use four_link::{FourLink, Link};
+pub use four_link::{FourLink, Jacobians, Link};
 pub use lanes::{LANES, Lanes};
 pub use point_mass::PointMass;
 pub use sine::Sine;

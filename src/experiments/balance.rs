@@ -236,6 +236,10 @@ pub struct BalanceSettings {
     /// [`crate::dynamics::Sine`]).
     #[serde(skip_serializing_if = "crate::dynamics::Sine::is_libm")]
     pub sine: crate::dynamics::Sine,
+    /// How the planner's linearisations differentiate the robot (`duals`, the default, or
+    /// `closed-form`; see [`crate::dynamics::Jacobians`]).
+    #[serde(skip_serializing_if = "crate::dynamics::Jacobians::is_duals")]
+    pub jacobians: crate::dynamics::Jacobians,
     /// Output folder.
     pub out: Option<PathBuf>,
 }
@@ -260,6 +264,7 @@ impl Default for BalanceSettings {
             replan_every: None,
             second_push: None,
             sine: crate::dynamics::Sine::Libm,
+            jacobians: crate::dynamics::Jacobians::Duals,
             out: None,
         }
     }
@@ -296,6 +301,7 @@ impl BalanceSettings {
         let t = BalanceTask {
             robot: crate::dynamics::FourLink {
                 sine: self.sine,
+                jacobians: self.jacobians,
                 ..Default::default()
             },
             noise: self.noise,
@@ -959,6 +965,7 @@ pub fn write_plan(
             "coarse": settings.coarse,
             "keep_linearisations": settings.reuse_linearisation,
             "short_first_states": settings.short_first,
+            "jacobians": task.robot.jacobians,
         },
         "planned_torques_within_limits": within,
         "largest_planned_torque_over_limit": torque_ratio,

@@ -42,6 +42,10 @@ pub struct PlanSettings {
     /// horizon, its last state paying the final cost ([`AicoSettings::short_first`];
     /// default: not).
     pub short_first: Option<f64>,
+    /// Balance: how the planner's linearisations differentiate the robot
+    /// ([`crate::dynamics::Jacobians`]; default: dual numbers).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub jacobians: Option<crate::dynamics::Jacobians>,
     /// Output folder; `None`: `results/plan-<task>`.
     pub out: Option<PathBuf>,
 }
@@ -60,6 +64,7 @@ impl Default for PlanSettings {
             coarse: None,
             keep_linearisations: None,
             short_first: None,
+            jacobians: None,
             out: None,
         }
     }
@@ -84,6 +89,7 @@ impl PlanSettings {
             ("--coarse", self.coarse.is_some()),
             ("--keep-linearisations", self.keep_linearisations.is_some()),
             ("--short-first", self.short_first.is_some()),
+            ("--jacobians", self.jacobians.is_some()),
         ];
         if let Some(f) = self.coarse
             && !(1..=Self::COARSE_MAX).contains(&f)
@@ -151,6 +157,10 @@ impl PlanSettings {
     pub fn balance_task(&self) -> Result<BalanceTask> {
         let d = BalanceTask::default();
         let task = BalanceTask {
+            robot: crate::dynamics::FourLink {
+                jacobians: self.jacobians.unwrap_or_default(),
+                ..d.robot.clone()
+            },
             force: self.force.unwrap_or(d.force),
             arm_start: self.arm_start.unwrap_or(d.arm_start),
             arm_target: self.arm_target.unwrap_or(d.arm_target),

@@ -92,6 +92,7 @@ pub fn learner(s: &TrainSettings) -> Result<Learner> {
             let task = BalanceTask {
                 robot: crate::dynamics::FourLink {
                     sine: s.sine,
+                    jacobians: s.jacobians,
                     ..Default::default()
                 },
                 noise: s.noise(),

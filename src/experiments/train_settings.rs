@@ -2,7 +2,7 @@
 //! defaults of the task and primitive they name.
 
 use super::{MethodKind, TaskKind};
-use crate::dynamics::Sine;
+use crate::dynamics::{Jacobians, Sine};
 use crate::primitives::balance_pmp::ModelLearning;
 use crate::search::{CmaSettings, Pi2Settings};
 use crate::tasks::BalanceTask;
@@ -104,6 +104,12 @@ pub struct TrainSettings {
     /// every platform; [`crate::dynamics::Sine`]).
     #[serde(skip_serializing_if = "Sine::is_libm")]
     pub sine: Sine,
+    /// Balance: how the planner's linearisations differentiate the robot, `duals` (the
+    /// Newton-Euler pass on dual numbers, the default, with which every published result
+    /// was made) or `closed-form` (the Lagrangian's derivatives by hand: the same
+    /// Jacobians up to rounding, in less time; [`crate::dynamics::Jacobians`]).
+    #[serde(skip_serializing_if = "Jacobians::is_duals")]
+    pub jacobians: Jacobians,
     /// Independent learning runs.
     pub runs: usize,
     /// Episodes (evaluated parameter vectors) per run.
@@ -158,6 +164,7 @@ impl Default for TrainSettings {
             replan_every: None,
             joint_limit_stiffness: 0.0,
             sine: Sine::Libm,
+            jacobians: Jacobians::Duals,
             runs: 15,
             episodes: 2000,
             rollouts_per_eval: None,
@@ -490,6 +497,7 @@ pub fn task_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ),
             ("--planner-sweeps", s.planner_sweeps.is_some()),
             ("--sine", s.sine != d.sine),
+            ("--jacobians", s.jacobians != d.jacobians),
             ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
             ("[selection]", s.selection != d.selection),
@@ -513,6 +521,7 @@ pub fn method_only_settings(s: &TrainSettings) -> Vec<(&'static str, bool)> {
             ("--phases", s.phases != 2),
             ("--replan-every", s.replan_every.is_some()),
             ("--planner-sweeps", s.planner_sweeps.is_some()),
+            ("--jacobians (the PMP's planner)", !s.jacobians.is_duals()),
             ("warm_start", s.warm_start),
             ("--model lwr", s.model_learning.is_some()),
         ],
