@@ -80,7 +80,8 @@ figures-balance: build
 # already there (--reuse), so `make figures-balance` keeps them too. Their runs share one
 # pool of threads, the longest first (as in every study), so no core waits for the last
 # run of one training while another has runs to do. From nothing 44.5 min on
-# 2026-12-25's fourteenth session's 2 cores (Zen 5), about
+# 2026-12-25's fourteenth session's 2 cores (Zen 5; 38.7 min on the fifteenth's with the
+# DMPs at the paper's 2000 episodes instead of their 4000), about
 # 50 min on 2026-12-24's 2 cores (the PMP 2 x 7.5 min, DMP-CMA and DMP-PI2 4 x 4-7 min at
 # their 4000 episodes, the variants 7.5 and 6 min at 20 x 2000), about 2.5 hours on
 # 2026-12-22's; seconds when the trainings are there.
