@@ -170,10 +170,15 @@ fn main() {
         // What plan b cannot go below with exact step Jacobians (issue 9's 10 ms): each
         // sweep linearises the 10 ms RK4 step at all T states, and each linearisation
         // needs the robot's Jacobians at the step's four stages. Timed along plan b's
-        // own trajectory, the count its sweeps make.
-        {
+        // own trajectory, the count its sweeps make; with the dual pass (the default) and
+        // with the Lagrangian's closed form (`--jacobians closed-form`).
+        for (form, jacobians) in [
+            ("dual pass", pmp::dynamics::Jacobians::Duals),
+            ("closed form", pmp::dynamics::Jacobians::ClosedForm),
+        ] {
             use pmp::dynamics::{ContinuousDynamics, Dynamics};
-            let model = btask.planning_model();
+            let mut model = btask.planning_model();
+            model.plant.jacobians = jacobians;
             let p = bpmp.plan(&btask, 0.1, TorqueLimits::Hard, &quiet).unwrap();
             let steps = p.controls.len();
             let mut k = 0;
@@ -198,7 +203,7 @@ fn main() {
             per_step.sort_by(f64::total_cmp);
             let linearisations = (p.sweeps * steps) as f64;
             println!(
-                "plan b's floor: {} sweeps x {steps} step Jacobians = {:.1} ms of the robot's Jacobians \
+                "plan b's floor, {form}: {} sweeps x {steps} step Jacobians = {:.1} ms of the robot's Jacobians \
                  alone ({:.2} µs x 4 stages), {:.1} ms with RK4's chain ({:.2} µs a step); goal 10 ms",
                 p.sweeps,
                 linearisations * 4.0 * per_call[2] * 1e3,
