@@ -672,8 +672,9 @@ impl FourLink {
     /// The constants of the chain's kinetic and potential energy in absolute link angles
     /// `φ_j = q_0 + … + q_j` (chain order): `A_jk = Σ_i m_i d_ij d_ik` and `G_j = Σ_i m_i
     /// d_ij`, where `d_ij` is how far link `i`'s centre of mass moves per radian of link
-    /// `j` (`l_j` below it, `c_i` itself, 0 above), so that `T = ½ Σ_jk (A_jk cos(φ_j − φ_k)
-    /// + δ_jk I_j) φ̇_j φ̇_k` and `V = g Σ_j G_j cos φ_j`. In closed form, with `μ_j` the
+    /// `j` (`l_j` below it, `c_i` itself, 0 above), so that
+    /// `T = ½ Σ_jk (A_jk cos(φ_j − φ_k) + δ_jk I_j) φ̇_j φ̇_k` and
+    /// `V = g Σ_j G_j cos φ_j`. In closed form, with `μ_j` the
     /// mass above link `j`: `G_j = m_j c_j + l_j μ_j`, `A_jj = m_j c_j² + l_j² μ_j` and
     /// `A_jk = l_j G_k` for `j < k`.
     #[inline]
