@@ -14,7 +14,7 @@ use nalgebra::SMatrix;
 /// `a b`, every entry summed as nalgebra's product sums it: `Σ_k a_ik b_kj` with `k` in
 /// order from the first product (no fused multiply-adds: the same numbers, test
 /// `products_are_nalgebras_to_the_bit`), on loops the compiler unrolls and vectorises;
-/// with AVX and `R` a multiple of 4, four rows to a register ([`avx::mul_rows_into`]).
+/// with AVX and `R` a multiple of 4, four rows to a register (`avx::mul_rows_into`).
 #[inline(always)]
 pub fn mul<const R: usize, const K: usize, const C: usize>(
     a: &SMatrix<f64, R, K>,
@@ -293,7 +293,7 @@ impl<const N: usize> Cholesky<N> {
     }
 
     /// Solves `G X = B` for every column of `B`: `L Y = B` forwards, then `Lᵀ X = Y`; with
-    /// AVX and `N = 4`, four columns at a time ([`avx::solve4`]).
+    /// AVX and `N = 4`, four columns at a time (`avx::solve4`).
     #[inline]
     pub fn solve<const M: usize>(&self, b: &SMatrix<f64, N, M>) -> SMatrix<f64, N, M> {
         #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]
@@ -322,7 +322,7 @@ impl<const N: usize> Cholesky<N> {
     /// `G⁻¹`: [`Self::solve`] of the identity, whose forward pass leaves column `m`'s
     /// first `m` entries at zero: they are skipped (a factor that exists is finite off its
     /// diagonal, so the skipped operations add `±0` to `+0` and `1`: the same numbers),
-    /// except with AVX and `N = 4`, where all four columns go through [`avx::solve4`] at once.
+    /// except with AVX and `N = 4`, where all four columns go through `avx::solve4` at once.
     #[inline]
     pub fn inverse(&self) -> SMatrix<f64, N, N> {
         #[cfg(all(target_arch = "x86_64", target_feature = "avx"))]

@@ -601,7 +601,7 @@ impl LearningFigure {
         }
     }
 
-    /// The indices into [`TRAININGS`] its panels draw, in order, each once.
+    /// The indices into `TRAININGS` its panels draw, in order, each once.
     pub fn trainings(self) -> Vec<usize> {
         let mut is: Vec<usize> = self.panels().into_iter().flat_map(|(_, p)| p).collect();
         is.sort_unstable();

@@ -134,7 +134,7 @@ impl<const K: usize> NeighbourSearch<K> for KdTree<K> {
 /// points. Between a planner's sweeps the state at one time step moves little (from one
 /// time step to the next it moves too far: tried, no query was answered so).
 ///
-/// An anchor outlives [`NeighbourSearch::update`]s for [`RECENT_VERSIONS`] of them: its
+/// An anchor outlives [`NeighbourSearch::update`]s for `RECENT_VERSIONS` of them: its
 /// candidates that were not written since, together with the points written since that
 /// lie within `R − ‖q − q₀‖` of `q` (from a small tree of the recent points), hold every
 /// point nearer than that, so the same proof holds. A learning run queries its
