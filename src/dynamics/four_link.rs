@@ -629,17 +629,13 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let qc = chain([x[0], x[1], x[2], x[3]]);
         let trig = self.trig(&qc);
         let mc = self.mass_matrix_at(&trig);
-        let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
-        let bias = chain(self.rnea_at::<Values>(
+        let bias = self.rnea_at::<Values>(
             &trig,
             &chain([x[4], x[5], x[6], x[7]]),
             &[0.0; 4],
             self.gravity,
-        ));
-        let minv = Cholesky::new(&m)
-            .map(|c| c.inverse())
-            .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
-        let qdd = mul(&minv, &(u - SVector::<f64, 4>::from(bias)));
+        );
+        let (minv, qdd) = solve_mass(&mc, &bias, u);
         // Angles are inputs 0-3, velocities 4-7: `Head` and `Tail` carry only their own.
         let v = |i: usize, val: f64| Dual::<4>::var(val, i);
         let q = chain([v(0, x[0]), v(1, x[1]), v(2, x[2]), v(3, x[3])]);
@@ -654,18 +650,43 @@ impl ContinuousDynamics<8, 4> for FourLink {
         let acc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
         let id = chain(self.rnea_at::<Derivatives>(&trig_d, &qd, &acc, self.gravity));
         let d_id = SMatrix::<f64, 4, 8>::from_fn(|i, j| id[i].d[j]);
-        let d_qdd = -mul(&minv, &d_id);
-        let mut fx = SMatrix::<f64, 8, 8>::zeros();
-        let mut fu = SMatrix::<f64, 8, 4>::zeros();
-        for i in 0..4 {
-            fx[(i, 4 + i)] = 1.0;
-        }
-        fx.fixed_view_mut::<4, 8>(4, 0).copy_from(&d_qdd);
-        fu.fixed_view_mut::<4, 4>(4, 0).copy_from(&minv);
-        let xdot =
-            SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
-        (xdot, fx, fu)
+        state_jacobians(x, &qdd, &minv, &d_id)
     }
+}
+
+/// `M⁻¹` and `q̈ = M⁻¹ (τ − b)` (paper order) from the mass matrix and the bias torques
+/// in chain order; `M⁻¹` all NaN where `M` is not positive definite.
+fn solve_mass(
+    mc: &[[f64; 4]; 4],
+    bias: &[f64; 4],
+    u: &SVector<f64, 4>,
+) -> (SMatrix<f64, 4, 4>, SVector<f64, 4>) {
+    let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
+    let minv = Cholesky::new(&m)
+        .map(|c| c.inverse())
+        .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
+    let qdd = mul(&minv, &(u - SVector::<f64, 4>::from(chain(*bias))));
+    (minv, qdd)
+}
+
+/// `ẋ` and its Jacobians for a second-order plant from `q̈`, `∂q̈/∂τ = M⁻¹` and the inverse
+/// dynamics' `∂ID/∂(q, q̇)` at that `q̈` (paper order): `∂q̈/∂(q, q̇) = −M⁻¹ ∂ID/∂(q, q̇)`.
+fn state_jacobians(
+    x: &SVector<f64, 8>,
+    qdd: &SVector<f64, 4>,
+    minv: &SMatrix<f64, 4, 4>,
+    d_id: &SMatrix<f64, 4, 8>,
+) -> (SVector<f64, 8>, SMatrix<f64, 8, 8>, SMatrix<f64, 8, 4>) {
+    let d_qdd = -mul(minv, d_id);
+    let mut fx = SMatrix::<f64, 8, 8>::zeros();
+    let mut fu = SMatrix::<f64, 8, 4>::zeros();
+    for i in 0..4 {
+        fx[(i, 4 + i)] = 1.0;
+    }
+    fx.fixed_view_mut::<4, 8>(4, 0).copy_from(&d_qdd);
+    fu.fixed_view_mut::<4, 4>(4, 0).copy_from(minv);
+    let xdot = SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
+    (xdot, fx, fu)
 }
 
 impl FourLink {
@@ -751,14 +772,7 @@ impl FourLink {
             d[j][j] += self.links[j].inertia;
             h[j] = hj;
         }
-        let mc = suffix_both(&d);
-        let bc = suffix(&h);
-        let m = SMatrix::<f64, 4, 4>::from_fn(|i, j| mc[3 - i][3 - j]);
-        let bias = SVector::<f64, 4>::from(chain(bc));
-        let minv = Cholesky::new(&m)
-            .map(|c| c.inverse())
-            .unwrap_or_else(|| SMatrix::from_element(f64::NAN));
-        let qdd = mul(&minv, &(u - bias));
+        let (minv, qdd) = solve_mass(&suffix_both(&d), &suffix(&h), u);
         // Absolute angular accelerations.
         let qddc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
         let mut al = [0.0; 4];
@@ -789,17 +803,7 @@ impl FourLink {
                 jv[3 - i][7 - j]
             }
         });
-        let d_qdd = -mul(&minv, &d_id);
-        let mut fx = SMatrix::<f64, 8, 8>::zeros();
-        let mut fu = SMatrix::<f64, 8, 4>::zeros();
-        for i in 0..4 {
-            fx[(i, 4 + i)] = 1.0;
-        }
-        fx.fixed_view_mut::<4, 8>(4, 0).copy_from(&d_qdd);
-        fu.fixed_view_mut::<4, 4>(4, 0).copy_from(&minv);
-        let xdot =
-            SVector::<f64, 8>::from([x[4], x[5], x[6], x[7], qdd[0], qdd[1], qdd[2], qdd[3]]);
-        (xdot, fx, fu)
+        state_jacobians(x, &qdd, &minv, &d_id)
     }
 }
 
