@@ -739,12 +739,7 @@ impl FourLink {
         let trig = self.trig(&qc);
         let (a, gm) = self.lagrangian_constants();
         // Absolute angular velocities.
-        let mut w = [0.0; 4];
-        let mut sum = 0.0;
-        for i in 0..4 {
-            sum += qdc[i];
-            w[i] = sum;
-        }
+        let w = prefix(&qdc);
         let mut cd = [[1.0; 4]; 4];
         let mut sd = [[0.0; 4]; 4];
         for j in 0..4 {
@@ -774,13 +769,7 @@ impl FourLink {
         }
         let (minv, qdd) = solve_mass(&suffix_both(&d), &suffix(&h), u);
         // Absolute angular accelerations.
-        let qddc = chain([qdd[0], qdd[1], qdd[2], qdd[3]]);
-        let mut al = [0.0; 4];
-        let mut sum = 0.0;
-        for i in 0..4 {
-            sum += qddc[i];
-            al[i] = sum;
-        }
+        let al = prefix(&chain([qdd[0], qdd[1], qdd[2], qdd[3]]));
         let mut dq = [[0.0; 4]; 4];
         let mut dv = [[0.0; 4]; 4];
         for j in 0..4 {
@@ -805,6 +794,17 @@ impl FourLink {
         });
         state_jacobians(x, &qdd, &minv, &d_id)
     }
+}
+
+/// `S v`: entry `i` is `Σ_{j ≤ i} v_j` (relative joint rates to absolute link rates).
+fn prefix(v: &[f64; 4]) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    let mut sum = 0.0;
+    for i in 0..4 {
+        sum += v[i];
+        out[i] = sum;
+    }
+    out
 }
 
 /// `Sᵀ v`: entry `i` is `Σ_{j ≥ i} v_j`.
